@@ -36,12 +36,14 @@ import re
 import sys
 import time
 import tokenize
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
+from gmrules.engine.fusion import Access, Phase, Resource, touch
 from gmrules.engine.kernels import KernelError
 from gmrules.rules import ir
 from gmrules.rules.builtins import BUILTINS
@@ -49,7 +51,8 @@ from gmrules.rules.builtins import BUILTINS
 if TYPE_CHECKING:
     from gmrules.engine.kernels import Kernel, Topology
 
-__all__ = ["Layout", "NumbaProgram", "UnsupportedError", "WritePlan", "cache_folder", "generate",
+__all__ = ["HEADER", "Layout", "NumbaProgram", "UnsupportedError", "WritePlan", "arg_names",
+           "cache_folder", "generate", "kernel_phases", "load_source", "loop_lines",
            "plan_layout", "validate_source"]
 
 _SHAPES = {"bool": (), "int": (), "float": (), "vec3": (3,), "mat3": (3, 3)}
@@ -206,6 +209,8 @@ class _Codegen:
         self.memo: dict[ir.Node, list[str]] = {}
         self.loaded: dict[int, str] = {}
         self.count = 0
+        self.count_phases = 0
+        self.counter = "b0"
         self.orbit_of = {n: o for n, _, o in k.embeddings}
 
     def line(self, s: str) -> None:
@@ -317,85 +322,153 @@ class _Codegen:
 
     # ----------------------------------------------------------------- statements
 
-    def row_loop(self) -> None:
-        k = self.k
-        self.depth = 1
-        self.line("for i in prange(n):")
+    def _check(self, comps: list[str], type_: str) -> None:
+        """Count a written value that is NaN or ±Inf (``x - x`` is 0 only when x is finite);
+        bool and int values are not checked."""
+        if type_ in ("bool", "int"):
+            return
+        total = " + ".join(f"({x} - {x})" for x in comps)
+        self.line(f"if not ({total} == 0.0):")
+        self.line(f"    {self.counter} += 1")
+
+    def _begin(self) -> None:
+        self.lines = []
         self.depth = 2
+        self.count_phases += 1
+        self.counter = f"b{self.count_phases - 1}"
+
+    def _phase(self, kind: str, domain: tuple[int, ...], bound: str,
+               access: dict[Resource, Access], checked: bool) -> Phase:
+        if self.lines and self.lines[-1].endswith(":"):
+            self.line("pass")
+        return Phase(kind, tuple(domain), bound, tuple(self.lines),
+                     self.counter if checked else None, dict(access))
+
+    def row_phase(self) -> Phase:
+        """The loop over rows: guard, lets, values, direct and buffered writes."""
+        k = self.k
+        self._begin()
+        self.memo, self.loaded = {}, {}
+        access: dict[Resource, Access] = {}
         if k.guard is not None:
             g = self.comps(k.guard)[0]
             self.line(f"mask[i] = {g}")
             self.line(f"if {g}:")
             self.depth = 3
+            touch(access, ("own", "mask"), write=True, local=True)
         values = [self.comps(w.value) for w in k.stores]
+        checked = False
         for wi, plan in enumerate(self.layout.writes):
             for slot, si in enumerate(plan.stores):
-                self._store(wi, plan, slot, k.stores[si], values[si])
-        if self.lines[-1].endswith(":"):
-            self.line("pass")
+                self._store(wi, plan, slot, k.stores[si], values[si], access)
+                checked = checked or (plan.mode == "direct" and plan.type not in ("bool", "int"))
+        for e in k.expressions():
+            for node in ir.walk(e):
+                if isinstance(node, ir.Read):
+                    touch(access, ("emb", node.emb), read=True,
+                           local=is_row_cell(k, node.path, self.orbit_of[node.emb]))
+                elif isinstance(node, ir.Reduce):
+                    touch(access, ("emb", node.emb), read=True, local=False)
+        return self._phase("rows", k.orbit, "n", access, checked)
 
-    def _store(self, wi: int, plan: WritePlan, slot: int, w: ir.Write, val: list[str]) -> None:
+    def _store(self, wi: int, plan: WritePlan, slot: int, w: ir.Write, val: list[str],
+               access: dict[Resource, Access]) -> None:
         sfx = _suffixes(plan.type)
         if plan.mode == "direct":
             q = self.cell(w.path, plan.orbit)
             v = self.emb(plan.emb)
+            new = []
             for x, s in zip(val, sfx, strict=True):
                 t = f"{v}[{q}{s}]"
-                self.line(f"{t} = " + _COMBINE[w.op].format(t=t, x=x))
+                new.append(self.emit(_COMBINE[w.op].format(t=t, x=x)) if w.op != "=" else x)
+                self.line(f"{t} = {new[-1]}")
+            self._check(new, plan.type)
+            touch(access, ("emb", plan.emb), read=w.op != "=", write=True,
+                   local=is_row_cell(self.k, w.path, plan.orbit))
         elif plan.mode == "buffer":
             for x, s in zip(val, sfx, strict=True):
                 self.line(f"o{wi}[i{s}] = {x}")
+            touch(access, ("own", "o", wi), write=True, local=True)
         else:
             neg = "-" if w.op == "-=" else ""
             for x, s in zip(val, sfx, strict=True):
                 self.line(f"k{wi}[{slot} * n + i{s}] = {neg}{x}")
+            touch(access, ("own", "k", wi), write=True, local=False)
 
-    def combine_loops(self) -> None:
-        guarded = self.k.guard is not None
+    def combine_phases(self) -> list[Phase]:
+        """The loops after the row loop: one per write into shared cells (``csr``, over the
+        target cells) and one per buffered ``=`` write (over rows)."""
+        out = []
         for wi, plan in enumerate(self.layout.writes):
-            v = self.emb(plan.emb)
-            sfx = _suffixes(plan.type)
             if plan.mode == "csr":
-                op = self.k.stores[plan.stores[0]].op
-                self.depth = 1
-                self.line(f"for c in prange(kf{wi}.shape[0] - 1):")
-                self.depth = 2
-                self.line(f"s0 = kf{wi}[c]")
-                self.line(f"s1 = kf{wi}[c + 1]")
-                self.line("if s1 > s0:")
-                self.depth = 3
-                accs = [f"a{j}" for j in range(len(sfx))]
-                for a, s in zip(accs, sfx, strict=True):
-                    self.line(f"{a} = {v}[c{s}]")
-                self.line("for s in range(s0, s1):")
-                self.depth = 4
-                self.line(f"j = ks{wi}[s]")
-                if guarded:
-                    self.line("if mask[j % n]:")
-                    self.depth = 5
-                comb = "+=" if op in ("+=", "-=") else op
-                for a, s in zip(accs, sfx, strict=True):
-                    self.line(f"{a} = " + _COMBINE[comb].format(t=a, x=f"k{wi}[j{s}]"))
-                self.depth = 3
-                for a, s in zip(accs, sfx, strict=True):
-                    self.line(f"{v}[c{s}] = {a}")
+                out.append(self._combine_phase(wi, plan))
             elif plan.mode == "buffer":
-                path = self.k.stores[plan.stores[0]].path
-                self.depth = 1
-                self.line("for i in prange(n):")
-                self.depth = 2
-                if guarded:
-                    self.line("if mask[i]:")
-                    self.depth = 3
-                if is_row_cell(self.k, path, plan.orbit):
-                    self.line("q = i")
-                else:
-                    self.line(f"q = c{self.layout.cids.index((path, plan.orbit))}[i]")
-                for s in sfx:
-                    self.line(f"{v}[q{s}] = o{wi}[i{s}]")
+                out.append(self._flush_phase(wi, plan))
+        return out
+
+    def _combine_phase(self, wi: int, plan: WritePlan) -> Phase:
+        v = self.emb(plan.emb)
+        sfx = _suffixes(plan.type)
+        guarded = self.k.guard is not None
+        op = self.k.stores[plan.stores[0]].op
+        self._begin()
+        self.line(f"s0 = kf{wi}[i]")
+        self.line(f"s1 = kf{wi}[i + 1]")
+        self.line("if s1 > s0:")
+        self.depth = 3
+        accs = [f"a{j}" for j in range(len(sfx))]
+        for a, s in zip(accs, sfx, strict=True):
+            self.line(f"{a} = {v}[i{s}]")
+        self.line("for s in range(s0, s1):")
+        self.depth = 4
+        self.line(f"j = ks{wi}[s]")
+        access: dict[Resource, Access] = {}
+        if guarded:
+            self.line("if mask[j % n]:")
+            self.depth = 5
+            touch(access, ("own", "mask"), read=True, local=False)
+        comb = "+=" if op in ("+=", "-=") else op
+        for a, s in zip(accs, sfx, strict=True):
+            self.line(f"{a} = " + _COMBINE[comb].format(t=a, x=f"k{wi}[j{s}]"))
+        self.depth = 3
+        for a, s in zip(accs, sfx, strict=True):
+            self.line(f"{v}[i{s}] = {a}")
+        self._check(accs, plan.type)
+        touch(access, ("emb", plan.emb), read=True, write=True, local=True)
+        touch(access, ("own", "k", wi), read=True, local=False)
+        return self._phase("combine", plan.orbit, f"kf{wi}.shape[0] - 1", access,
+                           plan.type not in ("bool", "int"))
+
+    def _flush_phase(self, wi: int, plan: WritePlan) -> Phase:
+        v = self.emb(plan.emb)
+        sfx = _suffixes(plan.type)
+        path = self.k.stores[plan.stores[0]].path
+        self._begin()
+        access: dict[Resource, Access] = {}
+        if self.k.guard is not None:
+            self.line("if mask[i]:")
+            self.depth = 3
+            touch(access, ("own", "mask"), read=True, local=True)
+        if is_row_cell(self.k, path, plan.orbit):
+            self.line("q = i")
+        else:
+            self.line(f"q = c{self.layout.cids.index((path, plan.orbit))}[i]")
+        for s in sfx:
+            self.line(f"{v}[q{s}] = o{wi}[i{s}]")
+        self._check([f"o{wi}[i{s}]" for s in sfx], plan.type)
+        touch(access, ("own", "o", wi), read=True, local=True)
+        touch(access, ("emb", plan.emb), write=True,
+               local=is_row_cell(self.k, path, plan.orbit))
+        return self._phase("flush", self.k.orbit, "n", access,
+                           plan.type not in ("bool", "int"))
+
+    def phases(self) -> list[Phase]:
+        """Every loop of the kernel, in execution order."""
+        return [self.row_phase(), *self.combine_phases()]
 
 
-def _arg_names(layout: Layout) -> list[str]:
+def arg_names(layout: Layout) -> list[str]:
+    """The generated kernel's argument names, in order (see :class:`Layout`)."""
     names = ["n", "mask"]
     names += [f"c{j}" for j in range(len(layout.cids))]
     for m in range(len(layout.reds)):
@@ -411,27 +484,55 @@ def _arg_names(layout: Layout) -> list[str]:
     return names
 
 
-def generate(k: ir.KernelIR, layout: Layout) -> str:
-    """The Python source of a kernel (validated by :func:`validate_source`).
+def kernel_phases(k: ir.KernelIR, layout: Layout) -> list[Phase]:
+    """The loops of a kernel as :class:`Phase` objects, in execution order (names local to
+    the kernel: ``n``, ``mask``, ``prm``, ``c0``, ``v0``... as in :func:`_arg_names`).
 
     Raises:
         UnsupportedError: if the rule uses a built-in numba does not support yet.
     """
-    gen = _Codegen(k, layout)
-    gen.row_loop()
-    gen.combine_loops()
-    head = [
-        "# Generated by gmrules from an attribute rule's IR.  Do not edit.",
-        "import math",
-        "",
-        "import numpy as np",
-        "from numba import njit, prange",
-        "",
-        "",
-        '@njit(parallel=True, fastmath=False, cache=True, error_model="numpy", nogil=True)',
-        f"def kernel({', '.join(_arg_names(layout))}):",
-    ]
-    src = "\n".join([*head, *gen.lines, "    return 0", ""])
+    return _Codegen(k, layout).phases()
+
+
+def loop_lines(phases: Sequence[Phase], bound: str) -> list[str]:
+    """One ``prange`` loop running the bodies of ``phases`` one after the other for each
+    index ``i`` (all phases share the domain), with their non-finite counters zeroed
+    before it."""
+    out = [f"    {p.counter} = 0" for p in phases if p.counter]
+    out.append(f"    for i in prange({bound}):")
+    for p in phases:
+        out.extend(p.lines)
+    return out
+
+
+HEADER = [
+    "# Generated by gmrules from an attribute rule's IR.  Do not edit.",
+    "import math",
+    "",
+    "import numpy as np",
+    "from numba import njit, prange",
+    "",
+    "",
+    '@njit(parallel=True, fastmath=False, cache=True, error_model="numpy", nogil=True)',
+]
+
+
+def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = None) -> str:
+    """The Python source of a kernel (validated by :func:`validate_source`): one loop per
+    phase (``phases``: from :func:`kernel_phases` when not given); it returns how many NaN
+    or ±Inf values it wrote.
+
+    Raises:
+        UnsupportedError: if the rule uses a built-in numba does not support yet.
+    """
+    if phases is None:
+        phases = kernel_phases(k, layout)
+    body: list[str] = []
+    for p in phases:
+        body += loop_lines([p], p.bound)
+    counters = [p.counter for p in phases if p.counter]
+    src = "\n".join([*HEADER, f"def kernel({', '.join(arg_names(layout))}):", *body,
+                     f"    return {' + '.join(counters) if counters else '0'}", ""])
     validate_source(src)
     return src
 
@@ -442,8 +543,12 @@ _ALLOWED = frozenset({
     "True", "False", "parallel", "fastmath", "cache", "error_model", "nogil", "shape", "sqrt",
     "exp", "log", "sin", "cos", "tan", "floor", "acos", "asin", "atan", "atan2", "inf", "nan",
     "n", "mask", "prm", "i", "j", "c", "q", "s", "s0", "s1",
+    # a fused step (gmrules.engine.fused_step) and the integrator rows it imports
+    "step", "bad", "ke", "dt", "integ", "gmrules", "physics", "fused", "symplectic_euler_row",
+    "explicit_euler_row",
 })
-_GENERATED = re.compile(r"(t|c|v|h|ro|ri|o|k|kf|ks|u|w|a)[0-9]+")
+_GENERATED = re.compile(
+    r"(?:(?:t|c|v|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1)(?:_[0-9]+)?")
 
 
 def validate_source(src: str) -> None:
@@ -464,8 +569,9 @@ def validate_source(src: str) -> None:
 
 # ------------------------------------------------------------------------- program
 
-def _load(src: str) -> Any:
-    """Write ``src`` to the cache folder under its hash (once) and import it."""
+def load_source(src: str, func: str = "kernel") -> Any:
+    """Write ``src`` to the cache folder under its hash (once), import it and return its
+    function ``func``."""
     digest = hashlib.sha256(src.encode()).hexdigest()[:32]
     folder = cache_folder()
     folder.mkdir(parents=True, exist_ok=True)
@@ -482,7 +588,7 @@ def _load(src: str) -> Any:
         mod = importlib.util.module_from_spec(spec)
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
-    return mod.kernel
+    return getattr(mod, func)
 
 
 class NumbaProgram:
@@ -495,10 +601,12 @@ class NumbaProgram:
     def __init__(self, k: ir.KernelIR) -> None:
         self.ir = k
         self.layout = plan_layout(k)
-        self.source = generate(k, self.layout)
+        self.phases = kernel_phases(k, self.layout)
+        self.source = generate(k, self.layout, self.phases)
         self.fn: Any = None
         self._static_key: object = None
         self._static: tuple[Any, ...] = ()
+        self.nonfinite = 0
 
     def _static_args(self, topo: Topology) -> tuple[Any, ...]:
         """The arguments that only change with the topology (cached on it)."""
@@ -532,10 +640,10 @@ class NumbaProgram:
                 *hoisted)
         if self.fn is None:
             t0 = time.perf_counter()
-            fn = _load(self.source)
+            fn = load_source(self.source)
             fn.compile(tuple(numba.typeof(a) for a in args))
             kernel.compile_s = time.perf_counter() - t0
             kernel.loaded_from_cache = sum(fn.stats.cache_hits.values()) > 0
             self.fn = fn
-        self.fn(*args)
+        self.nonfinite = int(self.fn(*args))
         return topo.n

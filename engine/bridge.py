@@ -52,6 +52,8 @@ class ItemKernel:
         writes: embeddings written.
         hoisted: number of invariant subexpressions computed once.
         backend: ``numba`` or ``numpy`` (the one actually used).
+        nonfinite: NaN/±Inf float values its last run wrote (None: the back end does not
+            count them, so the runner scans the written embeddings).
     """
 
     name: str
@@ -61,6 +63,7 @@ class ItemKernel:
     impl: Any = field(repr=False)
     hoisted: int = 0
     backend: str = "numpy"
+    nonfinite: int | None = field(default=None, repr=False)
 
     @property
     def compile_s(self) -> float:
@@ -74,8 +77,11 @@ class ItemKernel:
 
     def run(self, gmap: GMap, params: dict[str, float], rows: np.ndarray | None = None
             ) -> int:
-        """Run on every row, or on some cell ids of :attr:`orbit`; returns rows run."""
-        return int(self.impl.run(gmap, params, rows=rows).rows)
+        """Run on every row, or on some cell ids of :attr:`orbit`; returns rows run.  Sets
+        :attr:`nonfinite`: the NaN/±Inf float values written (None: not counted)."""
+        stats = self.impl.run(gmap, params, rows=rows)
+        self.nonfinite = stats.nonfinite
+        return int(stats.rows)
 
 
 def _orbit_of(item: ast.AttributeRule | ast.WholeAssign, symbols: Symbols) -> tuple[int, ...]:

@@ -60,10 +60,12 @@ class KernelError(GmrulesError):
 
 @dataclass(frozen=True)
 class KernelStats:
-    """What one run did: number of rows and wall time in milliseconds."""
+    """What one run did: number of rows, wall time in milliseconds, and how many NaN or
+    ±Inf float values it wrote (None when the back end does not count them: numpy)."""
 
     rows: int
     ms: float
+    nonfinite: int | None = None
 
 
 # ------------------------------------------------------------------- write tracking
@@ -351,6 +353,7 @@ class Kernel:
         values = self._values(gmap)
         prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
         hoisted = self._hoisted_values(topo, values, prm)
+        nonfinite = None
         if rows is not None:
             sel = np.unique(np.asarray(rows, dtype=np.int64).ravel())
             if sel.size and (sel[0] < 0 or sel[-1] >= topo.n):
@@ -360,9 +363,10 @@ class Kernel:
             count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted)
         else:
             count = self._program.run(self, topo, values, prm, hoisted)
+            nonfinite = self._program.nonfinite
         for name in self._writes:
             _bump(values[name])
-        return KernelStats(count, (time.perf_counter() - t0) * 1e3)
+        return KernelStats(count, (time.perf_counter() - t0) * 1e3, nonfinite)
 
 
 def build_kernel(ir: KernelIR, backend: str = "numba",

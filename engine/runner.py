@@ -23,7 +23,8 @@ state, with 1/m on free vertices and 0 on fixed ones; the limit is ``stability_f
 ω_max`` (:func:`~gmrules.physics.stability.critical_dt`).  A dt above it is a warning;
 ``dt="auto"`` takes 0.9 of it.  The estimate is redone after every topological change.
 
-Divergence: after every item, the float embeddings it wrote are checked for NaN/Inf; after
+Divergence: after every item, the float embeddings it wrote are checked for NaN/Inf (a numba
+kernel counts the non-finite values it writes, so only a nonzero count costs a scan); after
 every step the kinetic energy ``K = ½ Σ m |v|²`` (free vertices) is compared with its
 running scale ``S = max(max of K up to ENERGY_WINDOW steps ago, K_floor)``, where
 ``K_floor = ½ M (L / T)²`` (M total mass, L the diagonal of the initial bounding box, T the
@@ -32,6 +33,12 @@ scheme's energy stays bounded or grows polynomially, while an unstable one multi
 a constant factor per step, so a lag of 10 steps separates them.  Either stops the run with
 :class:`~gmrules.engine.errors.DivergenceError` (step, rule, embedding, cells); the state at
 the start of the failing step is written as a last frame.
+
+Fusion (``RunOptions.fuse``): consecutive numba items of the step, with a single-stage
+integrator right after them, run as one generated function
+(:mod:`gmrules.engine.fused_step`), bit for bit the same as running them one by one.  One
+step in :data:`TIMED_EVERY` (and the first) still runs them one by one, timed, for the
+report's per-rule times.
 """
 
 from __future__ import annotations
@@ -50,6 +57,7 @@ from gmrules.engine import bridge
 from gmrules.engine.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from gmrules.engine.errors import DivergenceError, SceneError
 from gmrules.engine.frames import FrameOutput
+from gmrules.engine.fused_step import FusedRun, fused_runs
 from gmrules.engine.gmap import GMap
 from gmrules.engine.scene import FIXED, SceneSetup, setup_scene
 from gmrules.engine.scheduler import PlanItem, build_plan
@@ -59,9 +67,11 @@ from gmrules.engine.stability import (
     inverse_masses,
     vertex_arrays,
 )
+from gmrules.physics.fused import kinetic_energy
 from gmrules.physics.integrators import INTEGRATORS
 
-__all__ = ["AUTO_DT_FRACTION", "ENERGY_FACTOR", "ENERGY_WINDOW", "RuleStats", "RunOptions",
+__all__ = ["AUTO_DT_FRACTION", "ENERGY_FACTOR", "ENERGY_WINDOW", "FUSE_MIN_STEPS", "TIMED_EVERY",
+           "RuleStats", "RunOptions",
            "RunReport", "Runner", "Stability", "estimate_stability", "run_scene"]
 
 ENERGY_FACTOR = 1e6
@@ -72,6 +82,12 @@ ENERGY_WINDOW = 10
 
 AUTO_DT_FRACTION = 0.9
 """``dt="auto"`` picks this fraction of the estimated stability limit."""
+
+FUSE_MIN_STEPS = 100
+"""With ``fuse=None``, a run of this many steps or more runs its step fused."""
+
+TIMED_EVERY = 100
+"""A fused run times its items one by one on one step in this many (and on its first)."""
 
 _MAX_CELLS = 8
 
@@ -86,7 +102,9 @@ class RuleStats:
     Attributes:
         rows: rows of its last call (matches for ``apply``).
         calls: number of calls (integrator stages included).
-        ms: total wall time, ms.
+        ms: total wall time, ms.  Calls inside a fused step are not timed one by one: each
+            counts as the mean of the item's timed calls (the steps run unfused, one in
+            :data:`TIMED_EVERY`).
         applied: matches rewritten (``apply`` only).
     """
 
@@ -199,6 +217,10 @@ class RunOptions:
         on_warning: called with each warning as it happens.
         energy_factor: see :data:`ENERGY_FACTOR`.
         energy_window: see :data:`ENERGY_WINDOW`.
+        fuse: run consecutive numba items of the step (and a single-stage integrator
+            after them) as one fused function (:mod:`gmrules.engine.fused_step`): True,
+            False, or None for when the run has at least :data:`FUSE_MIN_STEPS` steps (the
+            fused function compiles once, which a short run would not pay back).
     """
 
     steps: int | None = None
@@ -212,6 +234,7 @@ class RunOptions:
     on_warning: Callable[[str], None] | None = None
     energy_factor: float = ENERGY_FACTOR
     energy_window: int = ENERGY_WINDOW
+    fuse: bool | None = None
 
 
 # ---------------------------------------------------------------------------- stability
@@ -286,6 +309,7 @@ class Runner:
         self._ke: float | None = None  # kinetic energy from a fused integrator, this step
         self._resume_state: dict[str, Any] = {}
         self._last_good = _LastGood(self)
+        self._segments: list[Any] | None = None
 
     # ---------------------------------------------------------------- bookkeeping
 
@@ -329,7 +353,7 @@ class Runner:
         t0 = time.perf_counter()
         rows = item.kernel.run(self.gmap, self.params)
         self._count(key or item.name, rows, t0)
-        if check:
+        if check and item.kernel.nonfinite != 0:
             self._check_finite(item.name, item.writes)
 
     def _accel(self, x0: np.ndarray, v0: np.ndarray) -> Callable[..., np.ndarray]:
@@ -459,6 +483,18 @@ class Runner:
             return None
         return np.where(fixed, 0.0, 0.5 * mass * np.einsum("ij,ij->i", v, v))
 
+    def _kinetic_total(self) -> float | None:
+        """½ Σ m |v|² over the free vertices (J), None without a per-vertex ``vel``."""
+        emb = self.gmap.embeddings.get("vel")
+        if emb is None:
+            return None
+        mass, fixed = vertex_arrays(self.gmap)
+        v = self.gmap.values("vel")
+        if emb.type != "vec3" or v.shape[0] != mass.shape[0]:
+            per_vertex = self._kinetic()
+            return None if per_vertex is None else float(per_vertex.sum())
+        return float(kinetic_energy(v, mass, fixed))
+
     def _energy_floor(self, total_steps: int) -> float:
         mass, fixed = vertex_arrays(self.gmap)
         pos = np.asarray(self.gmap.values("pos"), dtype=np.float64)
@@ -466,24 +502,24 @@ class Runner:
         duration = max(total_steps, 1) * self.dt if self.dt > 0 else 1.0
         return 0.5 * float(mass[~fixed].sum()) * (max(length, 1e-12) / duration) ** 2
 
-    def _check_energy(self, item_name: str) -> None:
+    def _check_energy(self) -> None:
         k = self._ke
         self._ke = None
         if k is None:
-            per_vertex = self._kinetic()
-            if per_vertex is None:
+            k = self._kinetic_total()
+            if k is None:
                 return
-            k = float(per_vertex.sum())
         e = self.energy
         scale = max(e["lagged_max"], e["floor"])
         if scale > 0 and k > self.opt.energy_factor * scale:
             per_vertex = self._kinetic()
             assert per_vertex is not None
             cells = np.argsort(per_vertex)[::-1][:_MAX_CELLS]
+            writer = self._velocity_writer()
             raise self._diverged(f"kinetic energy {k:.4g} J is more than "
                                  f"{self.opt.energy_factor:.0e} times its running scale "
-                                 f"{scale:.4g} J (energy blow-up) after {item_name}",
-                                 item_name, "vel", cells)
+                                 f"{scale:.4g} J (energy blow-up) after {writer}",
+                                 writer, "vel", cells)
         e["window"].append(k)
         if len(e["window"]) > self.opt.energy_window:
             e["lagged_max"] = max(e["lagged_max"], e["window"].pop(0))
@@ -595,6 +631,8 @@ class Runner:
     def _run_init(self) -> None:
         for item in self.plan.init:
             self.run_kernel(item, f"init:{item.name}")
+        # kernels check what they write; this covers declared defaults and mesh values
+        self._check_finite("init", self.gmap.embeddings)
 
     # --------------------------------------------------------------------- loop
 
@@ -602,14 +640,67 @@ class Runner:
         t_good = self.t
         self._last_good.take()
         try:
-            for item in self.plan.active:
-                self.run_item(item)
-            self._check_energy(self._velocity_writer())
+            segments = self._segments
+            if segments is None or (self.step - self.report.start_step) % TIMED_EVERY == 0:
+                for item in self.plan.active:
+                    self.run_item(item)
+            else:
+                for seg in segments:
+                    if isinstance(seg, FusedRun):
+                        self._run_fused(seg)
+                    else:
+                        self.run_item(seg)
+            self._check_energy()
         except DivergenceError as exc:
             self._write_last_good(exc, self._last_good.gmap(), t_good)
             raise
         self.step += 1
         self.t = t_good + self.dt
+
+    def _run_fused(self, seg: FusedRun) -> None:
+        ke = seg.program.run(self.gmap, self.params)
+        if seg.program.bad.any() or not math.isfinite(ke):
+            self._fused_divergence(seg)
+        if seg.integrate is not None:
+            self._ke = ke
+            self._force_fresh = False
+        else:
+            self._force_fresh = True
+
+    def _fused_divergence(self, seg: FusedRun) -> None:
+        """Name the first item of a fused run that wrote NaN/Inf, as the unfused run does
+        (a value a later item of the step overwrote is reported without cells)."""
+        for item, bad in zip(seg.items, seg.program.bad, strict=True):
+            if bad:
+                self._check_finite(item.name, item.writes)
+                names = sorted(item.writes)
+                raise self._diverged(f"{', '.join(names)} got {int(bad)} NaN/Inf values from "
+                                     f"{item.name} (overwritten later in the step)",
+                                     item.name, names[0], np.empty(0, dtype=np.int64))
+        if seg.integrate is not None:
+            self._check_finite(seg.integrate.name, ("pos", "vel"))
+
+    def _fuse(self, total: int) -> None:
+        fuse = self.opt.fuse
+        if fuse is None:
+            fuse = total - self.step >= FUSE_MIN_STEPS
+        if fuse and self.plan.backend == "numba":
+            segments = fused_runs(self.plan.active, self.gmap)
+            if any(isinstance(s, FusedRun) for s in segments):
+                self._segments = segments
+
+    def _count_fused(self) -> None:
+        """Add the fused calls to the report: each at the mean time of the timed ones."""
+        for seg in self._segments or ():
+            if not isinstance(seg, FusedRun):
+                continue
+            calls = seg.program.calls - seg.counted
+            seg.counted = seg.program.calls
+            for item in seg.all_items:
+                st = self._stats(item.name)
+                mean = st.ms / st.calls if st.calls else 0.0
+                st.calls += calls
+                st.ms += calls * mean
 
     def _velocity_writer(self) -> str:
         for item in reversed(self.plan.active):
@@ -631,6 +722,7 @@ class Runner:
         ck_every = self.opt.checkpoint_every or (run.every if run and run.every else 100)
         self._start(total)
         self.report.start_step = self.step
+        self._fuse(total)
         try:
             while self.step < total:
                 t0 = time.perf_counter()
@@ -644,9 +736,11 @@ class Runner:
                     self.opt.progress(self.step, total)
             self._checkpoint()
         finally:
+            self._count_fused()
             r = self.report
             r.steps, r.t, r.dt = self.step, self.t, self.dt
-            r.compile_s = self.plan.compile_s
+            r.compile_s = self.plan.compile_s + sum(
+                s.program.compile_s for s in self._segments or () if isinstance(s, FusedRun))
             r.wall_s = time.perf_counter() - t_start
         return self.report
 
