@@ -2,16 +2,16 @@
 
 Each init and step item with its kind, orbit, row count, reads and writes; which step items
 are skipped and why (nobody reads what they write), which are force items re-run at the
-integrator's stages, what is hoisted; the stability estimate (ω_max, the integrator's
-limit, dt); the run and its output.  The init items run once so that the estimate sees the
-masses they compute; nothing is written.
+integrator's stages, what is hoisted, how the step's loops are fused; the stability estimate
+(ω_max, the integrator's limit, dt); the run and its output.  The init items run once so
+that the estimate sees the masses they compute; nothing is written.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from gmrules.engine.cli_run import add_scene_arguments, overrides_of
+from gmrules.engine.cli_run import add_scene_arguments, fuse_option, overrides_of
 from gmrules.engine.runner import RunOptions, explain
 from gmrules.engine.scene import setup_scene
 
@@ -29,6 +29,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Print the plan."""
     setup = setup_scene(args.scene_file, args.scene, overrides_of(args))
-    options = RunOptions(dt="auto" if args.dt == "auto" else None, backend=args.backend)
+    options = RunOptions(dt="auto" if args.dt == "auto" else None, backend=args.backend,
+                         fuse=fuse_option(args))
     print(explain(setup, options))
     return 0

@@ -71,6 +71,9 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override a param (repeatable)")
     parser.add_argument("--backend", choices=("numba", "numpy"), default="numba",
                         help="kernel back end (default: numba)")
+    parser.add_argument("--fuse", choices=("auto", "on", "off"), default="auto",
+                        help="run consecutive numba items of the step as one fused function: "
+                             "on, off, or auto (default: when the run has 100 steps or more)")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -121,6 +124,11 @@ def overrides_of(args: argparse.Namespace) -> dict[str, float]:
     return overrides
 
 
+def fuse_option(args: argparse.Namespace) -> bool | None:
+    """``RunOptions.fuse`` from ``--fuse``."""
+    return {"on": True, "off": False}.get(getattr(args, "fuse", "auto"))
+
+
 def _warn(message: str) -> None:
     print(f"gmrules: warning: {message}", file=sys.stderr)
 
@@ -132,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
     options = RunOptions(steps=args.steps, dt="auto" if args.dt == "auto" else None,
                          backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,
                          checkpoint_every=args.checkpoint_every, resume=args.resume,
-                         progress=progress, on_warning=_warn)
+                         progress=progress, on_warning=_warn, fuse=fuse_option(args))
     report = Runner(setup, options).run()
     if args.json:
         print(json.dumps(report.as_json()))

@@ -96,6 +96,7 @@ class FusedStep:
 
     Attributes:
         groups: the loops, each a list of (member index or -1 for the integrator, phase kind).
+        domains: the orbit type each loop runs over.
         source: the generated source.
         compile_s: seconds spent compiling (or loading from the disk cache).
         calls: number of runs.
@@ -126,6 +127,7 @@ class FusedStep:
             owners.append(-1)
         order = schedule(phases)
         self.groups = [[(owners[p], phases[p].kind) for p in g] for g in order]
+        self.domains = [phases[g[0]].domain for g in order]
         self.source = self._source(phases, owners, order)
         self._fn: Any = None
         self._token: tuple[Any, ...] | None = None
@@ -263,6 +265,17 @@ class FusedRun:
     def all_items(self) -> list[Any]:
         """The items, integrator last."""
         return [*self.items, *([self.integrate] if self.integrate is not None else [])]
+
+    def describe(self, orbit_name: Any) -> list[str]:
+        """One line per loop: its domain and the item parts it runs, in body order
+        (``orbit_name(orbit) -> str`` names a domain)."""
+        out = []
+        domains = self.program.domains
+        for k, group in enumerate(self.program.groups):
+            parts = [f"{self.integrate.name if m < 0 else self.items[m].name} ({kind})"
+                     for m, kind in group]
+            out.append(f"loop {k + 1} over {orbit_name(domains[k])}: {', '.join(parts)}")
+        return out
 
 
 def _fusable_item(item: Any) -> bool:

@@ -135,6 +135,7 @@ class RunReport:
         stability: estimates (the first, then one per topological change).
         warnings: warnings, in order.
         backend: the kernels' back end.
+        fused: the fused step's loops, one line each (empty when the step is not fused).
     """
 
     scene: str
@@ -153,6 +154,7 @@ class RunReport:
     stability: list[Stability] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     backend: str = "numba"
+    fused: list[str] = field(default_factory=list)
 
     def step_ms_summary(self) -> dict[str, float]:
         """``{"median", "min", "max"}`` of the step times, ms (zeros for no step)."""
@@ -193,6 +195,7 @@ class RunReport:
             lines.append(f"  skipped {name}: {why}")
         if self.hoisted:
             lines.append(f"  hoisted (invariant): {', '.join(self.hoisted)}")
+        lines.extend(f"  fused {line}" for line in self.fused)
         for st in self.stability:
             lines.append(f"  stability at step {st.step}: {st.describe()}")
         lines.extend(f"  output {p}" for p in self.outputs)
@@ -310,6 +313,8 @@ class Runner:
         self._resume_state: dict[str, Any] = {}
         self._last_good = _LastGood(self)
         self._segments: list[Any] | None = None
+        self._force_run: FusedRun | None = None  # the force items, fused (multi-stage schemes)
+        self._timed = True  # this step runs its items one by one
 
     # ---------------------------------------------------------------- bookkeeping
 
@@ -364,8 +369,11 @@ class Runner:
             if not (self._force_fresh and x is x0 and v is v0):
                 gmap.set_values("pos", x)
                 gmap.set_values("vel", v)
-                for item in items:
-                    self.run_kernel(item)
+                if self._force_run is not None and not self._timed:
+                    self._run_fused(self._force_run)
+                else:
+                    for item in items:
+                        self.run_kernel(item)
             self._force_fresh = False
             return np.asarray(gmap.values("force"), dtype=np.float64) * inv
 
@@ -641,7 +649,9 @@ class Runner:
         self._last_good.take()
         try:
             segments = self._segments
-            if segments is None or (self.step - self.report.start_step) % TIMED_EVERY == 0:
+            self._timed = segments is None or \
+                (self.step - self.report.start_step) % TIMED_EVERY == 0
+            if self._timed:
                 for item in self.plan.active:
                     self.run_item(item)
             else:
@@ -684,10 +694,18 @@ class Runner:
         fuse = self.opt.fuse
         if fuse is None:
             fuse = total - self.step >= FUSE_MIN_STEPS
-        if fuse and self.plan.backend == "numba":
-            segments = fused_runs(self.plan.active, self.gmap)
-            if any(isinstance(s, FusedRun) for s in segments):
-                self._segments = segments
+        if not (fuse and self.plan.backend == "numba"):
+            return
+        segments = fused_runs(self.plan.active, self.gmap)
+        runs = [s for s in segments if isinstance(s, FusedRun)]
+        if not runs:
+            return
+        self._segments = segments
+        forces = self.plan.force_items
+        self._force_run = next((s for s in runs if s.integrate is None and s.items == forces
+                                and forces), None)
+        for seg in runs:
+            self.report.fused += seg.describe(lambda o: _orbit_name(self.gmap, o))
 
     def _count_fused(self) -> None:
         """Add the fused calls to the report: each at the mean time of the timed ones."""
@@ -809,6 +827,27 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
     return head + "".join(f"\n       {n}" for n in notes)
 
 
+def _fusion_lines(runner: Runner) -> list[str]:
+    """How the step's loops are fused (``explain``)."""
+    run = runner.setup.run
+    steps = runner.opt.steps if runner.opt.steps is not None else (run.steps if run else 0)
+    fuse = runner.opt.fuse
+    when = {True: "on", False: "off"}.get(fuse) if fuse is not None else (
+        f"auto: {'on' if steps >= FUSE_MIN_STEPS else 'off'} for {steps} steps "
+        f"(on from {FUSE_MIN_STEPS})")
+    if fuse is False or runner.plan.backend != "numba":
+        return [f"fused step: off ({'--fuse off' if fuse is False else 'numpy back end'})"]
+    runs = [s for s in fused_runs(runner.plan.active, runner.gmap) if isinstance(s, FusedRun)]
+    if not runs:
+        return ["fused step: nothing to fuse (no numba kernels in the step)"]
+    out = [f"fused step ({when}; bit for bit the unfused step):"]
+    for k, seg in enumerate(runs, 1):
+        names = ", ".join(i.name for i in seg.all_items)
+        out.append(f"  run {k}: {names} -> {len(seg.program.groups)} loop(s)")
+        out += [f"    {line}" for line in seg.describe(lambda o: _orbit_name(runner.gmap, o))]
+    return out
+
+
 def _hook_orbit(ref: Any, dim: int) -> tuple[int, ...]:
     """Sorted alpha indices of an AST orbit reference (``_`` dropped)."""
     from gmrules.rules import ast
@@ -847,6 +886,7 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
     lines += [_item_line(k, i, gmap) for k, i in enumerate(plan.step, 1)] or ["  (none)"]
     lines.append("hoisted (invariant during a step, computed once per topology): "
                  + (_names(plan.hoisted)))
+    lines += _fusion_lines(runner)
     lines.append(f"stability: {est.describe()}")
     run = setup.run
     if run is None:
