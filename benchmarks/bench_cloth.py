@@ -9,14 +9,16 @@ gravity, air viscosity and symplectic Euler.  In one process this script:
    compute the same positions as gmrules after a number of steps (max abs difference and a
    relative tolerance of 1e-9);
 2. times the per-step cost (median over blocks of steps after warm-up, several blocks) of
-   the gmrules scene through the runner's API (numba back end, no output), of the numba
-   reference and of the numpy reference, and reports ratios and springs per second;
+   the gmrules scene through the runner's API (numba back end, no output, the step fused as
+   in any run of 100+ steps; also with ``fuse=False`` and with the integrator written as a
+   rule), of the numba reference and of the numpy reference, and reports ratios and springs
+   per second; the main ratio comes from interleaved A/B blocks of gmrules and numba steps;
 3. repeats gmrules and the numba reference at larger sizes (default 316² and 1000²
    vertices) to show linear growth (per-step time / springs);
 4. the skip check: the same scene with unused rules declared and listed in the step (their
    writes read by nobody) must run within 5 % of the scene without them;
-5. breaks gmrules' step down: time inside each kernel (the report's per-rule times) against
-   the runner's own work per step (state copy, NaN checks, energy check, integrator).
+5. prints the fused step's loops and breaks its time down: the fused function alone, the
+   copy of the state kept for the last good frame, and the rest of the runner's work.
 
 Run:  python benchmarks/bench_cloth.py [--sizes 100,316,1000] [--steps 200] [--repeats 3]
       [--quick]   (100² only, fewer steps: a smoke run)
@@ -36,6 +38,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from gmrules.engine.fused_step import FusedRun
 from gmrules.engine.runner import Runner, RunOptions
 from gmrules.engine.scene import SceneSetup, setup_scene
 
@@ -150,10 +153,11 @@ def reference_model(folder: Path, n: int) -> object:
 
 
 def gmrules_run(folder: Path, n: int, steps: int, unused: bool = False,
-                rule_integrator: bool = False) -> tuple[Runner, list[float]]:
-    """Run ``steps`` steps through the runner (numba, no output); per-step times in s."""
+                rule_integrator: bool = False, fuse: bool = True) -> tuple[Runner, list[float]]:
+    """Run ``steps`` steps through the runner (numba, no output, fused unless ``fuse`` is
+    False); per-step times in s."""
     runner = Runner(_setup(folder, n, unused, rule_integrator),
-                    RunOptions(steps=steps, backend="numba"))
+                    RunOptions(steps=steps, backend="numba", fuse=fuse))
     report = runner.run()
     return runner, [ms / 1e3 for ms in report.step_ms]
 
@@ -200,28 +204,17 @@ def _median_s(fn: Callable[[], object], reps: int = 40, blocks: int = 5) -> floa
 
 
 def breakdown(runner: Runner, step_s: float) -> dict[str, float]:
-    """Where one gmrules step goes, s: each kernel called alone, the runner's copy of the
-    state kept for the last good frame, its NaN/Inf checks, the (fused) integrator, and the
-    rest (item dispatch, counters, the energy check)."""
+    """Where one (fused) gmrules step goes, s: the fused function alone, the runner's copy
+    of the state kept for the last good frame, and the rest (argument checks, the energy
+    check, the one step in TIMED_EVERY run item by item for the report)."""
     g, params = runner.gmap, runner.params
     out: dict[str, float] = {}
-    for item in runner.plan.active:
-        if item.kernel is not None:
-            kernel = item.kernel
-            out[f"kernel {item.name}"] = _median_s(lambda k=kernel: k.run(g, params))
+    for k, seg in enumerate(s for s in runner._segments or () if isinstance(s, FusedRun)):
+        names = ", ".join(i.name for i in seg.all_items)
+        out[f"fused function {k + 1} ({names})"] = _median_s(
+            lambda p=seg.program: p.run(g, params))
     out["runner: last good state kept"] = _median_s(runner._last_good.take)
-    items = [i for i in runner.plan.active if i.kernel is not None]
-    out["runner: NaN/Inf checks"] = _median_s(
-        lambda: [runner._check_finite(i.name, i.writes) for i in items]
-        + [runner._check_finite("integrate", ("pos", "vel"))])
-    integ = next(i for i in runner.plan.active if i.kind == "integrate")
-
-    def integrate() -> None:
-        runner._force_fresh = True  # reuse the forces just computed, as a step does
-        runner._integrate(integ)
-
-    out["runner: integrator (fused, incl. its pos/vel check)"] = _median_s(integrate)
-    out["rest (dispatch, counters, energy check)"] = step_s - sum(out.values())
+    out["rest (checks, energy, timed steps)"] = step_s - sum(out.values())
     return out
 
 
@@ -248,22 +241,6 @@ def interleaved_ratio(runner: Runner, sim: object, pairs: int = 21, block: int =
     dt = runner.dt
     return interleaved(runner._one_step, lambda: sim.step(dt),  # type: ignore[attr-defined]
                        pairs, block)
-
-
-def lean_step_s(runner: Runner) -> float:
-    """Median time of a step made of the plan's kernels and the integrator only (no state
-    copy, no NaN/Inf checks after every item, no energy check): what the kernels allow."""
-    g, params = runner.gmap, runner.params
-    kernels = [i.kernel for i in runner.plan.active if i.kernel is not None]
-    integ = next(i for i in runner.plan.active if i.kind == "integrate")
-
-    def step() -> None:
-        for k in kernels:
-            k.run(g, params)
-        runner._force_fresh = True
-        runner._integrate(integ)
-
-    return _median_s(step, 100, 3)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -316,9 +293,11 @@ def main(argv: list[str] | None = None) -> int:
                 res["numpy"] = min(np_med)
                 res["spread"] = (max(g_med) - min(g_med)) / min(g_med)
                 res["breakdown"] = breakdown(runner, res["gmrules"])  # type: ignore[assignment]
-                res["lean"] = lean_step_s(runner)
+                res["loops"] = runner.report.fused  # type: ignore[assignment]
                 _, t_rule = gmrules_run(folder, n, total, rule_integrator=True)
                 res["rule"] = min(block_medians(t_rule, args.warmup, nblock))
+                _, t_off = gmrules_run(folder, n, total, fuse=False)
+                res["unfused"] = min(block_medians(t_off, args.warmup, nblock))
             results[n] = res
             print(f"  {n}²: {springs} springs, gmrules {1e3 * res['gmrules']:.3f} ms/step, "
                   f"numba {1e3 * res['numba']:.3f} ms/step", flush=True)
@@ -332,11 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     print()
     header = ("vertices", "springs", "impl", "ms/step", "ns/spring", "Mspring/s", "vs numba")
     for n, res in results.items():
-        for impl in ("gmrules", "rule", "lean", "numba", "numpy"):
+        for impl in ("gmrules", "unfused", "rule", "numba", "numpy"):
             if impl not in res:
                 continue
             t = res[impl]
-            label = {"lean": "gmrules kernels+integrator", "rule": "gmrules, se_rule"}.get(
+            label = {"unfused": "gmrules --fuse off", "rule": "gmrules, se_rule"}.get(
                 impl, impl)
             rows.append((f"{n}²", str(int(res["springs"])), label, f"{1e3 * t:.3f}",
                          f"{1e9 * t / res['springs']:.2f}", f"{res['springs'] / t / 1e6:.1f}",
@@ -351,12 +330,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {n}²: {med:.2f}× [{lo:.2f}, {hi:.2f}]")
     first = results[n0]
     print(f"\ngmrules / numba at {n0}²: {first['gmrules'] / first['numba']:.2f}× (target ≤ 1.3×);"
-          f" without the runner's per-step checks {first['lean'] / first['numba']:.2f}×;"
+          f" unfused {first['unfused'] / first['numba']:.2f}×;"
           f" gmrules / numpy: {first['gmrules'] / first['numpy']:.2f}×; spread of gmrules "
           f"block medians {100 * first['spread']:.1f} %")
+    print(f"\nthe fused step at {n0}²:")
+    for line in first["loops"]:  # type: ignore[union-attr]
+        print(f"  {line}")
     print(f"\ngmrules step at {n0}² (median ms per step):")
     for name, sec in first["breakdown"].items():  # type: ignore[union-attr]
-        print(f"  {name:<40} {1e3 * sec:8.3f}")
+        print(f"  {name:<60} {1e3 * sec:8.3f}")
     ratio, lo, hi = skip_ratio
     verdict = "ok" if ratio <= 1.05 else "FAILS the 5 % bound"
     print(f"\nskip check at {n0}²: {len(skipped)} skipped rules ({', '.join(skipped)}); "

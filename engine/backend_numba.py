@@ -1,6 +1,8 @@
-"""The numba back end: one fused, parallel loop per rule, generated from the IR.
+"""The numba back end: a few parallel loops per rule, generated from the IR.
 
-The generated function has up to three ``prange`` loops:
+The generated function has a row loop and then one loop per write that needs it (each a
+:class:`~gmrules.engine.fusion.Phase`, so that a step can fuse them across rules, see
+:mod:`gmrules.engine.fused_step`):
 
 1. over rows: the guard, the lets and the stored values, with vec3/mat3 arithmetic expanded
    into scalar locals (no small arrays inside the loop).  A write whose target cell the row
@@ -12,7 +14,9 @@ The generated function has up to three ``prange`` loops:
 3. over rows: the buffered ``=`` writes.
 
 So reads always see the state before the rule, and results are deterministic and independent
-of the thread count.
+of the thread count.  Every float value written into an embedding is also counted when it is
+NaN or ±Inf; the function returns that count, so the runner scans for the cells only when it
+is not 0.
 
 Safety: the source is built only from integers, floats and fixed templates.  User names never
 appear in it (embeddings are ``v0, v1...``, paths' cells ``c0...``, parameters ``prm[k]``), and

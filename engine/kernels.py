@@ -78,8 +78,16 @@ def _generation(a: np.ndarray) -> int:
     return got[1] if got is not None and got[0]() is a else 0
 
 
+_PRUNE_AT = [1024]
+
+
 def _bump(a: np.ndarray) -> None:
+    """Count a write into ``a`` (hoisted values read through it are then recomputed)."""
     _GENERATIONS[id(a)] = (weakref.ref(a), _generation(a) + 1)
+    if len(_GENERATIONS) > _PRUNE_AT[0]:
+        for key in [k for k, (ref, _) in _GENERATIONS.items() if ref() is None]:
+            del _GENERATIONS[key]
+        _PRUNE_AT[0] = max(1024, 2 * len(_GENERATIONS))
 
 
 # ------------------------------------------------------------------------ topology

@@ -11,6 +11,8 @@ holding the dart, ``mean(x.<a0,a1>.pos)`` reduces over the distinct cells in an 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 from gmrules.engine.gmap import GMap
 from gmrules.engine.kernels import evaluate as run_expression
@@ -73,14 +75,19 @@ def evaluate(expr: ast.Expr, gmap: GMap, symbols: Symbols, params: dict[str, flo
     return out if out.shape == shape else np.broadcast_to(out, shape).copy()
 
 
-def param_values(symbols: Symbols, overrides: dict[str, float] | None = None
+def param_values(symbols: Symbols, overrides: Mapping[str, float] | None = None
                  ) -> dict[str, float]:
-    """Every declared parameter's value (constant expressions), then the overrides."""
+    """Every declared parameter's value, in declaration order, with ``overrides`` replacing
+    declared values; a parameter defined from another one sees its override (as the scene's
+    :func:`gmrules.engine.scene.resolve_params` does).  Parameters that are not constant
+    expressions are left out; overrides of undeclared names are kept."""
+    env = {k: float(v) for k, v in (overrides or {}).items()}
     out: dict[str, float] = {}
     for name, p in symbols.params.items():
-        v = constant_value(p.value, symbols)
+        if name in env:
+            out[name] = env[name]
+            continue
+        v = constant_value(p.value, symbols, env={**env, **out})
         if v is not None:
             out[name] = v
-    if overrides:
-        out.update({k: float(v) for k, v in overrides.items()})
-    return out
+    return {**env, **out}

@@ -22,6 +22,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
 from gmrules.rules import ast, ir
@@ -38,20 +39,26 @@ __all__ = ["constant_value", "hoist", "lower_attribute", "lower_expression",
            "lower_whole_assign"]
 
 
-def constant_value(expr: ast.Expr, symbols: Symbols, _depth: int = 0) -> float | None:
-    """The value of a constant expression (numbers, + - * / ^, other parameters), or None."""
+def constant_value(expr: ast.Expr, symbols: Symbols, _depth: int = 0,
+                   env: Mapping[str, float] | None = None) -> float | None:
+    """The value of a constant expression (numbers, + - * / ^, other parameters), or None.
+
+    ``env`` gives values that replace parameters' declared ones (overrides, and parameters
+    already evaluated in declaration order)."""
     if _depth > 32:
         return None
     if isinstance(expr, ast.Num):
         return float(expr.value)
     if isinstance(expr, ast.UnaryOp) and expr.op == "-":
-        v = constant_value(expr.operand, symbols, _depth + 1)
+        v = constant_value(expr.operand, symbols, _depth + 1, env)
         return None if v is None else -v
+    if isinstance(expr, ast.Name) and env is not None and expr.id in env:
+        return float(env[expr.id])
     if isinstance(expr, ast.Name) and expr.id in symbols.params:
-        return constant_value(symbols.params[expr.id].value, symbols, _depth + 1)
+        return constant_value(symbols.params[expr.id].value, symbols, _depth + 1, env)
     if isinstance(expr, ast.BinOp) and expr.op in ("+", "-", "*", "/", "^"):
-        a = constant_value(expr.left, symbols, _depth + 1)
-        b = constant_value(expr.right, symbols, _depth + 1)
+        a = constant_value(expr.left, symbols, _depth + 1, env)
+        b = constant_value(expr.right, symbols, _depth + 1, env)
         if a is None or b is None:
             return None
         try:

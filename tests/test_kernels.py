@@ -179,3 +179,14 @@ def test_run_on_some_rows(syms: Symbols) -> None:
     np.testing.assert_array_equal(g.values("pos")[~touched], old[~touched])
     with pytest.raises(KernelError):
         k.run(g, rows=np.array([10_000]))
+
+
+def test_write_generations_of_freed_arrays_are_pruned() -> None:
+    from gmrules.engine import kernels
+
+    kept = np.zeros(3)
+    kernels._bump(kept)
+    for _ in range(5000):
+        kernels._bump(np.zeros(3))  # each array is freed right after
+    assert len(kernels._GENERATIONS) < 1100
+    assert kernels._generation(kept) == 1

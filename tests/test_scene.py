@@ -95,3 +95,18 @@ def test_scene_choice(tmp_path: Path) -> None:
 def test_mesh_dimension_must_match(tmp_path: Path) -> None:
     with pytest.raises(GmrulesError, match=r"1-G-map|dimension"):
         setup_scene(write(tmp_path, "scene s { mesh polyline(2) }\n"))
+
+
+def test_rewrites_and_scenes_resolve_derived_params_alike() -> None:
+    """A parameter defined from another sees the other's override, whether the values come
+    from the scene (``-p``) or from ``apply_rule(params=...)``."""
+    from gmrules.engine.rule_eval import param_values
+    from gmrules.engine.scene import resolve_params
+    from gmrules.rules.parser import parse
+    from gmrules.rules.symbols import collect
+
+    symbols = collect([parse("gmap 2\nparam a = 2, b = 3 * a, c = b + 1\n")])
+    assert param_values(symbols) == resolve_params(symbols) == {"a": 2, "b": 6, "c": 7}
+    for overrides in ({"a": 10.0}, {"b": 1.0}, {"a": 10.0, "c": 0.0}):
+        assert param_values(symbols, overrides) == resolve_params(symbols, overrides)
+    assert param_values(symbols, {"a": 10.0}) == {"a": 10, "b": 30, "c": 31}
