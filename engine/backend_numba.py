@@ -327,13 +327,13 @@ class _Codegen:
     # ----------------------------------------------------------------- statements
 
     def _check(self, comps: list[str], type_: str) -> None:
-        """Count a written value that is NaN or ±Inf (``x - x`` is 0 only when x is finite);
-        bool and int values are not checked."""
+        """Fold a written value into the loop's finiteness sum: ``x - x`` is exactly 0 for a
+        finite x and NaN otherwise, so the sum stays 0 until a NaN or ±Inf is written (no
+        branch in the loop); bool and int values are not checked."""
         if type_ in ("bool", "int"):
             return
-        total = " + ".join(f"({x} - {x})" for x in comps)
-        self.line(f"if not ({total} == 0.0):")
-        self.line(f"    {self.counter} += 1")
+        e = "e" + self.counter[1:]
+        self.line(f"{e} = {e} + " + " + ".join(f"({x} - {x})" for x in comps))
 
     def _begin(self) -> None:
         self.lines = []
@@ -345,7 +345,11 @@ class _Codegen:
                access: dict[Resource, Access], checked: bool) -> Phase:
         if self.lines and self.lines[-1].endswith(":"):
             self.line("pass")
-        return Phase(kind, tuple(domain), bound, tuple(self.lines),
+        lines = self.lines
+        if checked:  # one reduction per iteration: the sum of this iteration's checks
+            e = "e" + self.counter[1:]
+            lines = [f"        {e} = 0.0", *lines, f"        {self.counter} += {e}"]
+        return Phase(kind, tuple(domain), bound, tuple(lines),
                      self.counter if checked else None, dict(access))
 
     def row_phase(self) -> Phase:
@@ -500,9 +504,9 @@ def kernel_phases(k: ir.KernelIR, layout: Layout) -> list[Phase]:
 
 def loop_lines(phases: Sequence[Phase], bound: str) -> list[str]:
     """One ``prange`` loop running the bodies of ``phases`` one after the other for each
-    index ``i`` (all phases share the domain), with their non-finite counters zeroed
-    before it."""
-    out = [f"    {p.counter} = 0" for p in phases if p.counter]
+    index ``i`` (all phases share the domain), with their finiteness sums zeroed before
+    it."""
+    out = [f"    {p.counter} = 0.0" for p in phases if p.counter]
     out.append(f"    for i in prange({bound}):")
     for p in phases:
         out.extend(p.lines)
@@ -523,8 +527,8 @@ HEADER = [
 
 def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = None) -> str:
     """The Python source of a kernel (validated by :func:`validate_source`): one loop per
-    phase (``phases``: from :func:`kernel_phases` when not given); it returns how many NaN
-    or ±Inf values it wrote.
+    phase (``phases``: from :func:`kernel_phases` when not given); it returns how many of
+    its loops wrote a NaN or ±Inf value (0: every value written is finite).
 
     Raises:
         UnsupportedError: if the rule uses a built-in numba does not support yet.
@@ -534,9 +538,9 @@ def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = No
     body: list[str] = []
     for p in phases:
         body += loop_lines([p], p.bound)
-    counters = [p.counter for p in phases if p.counter]
+    failed = " + ".join(f"(0 if {p.counter} == 0.0 else 1)" for p in phases if p.counter)
     src = "\n".join([*HEADER, f"def kernel({', '.join(arg_names(layout))}):", *body,
-                     f"    return {' + '.join(counters) if counters else '0'}", ""])
+                     f"    return {failed or '0'}", ""])
     validate_source(src)
     return src
 
@@ -552,7 +556,7 @@ _ALLOWED = frozenset({
     "explicit_euler_row",
 })
 _GENERATED = re.compile(
-    r"(?:(?:t|c|v|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1)(?:_[0-9]+)?")
+    r"(?:(?:t|c|v|h|ro|ri|o|k|kf|ks|u|w|a|b|e)[0-9]+|n|mask|prm|j|q|s|s0|s1)(?:_[0-9]+)?")
 
 
 def validate_source(src: str) -> None:

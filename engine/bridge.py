@@ -52,8 +52,8 @@ class ItemKernel:
         writes: embeddings written.
         hoisted: number of invariant subexpressions computed once.
         backend: ``numba`` or ``numpy`` (the one actually used).
-        nonfinite: NaN/±Inf float values its last run wrote (None: the back end does not
-            count them, so the runner scans the written embeddings).
+        nonfinite: nonzero when its last run wrote NaN/±Inf float values, 0 when not (None:
+            the back end does not check, so the runner scans the written embeddings).
     """
 
     name: str
@@ -78,7 +78,7 @@ class ItemKernel:
     def run(self, gmap: GMap, params: dict[str, float], rows: np.ndarray | None = None
             ) -> int:
         """Run on every row, or on some cell ids of :attr:`orbit`; returns rows run.  Sets
-        :attr:`nonfinite`: the NaN/±Inf float values written (None: not counted)."""
+        :attr:`nonfinite` (nonzero: NaN/±Inf written; None: not checked)."""
         stats = self.impl.run(gmap, params, rows=rows)
         self.nonfinite = stats.nonfinite
         return int(stats.rows)

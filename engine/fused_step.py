@@ -7,8 +7,8 @@ arguments are gathered from the kernels themselves (their topology, hoisted valu
 parameters) and only checked, not rebuilt, while the G-map's topology, its embedding arrays
 and the parameters stay the same.
 
-The generated function ``step`` fills ``bad[k]`` with the number of NaN or ±Inf values
-kernel ``k`` wrote, and returns the kinetic energy from the
+The generated function ``step`` fills ``bad[k]`` with the number of kernel ``k``'s loops
+that wrote a NaN or ±Inf value (0: all it wrote is finite), and returns the kinetic energy from the
 integrator (0.0 without one), which is itself NaN or ±Inf when a position or velocity is.
 
 Names in the generated source: a kernel's own names get the suffix ``_k`` (``t12_3``,
@@ -38,7 +38,7 @@ from gmrules.physics import fused as fused_rows
 __all__ = ["FusedRun", "FusedStep", "Member", "fusable_integrator", "fused_runs"]
 
 _IDENT = re.compile(r"(?<![A-Za-z0-9_.])[A-Za-z_][A-Za-z0-9_]*")
-_LOCAL = re.compile(r"(?:t|c|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1")
+_LOCAL = re.compile(r"(?:t|c|h|ro|ri|o|k|kf|ks|u|w|a|b|e)[0-9]+|n|mask|prm|j|q|s|s0|s1")
 _EMB = re.compile(r"v([0-9]+)")
 _ROWS_DIGEST = hashlib.sha256(Path(fused_rows.__file__).read_bytes()).hexdigest()[:16]
 
@@ -93,6 +93,9 @@ class FusedStep:
         members: the kernels, in step order (numba back end).
         integrator: a name from :data:`gmrules.physics.fused.ROWS`, or None.
         gmap: the G-map (for the vertex orbit and which integrator inputs exist).
+        keep: ``pos`` and/or ``vel``: the integrator loop first copies their values into
+            :attr:`kept` (the state at the start of the step, when nothing else in the
+            step writes them), which saves the runner a separate copy.
 
     Attributes:
         groups: the loops, each a list of (member index or -1 for the integrator, phase kind).
@@ -100,11 +103,17 @@ class FusedStep:
         source: the generated source.
         compile_s: seconds spent compiling (or loading from the disk cache).
         calls: number of runs.
+        kept: name -> the values of ``keep`` embeddings before the last run's update.
     """
 
-    def __init__(self, members: Sequence[Member], integrator: str | None, gmap: GMap) -> None:
+    def __init__(self, members: Sequence[Member], integrator: str | None, gmap: GMap,
+                 keep: Sequence[str] = ()) -> None:
+        if (integrator is None and keep) or not set(keep) <= {"pos", "vel"}:
+            raise ValueError(f"keep={tuple(keep)!r} needs an integrator and names in pos, vel")
         self.members = list(members)
         self.integrator = integrator
+        self.keep = tuple(keep)
+        self.kept: dict[str, np.ndarray] = {}
         self.compile_s = 0.0
         self.calls = 0
         self._embs: list[Resource] = []
@@ -148,9 +157,15 @@ class FusedStep:
             res: Resource = ("emb", emb) if emb in gmap.embeddings else ("own", -1, emb)
             names.append(f"v{self._emb(res)}")
             access[res] = Access(read=True, write=emb in ("pos", "vel"), local=True)
-        line = f"        ke += integ({', '.join(names)}, dt, i)"
-        return Phase("integrate", gmap.orbit_type("vertex"), f"{names[0]}.shape[0]", (line,),
-                     None, access)
+        lines = []
+        for name in self.keep:
+            res = ("own", -1, "keep", name)
+            src = names[[e for e, _ in INTEGRATOR_EMBS].index(name)]
+            lines += [f"        v{self._emb(res)}[i, {c}] = {src}[i, {c}]" for c in range(3)]
+            access[res] = Access(write=True, local=True)
+        lines.append(f"        ke += integ({', '.join(names)}, dt, i)")
+        return Phase("integrate", gmap.orbit_type("vertex"), f"{names[0]}.shape[0]",
+                     tuple(lines), None, access)
 
     def _source(self, phases: list[Phase], owners: list[int], order: list[list[int]]) -> str:
         body = [f"    bad[{k}] = 0" for k in range(len(self.members))]
@@ -161,7 +176,8 @@ class FusedStep:
             for p in g:
                 if phases[p].counter:
                     k = owners[p]
-                    body.append(f"    bad[{k}] = bad[{k}] + {phases[p].counter}")
+                    c = phases[p].counter
+                    body.append(f"    bad[{k}] = bad[{k}] + (0 if {c} == 0.0 else 1)")
         args = [*self._args, *(f"v{j}" for j in range(len(self._embs))), "dt", "bad"]
         head = list(HEADER[:5])
         if self.integrator is not None:
@@ -194,7 +210,7 @@ class FusedStep:
                           for e in kernel.ir.invariant if e in values]
         n = gmap.count_cells("vertex")
         for res in self._embs:
-            if res in arrays:
+            if res in arrays or res[:3] == ("own", -1, "keep"):
                 continue
             if res[0] == "emb":
                 emb = gmap.embedding(res[1])
@@ -203,6 +219,9 @@ class FusedStep:
                 arrays[res] = emb.values
             else:
                 arrays[res] = np.ones(n) if res[-1] == "mass" else np.zeros(n, dtype=np.bool_)
+        for name in self.keep:
+            self.kept[name] = arrays[("own", -1, "keep", name)] = np.empty_like(
+                arrays[("emb", name)])
         args += [arrays[r] for r in self._embs]
         args += [float(params["dt"]) if self.integrator is not None else 0.0, self.bad]
         live = [(r[1], gmap.embeddings[r[1]], arrays[r]) for r in self._embs if r[0] == "emb"]
@@ -226,7 +245,7 @@ class FusedStep:
 
     def run(self, gmap: GMap, params: Mapping[str, float]) -> float:
         """Run once; returns the integrator's kinetic energy (J, 0.0 without one).  After
-        the call, :attr:`bad` holds each member's count of NaN/±Inf values written."""
+        the call, :attr:`bad` is nonzero for each member that wrote a NaN/±Inf value."""
         if not self._valid(gmap, params):
             self._gather(gmap, params)
         if self._fn is None:
@@ -284,7 +303,7 @@ def _fusable_item(item: Any) -> bool:
             and getattr(kernel.impl, "_program", None) is not None)
 
 
-def fused_runs(active: Sequence[Any], gmap: GMap) -> list[Any]:
+def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> list[Any]:
     """The step's items with each maximal run of numba kernel items (and a fusable
     built-in ``integrate`` right after it, see :func:`fusable_integrator`) replaced by a
     :class:`FusedRun`; other items (``apply``, numpy kernels, multi-stage integrators)
@@ -293,6 +312,7 @@ def fused_runs(active: Sequence[Any], gmap: GMap) -> list[Any]:
     Args:
         active: the plan's kept step items (:class:`~gmrules.engine.scheduler.PlanItem`).
         gmap: the G-map.
+        keep: passed to the :class:`FusedStep` holding the integrator.
     """
     out: list[Any] = []
     run: list[Any] = []
@@ -301,7 +321,8 @@ def fused_runs(active: Sequence[Any], gmap: GMap) -> list[Any]:
         if run or integrate is not None:
             name = integrate.name if integrate is not None else None
             members = [Member(i.name, i.kernel.impl) for i in run]
-            out.append(FusedRun(list(run), integrate, FusedStep(members, name, gmap)))
+            kept = keep if integrate is not None else ()
+            out.append(FusedRun(list(run), integrate, FusedStep(members, name, gmap, kept)))
         run.clear()
 
     for item in active:

@@ -60,8 +60,9 @@ class KernelError(GmrulesError):
 
 @dataclass(frozen=True)
 class KernelStats:
-    """What one run did: number of rows, wall time in milliseconds, and how many NaN or
-    ±Inf float values it wrote (None when the back end does not count them: numpy)."""
+    """What one run did: number of rows, wall time in milliseconds, and whether it wrote NaN
+    or ±Inf float values (nonzero if so, 0 if not, None when the back end does not check:
+    numpy)."""
 
     rows: int
     ms: float

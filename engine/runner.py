@@ -24,8 +24,8 @@ state, with 1/m on free vertices and 0 on fixed ones; the limit is ``stability_f
 ``dt="auto"`` takes 0.9 of it.  The estimate is redone after every topological change.
 
 Divergence: after every item, the float embeddings it wrote are checked for NaN/Inf (a numba
-kernel counts the non-finite values it writes, so only a nonzero count costs a scan); after
-every step the kinetic energy ``K = ½ Σ m |v|²`` (free vertices) is compared with its
+kernel checks the values it writes as it writes them, so only a failed check costs a scan);
+after every step the kinetic energy ``K = ½ Σ m |v|²`` (free vertices) is compared with its
 running scale ``S = max(max of K up to ENERGY_WINDOW steps ago, K_floor)``, where
 ``K_floor = ½ M (L / T)²`` (M total mass, L the diagonal of the initial bounding box, T the
 planned simulated time).  ``K > ENERGY_FACTOR · S`` (10⁶) is an energy blow-up: a stable
@@ -57,7 +57,7 @@ from gmrules.engine import bridge
 from gmrules.engine.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from gmrules.engine.errors import DivergenceError, SceneError
 from gmrules.engine.frames import FrameOutput
-from gmrules.engine.fused_step import FusedRun, fused_runs
+from gmrules.engine.fused_step import FusedRun, FusedStep, fused_runs
 from gmrules.engine.gmap import GMap
 from gmrules.engine.scene import FIXED, SceneSetup, setup_scene
 from gmrules.engine.scheduler import PlanItem, build_plan
@@ -251,7 +251,9 @@ class _LastGood:
 
     Only what that frame writes is kept: the output's embeddings and ``pos`` (``pos`` and
     ``vel`` without an output), copied into buffers allocated once.  A step that may rewrite
-    the topology keeps a whole copy of the G-map instead.
+    the topology keeps a whole copy of the G-map instead.  A fused step may keep ``pos`` and
+    ``vel`` itself (its integrator loop copies them before updating them): then
+    :meth:`kept_by` replaces :meth:`take`.
     """
 
     def __init__(self, runner: Runner) -> None:
@@ -261,8 +263,10 @@ class _LastGood:
         self.names = tuple(sorted(n for n in names if n in runner.gmap.embeddings))
         self.buffers: dict[str, np.ndarray] = {}
         self.copy: GMap | None = None
+        self._fused: FusedStep | None = None
 
     def take(self) -> None:
+        self._fused = None
         g = self.runner.gmap
         if self.runner.plan.has_apply:
             self.copy = g.copy()
@@ -274,15 +278,19 @@ class _LastGood:
                 buf = self.buffers[name] = np.empty_like(values)
             np.copyto(buf, values)
 
+    def kept_by(self, program: FusedStep) -> None:
+        """This step's state is the one ``program`` keeps (``program.keep == names``)."""
+        self._fused = program
+
     def gmap(self) -> GMap:
         """A G-map holding the kept state (a copy: the live one may hold NaN)."""
         if self.copy is not None:
             return self.copy
         g = self.runner.gmap.copy()
-        for name, buf in self.buffers.items():
+        buffers = self._fused.kept if self._fused is not None else self.buffers
+        for name, buf in buffers.items():
             g.set_values(name, buf)
         return g
-
 
 
 class Runner:
@@ -314,6 +322,7 @@ class Runner:
         self._last_good = _LastGood(self)
         self._segments: list[Any] | None = None
         self._force_run: FusedRun | None = None  # the force items, fused (multi-stage schemes)
+        self._keeping: FusedRun | None = None  # the fused run that keeps the last good state
         self._timed = True  # this step runs its items one by one
 
     # ---------------------------------------------------------------- bookkeeping
@@ -646,11 +655,14 @@ class Runner:
 
     def _one_step(self) -> None:
         t_good = self.t
-        self._last_good.take()
+        segments = self._segments
+        self._timed = segments is None or \
+            (self.step - self.report.start_step) % TIMED_EVERY == 0
+        if self._keeping is not None and not self._timed:
+            self._last_good.kept_by(self._keeping.program)
+        else:
+            self._last_good.take()
         try:
-            segments = self._segments
-            self._timed = segments is None or \
-                (self.step - self.report.start_step) % TIMED_EVERY == 0
             if self._timed:
                 for item in self.plan.active:
                     self.run_item(item)
@@ -684,7 +696,7 @@ class Runner:
             if bad:
                 self._check_finite(item.name, item.writes)
                 names = sorted(item.writes)
-                raise self._diverged(f"{', '.join(names)} got {int(bad)} NaN/Inf values from "
+                raise self._diverged(f"{', '.join(names)} got NaN/Inf values from "
                                      f"{item.name} (overwritten later in the step)",
                                      item.name, names[0], np.empty(0, dtype=np.int64))
         if seg.integrate is not None:
@@ -696,16 +708,31 @@ class Runner:
             fuse = total - self.step >= FUSE_MIN_STEPS
         if not (fuse and self.plan.backend == "numba"):
             return
-        segments = fused_runs(self.plan.active, self.gmap)
+        keep = self._fused_keep()
+        segments = fused_runs(self.plan.active, self.gmap, keep)
         runs = [s for s in segments if isinstance(s, FusedRun)]
         if not runs:
             return
+        if keep:
+            self._keeping = next((s for s in runs if s.integrate is not None), None)
         self._segments = segments
         forces = self.plan.force_items
         self._force_run = next((s for s in runs if s.integrate is None and s.items == forces
                                 and forces), None)
         for seg in runs:
             self.report.fused += seg.describe(lambda o: _orbit_name(self.gmap, o))
+
+    def _fused_keep(self) -> tuple[str, ...]:
+        """What the fused integrator loop can keep for the last good frame: the kept
+        names, when they are ``pos``/``vel`` only, nothing rewrites the topology and no
+        other step item writes them (so their values at the integrator are the step's
+        start state)."""
+        names = self._last_good.names
+        if self.plan.has_apply or not names or not set(names) <= {"pos", "vel"}:
+            return ()
+        if any(set(names) & i.writes for i in self.plan.active if i.kind != "integrate"):
+            return ()
+        return names
 
     def _count_fused(self) -> None:
         """Add the fused calls to the report: each at the mean time of the timed ones."""

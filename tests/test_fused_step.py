@@ -201,3 +201,27 @@ def test_explain_and_report_show_the_fused_loops(capsys: pytest.CaptureFixture[s
     assert main(["run", str(path), "--steps", "3", "--fuse", "on", "--report", "--out",
                  str(tmp_path)]) == 0
     assert "fused loop 1 over" in capsys.readouterr().out
+
+
+def test_a_fused_step_keeps_the_last_good_state_itself(tmp_path: Path) -> None:
+    """Output pos, vel only: the fused integrator loop keeps the step's start state; the
+    last good frame of a blow-up (ω dt = 2.1) equals a run stopped at that step."""
+    import meshio
+
+    text = SPRING.replace("STEP", "").replace("INTEGRATOR", "symplectic_euler")
+    text = text.replace("write pos, vel, tmp", "write pos, vel")
+    path = tmp_path / "blow.rules"
+    path.write_text(text)
+    setup = setup_scene(path, overrides={"dt": 0.21})
+    runner = Runner(setup, RunOptions(steps=200, fuse=True, out_dir=tmp_path / "a"))
+    with pytest.raises(DivergenceError) as info:
+        runner.run()
+    assert runner._keeping is not None  # the fused run kept the state
+    err = info.value
+    assert 1 < err.step < 100 and err.last_good is not None  # a fused step
+    last = meshio.read(err.last_good)
+    again = Runner(setup_scene(path, overrides={"dt": 0.21}),
+                   RunOptions(steps=err.step, fuse=False, out_dir=tmp_path / "b"))
+    again.run()
+    assert np.array_equal(last.points, again.gmap.values("pos"))
+    assert np.array_equal(last.point_data["vel"], again.gmap.values("vel"))
