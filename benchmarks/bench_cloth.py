@@ -17,8 +17,8 @@ gravity, air viscosity and symplectic Euler.  In one process this script:
    vertices) to show linear growth (per-step time / springs);
 4. the skip check: the same scene with unused rules declared and listed in the step (their
    writes read by nobody) must run within 5 % of the scene without them;
-5. prints the fused step's loops and breaks its time down: the fused function alone, the
-   copy of the state kept for the last good frame, and the rest of the runner's work.
+5. prints the fused step's loops and the share of the step spent in the fused function
+   alone (the rest is the runner's own work).
 
 Run:  python benchmarks/bench_cloth.py [--sizes 100,316,1000] [--steps 200] [--repeats 3]
       [--quick]   (100² only, fewer steps: a smoke run)
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 from gmrules.engine.fused_step import FusedRun
-from gmrules.engine.runner import Runner, RunOptions
+from gmrules.engine.runner import TIMED_EVERY, Runner, RunOptions
 from gmrules.engine.scene import SceneSetup, setup_scene
 
 HERE = Path(__file__).resolve().parent
@@ -203,19 +203,20 @@ def _median_s(fn: Callable[[], object], reps: int = 40, blocks: int = 5) -> floa
     return min(statistics.median(time_steps(fn, reps)) for _ in range(blocks))  # type: ignore[arg-type]
 
 
-def breakdown(runner: Runner, step_s: float) -> dict[str, float]:
-    """Where one (fused) gmrules step goes, s: the fused function alone, the runner's copy
-    of the state kept for the last good frame, and the rest (argument checks, the energy
-    check, the one step in TIMED_EVERY run item by item for the report)."""
+def breakdown(runner: Runner, pairs: int = 21) -> dict[str, float]:
+    """Where one (fused) gmrules step goes: the fused functions alone, as a fraction of the
+    whole step (interleaved blocks), and how the last good state is kept."""
     g, params = runner.gmap, runner.params
-    out: dict[str, float] = {}
-    for k, seg in enumerate(s for s in runner._segments or () if isinstance(s, FusedRun)):
-        names = ", ".join(i.name for i in seg.all_items)
-        out[f"fused function {k + 1} ({names})"] = _median_s(
-            lambda p=seg.program: p.run(g, params))
-    out["runner: last good state kept"] = _median_s(runner._last_good.take)
-    out["rest (checks, energy, timed steps)"] = step_s - sum(out.values())
-    return out
+    programs = [s.program for s in runner._segments or () if isinstance(s, FusedRun)]
+
+    def fused_only() -> None:
+        for p in programs:
+            p.run(g, params)
+
+    ratio, lo, hi = interleaved(fused_only, runner._one_step, pairs)
+    kept = "by the fused integrator loop" if runner._keeping is not None else "by a copy"
+    return {"fused functions / whole step": ratio, "min": lo, "max": hi,
+            f"last good state kept {kept}": 0.0}
 
 
 def interleaved(step_a: Callable[[], object], step_b: Callable[[], object], pairs: int = 21,
@@ -292,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
                                        args.warmup, nblock)
                 res["numpy"] = min(np_med)
                 res["spread"] = (max(g_med) - min(g_med)) / min(g_med)
-                res["breakdown"] = breakdown(runner, res["gmrules"])  # type: ignore[assignment]
+                res["breakdown"] = breakdown(runner)  # type: ignore[assignment]
                 res["loops"] = runner.report.fused  # type: ignore[assignment]
                 _, t_rule = gmrules_run(folder, n, total, rule_integrator=True)
                 res["rule"] = min(block_medians(t_rule, args.warmup, nblock))
@@ -336,9 +337,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nthe fused step at {n0}²:")
     for line in first["loops"]:  # type: ignore[union-attr]
         print(f"  {line}")
-    print(f"\ngmrules step at {n0}² (median ms per step):")
-    for name, sec in first["breakdown"].items():  # type: ignore[union-attr]
-        print(f"  {name:<60} {1e3 * sec:8.3f}")
+    bd: dict[str, float] = first["breakdown"]  # type: ignore[assignment]
+    what = next(k for k in bd if k.startswith("last good"))
+    share = 100 * bd["fused functions / whole step"]
+    print(f"\nat {n0}², the fused function alone takes {share:.0f} % "
+          f"[{100 * bd['min']:.0f}, {100 * bd['max']:.0f}] of the whole step (interleaved "
+          f"blocks; the rest is the runner's checks, the energy check and one step in "
+          f"{TIMED_EVERY} run item by item for the report); the {what}")
     ratio, lo, hi = skip_ratio
     verdict = "ok" if ratio <= 1.05 else "FAILS the 5 % bound"
     print(f"\nskip check at {n0}²: {len(skipped)} skipped rules ({', '.join(skipped)}); "

@@ -57,7 +57,7 @@ if TYPE_CHECKING:
 
 __all__ = ["HEADER", "Layout", "NumbaProgram", "UnsupportedError", "WritePlan", "arg_names",
            "cache_folder", "generate", "kernel_phases", "load_source", "loop_lines",
-           "plan_layout", "validate_source"]
+           "plan_layout", "source_path", "validate_source"]
 
 _SHAPES = {"bool": (), "int": (), "float": (), "vec3": (3,), "mat3": (3, 3)}
 _DTYPES = {"bool": np.bool_, "int": np.int64, "float": np.float64, "vec3": np.float64,
@@ -577,9 +577,8 @@ def validate_source(src: str) -> None:
 
 # ------------------------------------------------------------------------- program
 
-def load_source(src: str, func: str = "kernel") -> Any:
-    """Write ``src`` to the cache folder under its hash (once), import it and return its
-    function ``func``."""
+def source_path(src: str) -> Path:
+    """Write ``src`` to the cache folder under its hash (once); returns the file."""
     digest = hashlib.sha256(src.encode()).hexdigest()[:32]
     folder = cache_folder()
     folder.mkdir(parents=True, exist_ok=True)
@@ -588,7 +587,14 @@ def load_source(src: str, func: str = "kernel") -> Any:
         tmp = folder / f".gmk_{digest}.{os.getpid()}.tmp"
         tmp.write_text(src)
         os.replace(tmp, path)
-    name = f"gmrules_kernel_{digest}"
+    return path
+
+
+def load_source(src: str, func: str = "kernel") -> Any:
+    """Write ``src`` to the cache folder under its hash (once), import it and return its
+    function ``func``."""
+    path = source_path(src)
+    name = f"gmrules_kernel_{path.stem[4:]}"
     mod = sys.modules.get(name)
     if mod is None or getattr(mod, "__file__", None) != str(path):
         spec = importlib.util.spec_from_file_location(name, path)

@@ -29,7 +29,20 @@ from typing import Any
 
 import numba
 import numpy as np
-from gmrules.engine.backend_numba import HEADER, arg_names, load_source, loop_lines, validate_source
+from gmrules.engine.backend_numba import (
+    HEADER,
+    arg_names,
+    load_source,
+    loop_lines,
+    source_path,
+    validate_source,
+)
+from gmrules.engine.compile_worker import (
+    BackgroundCompile,
+    compiled_before,
+    describe,
+    mark_compiled,
+)
 from gmrules.engine.fusion import Access, Phase, Resource, schedule
 from gmrules.engine.gmap import GMap
 from gmrules.engine.kernels import _GENERATIONS, Kernel, _bump, _param_array
@@ -98,6 +111,8 @@ class FusedStep:
             step writes them), which saves the runner a separate copy.
 
     Attributes:
+        job: the background compile, while there is one (see :meth:`prepare`).
+        failed: why the background compile failed, or None.
         groups: the loops, each a list of (member index or -1 for the integrator, phase kind).
         domains: the orbit type each loop runs over.
         source: the generated source.
@@ -139,6 +154,8 @@ class FusedStep:
         self.domains = [phases[g[0]].domain for g in order]
         self.source = self._source(phases, owners, order)
         self._fn: Any = None
+        self.job: BackgroundCompile | None = None
+        self.failed: str | None = None
         self._token: tuple[Any, ...] | None = None
         self._call: tuple[Any, ...] = ()
         self.bad = np.zeros(max(len(self.members), 1), dtype=np.int64)
@@ -243,17 +260,59 @@ class FusedStep:
         generations = _GENERATIONS
         return all(generations.get(k) is g for k, g in tok[4])
 
-    def run(self, gmap: GMap, params: Mapping[str, float]) -> float:
-        """Run once; returns the integrator's kinetic energy (J, 0.0 without one).  After
-        the call, :attr:`bad` is nonzero for each member that wrote a NaN/±Inf value."""
+    def prepare(self, gmap: GMap, params: Mapping[str, float], background: bool = False
+                ) -> bool:
+        """Make the function ready to run; returns whether it is.
+
+        Without ``background`` it is compiled here (or loaded from the disk cache).  With
+        it, a function not compiled before is compiled by a worker process
+        (:mod:`gmrules.engine.compile_worker`) while the caller goes on: this returns
+        False until the worker is done, then loads the result.  After a failed worker it
+        stays False and :attr:`failed` says why.
+        """
+        if self._fn is not None:
+            return True
+        if self.failed is not None:
+            return False
         if not self._valid(gmap, params):
             self._gather(gmap, params)
-        if self._fn is None:
-            t0 = time.perf_counter()
-            fn = load_source(self.source, "step")
-            fn.compile(tuple(numba.typeof(a) for a in self._call))
-            self._fn = fn
-            self.compile_s = time.perf_counter() - t0
+        path = source_path(self.source)
+        try:
+            types = describe(self._call)
+        except ValueError:
+            background, types = False, []
+        if self.job is None and background and not compiled_before(path, "step", types):
+            self.job = BackgroundCompile(path, "step", types)
+            return False
+        if self.job is not None:
+            if not self.job.done():
+                return False
+            if not self.job.ok():
+                self.failed = self.job.error()
+                return False
+        t0 = time.perf_counter()
+        fn = load_source(self.source, "step")
+        fn.compile(tuple(numba.typeof(a) for a in self._call))
+        self._fn = fn
+        self.compile_s = time.perf_counter() - t0
+        if types and self.job is None:
+            mark_compiled(path, "step", types)
+        return True
+
+    def release(self) -> None:
+        """The run is over: a background compile still running goes on alone (see
+        :meth:`BackgroundCompile.release`)."""
+        if self.job is not None:
+            self.job.release()
+
+    def run(self, gmap: GMap, params: Mapping[str, float]) -> float:
+        """Run once (compiling here first if needed, see :meth:`prepare`); returns the
+        integrator's kinetic energy (J, 0.0 without one).  After the call, :attr:`bad` is
+        nonzero for each member that wrote a NaN/±Inf value."""
+        if not self._valid(gmap, params):
+            self._gather(gmap, params)
+        if self._fn is None and not self.prepare(gmap, params):
+            raise RuntimeError(f"the fused step cannot run: {self.failed}")
         ke = float(self._fn(*self._call))
         assert self._token is not None
         for a in self._token[5]:
@@ -306,8 +365,8 @@ def _fusable_item(item: Any) -> bool:
 def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> list[Any]:
     """The step's items with each maximal run of numba kernel items (and a fusable
     built-in ``integrate`` right after it, see :func:`fusable_integrator`) replaced by a
-    :class:`FusedRun`; other items (``apply``, numpy kernels, multi-stage integrators)
-    stay as they are.
+    :class:`FusedRun`, when it holds two items or more; other items (``apply``, numpy
+    kernels, multi-stage integrators) stay as they are.
 
     Args:
         active: the plan's kept step items (:class:`~gmrules.engine.scheduler.PlanItem`).
@@ -318,7 +377,11 @@ def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> l
     run: list[Any] = []
 
     def close(integrate: Any | None) -> None:
-        if run or integrate is not None:
+        if len(run) + (integrate is not None) < 2:  # one kernel alone: nothing to fuse
+            out.extend(run)
+            if integrate is not None:
+                out.append(integrate)
+        else:
             name = integrate.name if integrate is not None else None
             members = [Member(i.name, i.kernel.impl) for i in run]
             kept = keep if integrate is not None else ()

@@ -38,7 +38,8 @@ Fusion (``RunOptions.fuse``): consecutive numba items of the step, with a single
 integrator right after them, run as one generated function
 (:mod:`gmrules.engine.fused_step`), bit for bit the same as running them one by one.  One
 step in :data:`TIMED_EVERY` (and the first) still runs them one by one, timed, for the
-report's per-rule times.
+report's per-rule times.  By default a function never compiled before is compiled by a
+worker process (:mod:`gmrules.engine.compile_worker`) while the steps run item by item.
 """
 
 from __future__ import annotations
@@ -221,9 +222,10 @@ class RunOptions:
         energy_factor: see :data:`ENERGY_FACTOR`.
         energy_window: see :data:`ENERGY_WINDOW`.
         fuse: run consecutive numba items of the step (and a single-stage integrator
-            after them) as one fused function (:mod:`gmrules.engine.fused_step`): True,
-            False, or None for when the run has at least :data:`FUSE_MIN_STEPS` steps (the
-            fused function compiles once, which a short run would not pay back).
+            after them) as one fused function (:mod:`gmrules.engine.fused_step`): True
+            (compiled before the first fused step), False, or None: when the run has at
+            least :data:`FUSE_MIN_STEPS` steps, with a function not compiled before
+            compiled by a worker process while the run goes on item by item.
     """
 
     steps: int | None = None
@@ -323,6 +325,8 @@ class Runner:
         self._segments: list[Any] | None = None
         self._force_run: FusedRun | None = None  # the force items, fused (multi-stage schemes)
         self._keeping: FusedRun | None = None  # the fused run that keeps the last good state
+        self._pending = False  # fused functions not ready yet (compiling in the background)
+        self._background = False  # compile fused functions in a worker process
         self._timed = True  # this step runs its items one by one
 
     # ---------------------------------------------------------------- bookkeeping
@@ -655,8 +659,10 @@ class Runner:
 
     def _one_step(self) -> None:
         t_good = self.t
+        if self._pending:
+            self._pending = not self._fused_ready()
         segments = self._segments
-        self._timed = segments is None or \
+        self._timed = segments is None or self._pending or \
             (self.step - self.report.start_step) % TIMED_EVERY == 0
         if self._keeping is not None and not self._timed:
             self._last_good.kept_by(self._keeping.program)
@@ -721,6 +727,27 @@ class Runner:
                                 and forces), None)
         for seg in runs:
             self.report.fused += seg.describe(lambda o: _orbit_name(self.gmap, o))
+        self._background = self.opt.fuse is None
+        self._pending = not self._fused_ready()
+
+    def _fused_ready(self) -> bool:
+        """Whether every fused function can run (starting or polling background compiles;
+        a failed one is a warning, and the step stays unfused)."""
+        runs = [s for s in self._segments or () if isinstance(s, FusedRun)]
+        states = [s.program.prepare(self.gmap, self.params, self._background) for s in runs]
+        ready = all(states)
+        failed = next((s.program.failed for s in runs if s.program.failed), None)
+        if failed is not None:
+            self.warn(f"the fused step could not be compiled ({failed}); the step runs "
+                      "item by item")
+            self._segments, self._force_run, self._keeping = None, None, None
+            return True
+        jobs = [s.program.job for s in runs if s.program.job is not None]
+        if ready and jobs:
+            seconds = max(j.seconds or 0.0 for j in jobs)
+            self.report.fused.append(f"compiled in the background in {seconds:.1f} s; fused "
+                                     f"from step {self.step}")
+        return ready
 
     def _fused_keep(self) -> tuple[str, ...]:
         """What the fused integrator loop can keep for the last good frame: the kept
@@ -781,6 +808,9 @@ class Runner:
                     self.opt.progress(self.step, total)
             self._checkpoint()
         finally:
+            for seg in self._segments or ():
+                if isinstance(seg, FusedRun):
+                    seg.program.release()
             self._count_fused()
             r = self.report
             r.steps, r.t, r.dt = self.step, self.t, self.dt

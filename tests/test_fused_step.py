@@ -225,3 +225,58 @@ def test_a_fused_step_keeps_the_last_good_state_itself(tmp_path: Path) -> None:
     again.run()
     assert np.array_equal(last.points, again.gmap.values("pos"))
     assert np.array_equal(last.point_data["vel"], again.gmap.values("vel"))
+
+
+def test_auto_fusion_compiles_in_the_background(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fused function never compiled before is compiled by a worker process while the
+    run goes on item by item; once loaded, the run is fused, with the same results; the
+    next run loads it at once."""
+    monkeypatch.setenv("GMRULES_CACHE", str(tmp_path / "cache"))
+    path, overrides = CASES["rope"]
+
+    def runner_waiting_for_the_worker() -> Runner:
+        runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=STEPS))
+        runner.setup.run = None
+
+        def wait(done: int, total: int) -> None:
+            for seg in runner._segments or ():
+                if done == 5 and isinstance(seg, FusedRun) and seg.program.job is not None:
+                    assert seg.program.job.wait(), seg.program.job.error()
+        runner.opt.progress = wait
+        runner.run()
+        return runner
+
+    first = runner_waiting_for_the_worker()
+    # steps 0-4 ran item by item while the worker compiled (and step 100, timed)
+    assert _fused_calls(first) == STEPS - 5 - 1
+    assert any("compiled in the background" in line and "fused from step 5" in line
+               for line in first.report.fused)
+    assert list((tmp_path / "cache").glob("*.step.compiled.json"))
+    _assert_same_state(first, _run(path, overrides, False))
+    second = runner_waiting_for_the_worker()
+    assert all(s.program.job is None for s in second._segments or ()
+               if isinstance(s, FusedRun))
+    assert _fused_calls(second) == STEPS - 2
+
+
+def test_a_failed_background_compile_is_a_warning(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setenv("GMRULES_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(sys, "executable", "false")  # the worker exits with status 1
+    path, overrides = CASES["rope"]
+    runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=STEPS))
+    runner.setup.run = None
+
+    def wait(done: int, total: int) -> None:
+        for seg in runner._segments or ():
+            if isinstance(seg, FusedRun) and seg.program.job is not None:
+                seg.program.job.wait()
+    runner.opt.progress = wait
+    runner.run()
+    assert runner._segments is None
+    assert any("the fused step could not be compiled" in w for w in runner.report.warnings)
+    monkeypatch.undo()
+    _assert_same_state(runner, _run(path, overrides, False))
