@@ -327,30 +327,30 @@ class _Codegen:
     # ----------------------------------------------------------------- statements
 
     def _check(self, comps: list[str], type_: str) -> None:
-        """Fold a written value into the loop's finiteness sum: ``x - x`` is exactly 0 for a
-        finite x and NaN otherwise, so the sum stays 0 until a NaN or ±Inf is written (no
-        branch in the loop); bool and int values are not checked."""
-        if type_ in ("bool", "int"):
-            return
-        e = "e" + self.counter[1:]
-        self.line(f"{e} = {e} + " + " + ".join(f"({x} - {x})" for x in comps))
+        """Add a written value to the row's finiteness check: ``x - x`` is exactly 0 for a
+        finite x and NaN otherwise, so the sum of these is 0 unless a NaN or ±Inf was
+        written; bool and int values are not checked.  The check is one statement at the
+        end of the body (:meth:`_phase`) that counts the failing rows in an int
+        (a float reduction costs numba seconds of compile time)."""
+        if type_ not in ("bool", "int"):
+            self.checks += [f"({x} - {x})" for x in comps]
 
     def _begin(self) -> None:
         self.lines = []
+        self.checks: list[str] = []
         self.depth = 2
         self.count_phases += 1
         self.counter = f"b{self.count_phases - 1}"
 
     def _phase(self, kind: str, domain: tuple[int, ...], bound: str,
-               access: dict[Resource, Access], checked: bool) -> Phase:
+               access: dict[Resource, Access]) -> Phase:
+        """Close the body: the finiteness check at the depth of the last stores."""
+        if self.checks:
+            self.line(f"{self.counter} += 0 if {' + '.join(self.checks)} == 0.0 else 1")
         if self.lines and self.lines[-1].endswith(":"):
             self.line("pass")
-        lines = self.lines
-        if checked:  # one reduction per iteration: the sum of this iteration's checks
-            e = "e" + self.counter[1:]
-            lines = [f"        {e} = 0.0", *lines, f"        {self.counter} += {e}"]
-        return Phase(kind, tuple(domain), bound, tuple(lines),
-                     self.counter if checked else None, dict(access))
+        return Phase(kind, tuple(domain), bound, tuple(self.lines),
+                     self.counter if self.checks else None, dict(access))
 
     def row_phase(self) -> Phase:
         """The loop over rows: guard, lets, values, direct and buffered writes."""
@@ -365,11 +365,9 @@ class _Codegen:
             self.depth = 3
             touch(access, ("own", "mask"), write=True, local=True)
         values = [self.comps(w.value) for w in k.stores]
-        checked = False
         for wi, plan in enumerate(self.layout.writes):
             for slot, si in enumerate(plan.stores):
                 self._store(wi, plan, slot, k.stores[si], values[si], access)
-                checked = checked or (plan.mode == "direct" and plan.type not in ("bool", "int"))
         for e in k.expressions():
             for node in ir.walk(e):
                 if isinstance(node, ir.Read):
@@ -377,7 +375,7 @@ class _Codegen:
                            local=is_row_cell(k, node.path, self.orbit_of[node.emb]))
                 elif isinstance(node, ir.Reduce):
                     touch(access, ("emb", node.emb), read=True, local=False)
-        return self._phase("rows", k.orbit, "n", access, checked)
+        return self._phase("rows", k.orbit, "n", access)
 
     def _store(self, wi: int, plan: WritePlan, slot: int, w: ir.Write, val: list[str],
                access: dict[Resource, Access]) -> None:
@@ -444,8 +442,7 @@ class _Codegen:
         self._check(accs, plan.type)
         touch(access, ("emb", plan.emb), read=True, write=True, local=True)
         touch(access, ("own", "k", wi), read=True, local=False)
-        return self._phase("combine", plan.orbit, f"kf{wi}.shape[0] - 1", access,
-                           plan.type not in ("bool", "int"))
+        return self._phase("combine", plan.orbit, f"kf{wi}.shape[0] - 1", access)
 
     def _flush_phase(self, wi: int, plan: WritePlan) -> Phase:
         v = self.emb(plan.emb)
@@ -467,8 +464,7 @@ class _Codegen:
         touch(access, ("own", "o", wi), read=True, local=True)
         touch(access, ("emb", plan.emb), write=True,
                local=is_row_cell(self.k, path, plan.orbit))
-        return self._phase("flush", self.k.orbit, "n", access,
-                           plan.type not in ("bool", "int"))
+        return self._phase("flush", self.k.orbit, "n", access)
 
     def phases(self) -> list[Phase]:
         """Every loop of the kernel, in execution order."""
@@ -504,9 +500,9 @@ def kernel_phases(k: ir.KernelIR, layout: Layout) -> list[Phase]:
 
 def loop_lines(phases: Sequence[Phase], bound: str) -> list[str]:
     """One ``prange`` loop running the bodies of ``phases`` one after the other for each
-    index ``i`` (all phases share the domain), with their finiteness sums zeroed before
-    it."""
-    out = [f"    {p.counter} = 0.0" for p in phases if p.counter]
+    index ``i`` (all phases share the domain), with their counts of rows that wrote a NaN
+    or ±Inf zeroed before it."""
+    out = [f"    {p.counter} = 0" for p in phases if p.counter]
     out.append(f"    for i in prange({bound}):")
     for p in phases:
         out.extend(p.lines)
@@ -527,8 +523,8 @@ HEADER = [
 
 def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = None) -> str:
     """The Python source of a kernel (validated by :func:`validate_source`): one loop per
-    phase (``phases``: from :func:`kernel_phases` when not given); it returns how many of
-    its loops wrote a NaN or ±Inf value (0: every value written is finite).
+    phase (``phases``: from :func:`kernel_phases` when not given); it returns how many
+    rows wrote a NaN or ±Inf value (0: every value written is finite).
 
     Raises:
         UnsupportedError: if the rule uses a built-in numba does not support yet.
@@ -538,7 +534,7 @@ def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = No
     body: list[str] = []
     for p in phases:
         body += loop_lines([p], p.bound)
-    failed = " + ".join(f"(0 if {p.counter} == 0.0 else 1)" for p in phases if p.counter)
+    failed = " + ".join(p.counter for p in phases if p.counter)
     src = "\n".join([*HEADER, f"def kernel({', '.join(arg_names(layout))}):", *body,
                      f"    return {failed or '0'}", ""])
     validate_source(src)
@@ -556,7 +552,7 @@ _ALLOWED = frozenset({
     "explicit_euler_row",
 })
 _GENERATED = re.compile(
-    r"(?:(?:t|c|v|h|ro|ri|o|k|kf|ks|u|w|a|b|e)[0-9]+|n|mask|prm|j|q|s|s0|s1)(?:_[0-9]+)?")
+    r"(?:(?:t|c|v|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1)(?:_[0-9]+)?")
 
 
 def validate_source(src: str) -> None:

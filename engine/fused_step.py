@@ -7,7 +7,7 @@ arguments are gathered from the kernels themselves (their topology, hoisted valu
 parameters) and only checked, not rebuilt, while the G-map's topology, its embedding arrays
 and the parameters stay the same.
 
-The generated function ``step`` fills ``bad[k]`` with the number of kernel ``k``'s loops
+The generated function ``step`` fills ``bad[k]`` with the number of rows of kernel ``k``
 that wrote a NaN or ±Inf value (0: all it wrote is finite), and returns the kinetic energy from the
 integrator (0.0 without one), which is itself NaN or ±Inf when a position or velocity is.
 
@@ -51,7 +51,7 @@ from gmrules.physics import fused as fused_rows
 __all__ = ["FusedRun", "FusedStep", "Member", "fusable_integrator", "fused_runs"]
 
 _IDENT = re.compile(r"(?<![A-Za-z0-9_.])[A-Za-z_][A-Za-z0-9_]*")
-_LOCAL = re.compile(r"(?:t|c|h|ro|ri|o|k|kf|ks|u|w|a|b|e)[0-9]+|n|mask|prm|j|q|s|s0|s1")
+_LOCAL = re.compile(r"(?:t|c|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1")
 _EMB = re.compile(r"v([0-9]+)")
 _ROWS_DIGEST = hashlib.sha256(Path(fused_rows.__file__).read_bytes()).hexdigest()[:16]
 
@@ -193,8 +193,7 @@ class FusedStep:
             for p in g:
                 if phases[p].counter:
                     k = owners[p]
-                    c = phases[p].counter
-                    body.append(f"    bad[{k}] = bad[{k}] + (0 if {c} == 0.0 else 1)")
+                    body.append(f"    bad[{k}] = bad[{k}] + {phases[p].counter}")
         args = [*self._args, *(f"v{j}" for j in range(len(self._embs))), "dt", "bad"]
         head = list(HEADER[:5])
         if self.integrator is not None:
