@@ -128,3 +128,36 @@ def test_second_process_loads_from_cache(tmp_path: Path) -> None:
             for _ in range(2)]
     assert runs[0][0] == "False" and runs[1][0] == "True", runs
     assert list(tmp_path.glob("gmk_*.py"))
+
+
+FINITENESS = """gmap 2
+param c = 1
+embedding pos : vec3 on vertex
+embedding s : float on vertex = 0
+embedding t : float on vertex = 0
+embedding lo : float on edge = 0
+attribute direct(v: vertex) when v.pos.x > 0.4 { v.s = sqrt(c - v.pos.x) }
+attribute buffered(v: vertex) { v.t = sqrt(c - v.a0.pos.x) + 0 * v.a0.t }
+attribute summed(v: vertex) { v.a0.s += sqrt(c - v.pos.x) }
+attribute lowest(v: vertex) { v.a0.lo min= sqrt(c - v.pos.y) }
+"""
+
+
+@pytest.mark.parametrize("rule", ["direct", "buffered", "summed", "lowest"])
+def test_numba_kernels_report_the_nan_they_write(rule: str) -> None:
+    """A numba kernel counts the rows whose written values are NaN/±Inf, however the write
+    lands (direct, buffered '=', '+=' or 'min=' through a CSR): the runner scans only then."""
+    from gmrules.engine.generators import grid
+
+    s = collect([parse(FINITENESS)])
+    kernel = build_kernel(lower_attribute(s.attributes[rule], s), "numba")
+    g = grid(4, 4, size=(1, 1))
+    for name, decl in s.embeddings.items():
+        if name != "pos":
+            g.add_embedding(name, decl.type, decl.orbit, 0.0)
+    assert kernel.run(g, {"c": 2.0}).nonfinite == 0  # c - x > 0 everywhere
+    bad = kernel.run(g, {"c": 0.5}).nonfinite
+    assert bad is not None and bad > 0
+    with np.errstate(invalid="ignore"):  # the numpy back end leaves the scan to the runner
+        assert build_kernel(lower_attribute(s.attributes[rule], s), "numpy").run(
+            g, {"c": 0.5}).nonfinite is None
