@@ -23,7 +23,7 @@ import hashlib
 import re
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -106,9 +106,10 @@ class FusedStep:
         members: the kernels, in step order (numba back end).
         integrator: a name from :data:`gmrules.physics.fused.ROWS`, or None.
         gmap: the G-map (for the vertex orbit and which integrator inputs exist).
-        keep: ``pos`` and/or ``vel``: the integrator loop first copies their values into
-            :attr:`kept` (the state at the start of the step, when nothing else in the
-            step writes them), which saves the runner a separate copy.
+        keep: embeddings whose values at the start of the run the function copies into
+            :attr:`kept`, in the loop that first writes them, just before that write (so
+            the runner needs no copy of its own for the last good frame).  Honoured only
+            when every write of each into the run is local (:attr:`keeps`).
 
     Attributes:
         job: the background compile, while there is one (see :meth:`prepare`).
@@ -118,16 +119,14 @@ class FusedStep:
         source: the generated source.
         compile_s: seconds spent compiling (or loading from the disk cache).
         calls: number of runs.
+        keeps: whether ``keep`` is honoured.
         kept: name -> the values of ``keep`` embeddings before the last run's update.
     """
 
     def __init__(self, members: Sequence[Member], integrator: str | None, gmap: GMap,
                  keep: Sequence[str] = ()) -> None:
-        if (integrator is None and keep) or not set(keep) <= {"pos", "vel"}:
-            raise ValueError(f"keep={tuple(keep)!r} needs an integrator and names in pos, vel")
         self.members = list(members)
         self.integrator = integrator
-        self.keep = tuple(keep)
         self.kept: dict[str, np.ndarray] = {}
         self.compile_s = 0.0
         self.calls = 0
@@ -150,6 +149,12 @@ class FusedStep:
             phases.append(self._integrator_phase(gmap))
             owners.append(-1)
         order = schedule(phases)
+        self.keep = tuple(keep) if self._keepable(keep, phases) else ()
+        self.keeps = bool(self.keep)
+        for name in self.keep:
+            first = next(p for g in order for p in g if ("emb", name) in phases[p].access
+                         and phases[p].access[("emb", name)].write)
+            phases[first] = self._keeping(phases[first], name, gmap)
         self.groups = [[(owners[p], phases[p].kind) for p in g] for g in order]
         self.domains = [phases[g[0]].domain for g in order]
         self.source = self._source(phases, owners, order)
@@ -174,15 +179,32 @@ class FusedStep:
             res: Resource = ("emb", emb) if emb in gmap.embeddings else ("own", -1, emb)
             names.append(f"v{self._emb(res)}")
             access[res] = Access(read=True, write=emb in ("pos", "vel"), local=True)
-        lines = []
-        for name in self.keep:
-            res = ("own", -1, "keep", name)
-            src = names[[e for e, _ in INTEGRATOR_EMBS].index(name)]
-            lines += [f"        v{self._emb(res)}[i, {c}] = {src}[i, {c}]" for c in range(3)]
-            access[res] = Access(write=True, local=True)
-        lines.append(f"        ke += integ({', '.join(names)}, dt, i)")
+        line = f"        ke += integ({', '.join(names)}, dt, i)"
         return Phase("integrate", gmap.orbit_type("vertex"), f"{names[0]}.shape[0]",
-                     tuple(lines), None, access)
+                     (line,), None, access)
+
+    @staticmethod
+    def _keepable(keep: Sequence[str], phases: Sequence[Phase]) -> bool:
+        """Every name is written in the run, and only locally (then the first writer of
+        each cell sees the value from before the run)."""
+        for name in keep:
+            uses = [p.access[("emb", name)] for p in phases if ("emb", name) in p.access]
+            writes = [a for a in uses if a.write]
+            if not writes or not all(a.local for a in writes):
+                return False
+        return bool(keep)
+
+    def _keeping(self, phase: Phase, name: str, gmap: GMap) -> Phase:
+        """``phase`` copying ``name``'s value at index i into the keep array first."""
+        src = self._emb(("emb", name))
+        dst = self._emb(("own", -1, "keep", name))
+        shape = gmap.embeddings[name].item_shape
+        sfx = [""] if not shape else [", " + ", ".join(map(str, ix))
+                                      for ix in np.ndindex(*shape)]
+        copy = tuple(f"        v{dst}[i{s}] = v{src}[i{s}]" for s in sfx)
+        access = dict(phase.access)
+        access[("own", -1, "keep", name)] = Access(write=True, local=True)
+        return replace(phase, lines=copy + phase.lines, access=access)
 
     def _source(self, phases: list[Phase], owners: list[int], order: list[list[int]]) -> str:
         body = [f"    bad[{k}] = 0" for k in range(len(self.members))]
@@ -370,7 +392,7 @@ def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> l
     Args:
         active: the plan's kept step items (:class:`~gmrules.engine.scheduler.PlanItem`).
         gmap: the G-map.
-        keep: passed to the :class:`FusedStep` holding the integrator.
+        keep: passed to every :class:`FusedStep` (each says whether it :attr:`keeps`).
     """
     out: list[Any] = []
     run: list[Any] = []
@@ -383,8 +405,7 @@ def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> l
         else:
             name = integrate.name if integrate is not None else None
             members = [Member(i.name, i.kernel.impl) for i in run]
-            kept = keep if integrate is not None else ()
-            out.append(FusedRun(list(run), integrate, FusedStep(members, name, gmap, kept)))
+            out.append(FusedRun(list(run), integrate, FusedStep(members, name, gmap, keep)))
         run.clear()
 
     for item in active:

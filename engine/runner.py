@@ -720,7 +720,7 @@ class Runner:
         if not runs:
             return
         if keep:
-            self._keeping = next((s for s in runs if s.integrate is not None), None)
+            self._keeping = self._keeper(runs, keep)
         self._segments = segments
         forces = self.plan.force_items
         self._force_run = next((s for s in runs if s.integrate is None and s.items == forces
@@ -750,16 +750,21 @@ class Runner:
         return ready
 
     def _fused_keep(self) -> tuple[str, ...]:
-        """What the fused integrator loop can keep for the last good frame: the kept
-        names, when they are ``pos``/``vel`` only, nothing rewrites the topology and no
-        other step item writes them (so their values at the integrator are the step's
-        start state)."""
-        names = self._last_good.names
-        if self.plan.has_apply or not names or not set(names) <= {"pos", "vel"}:
+        """What a fused run may keep for the last good frame: the kept names, unless the
+        step rewrites the topology (a whole copy is kept then)."""
+        if self.plan.has_apply:
             return ()
-        if any(set(names) & i.writes for i in self.plan.active if i.kind != "integrate"):
-            return ()
-        return names
+        return self._last_good.names
+
+    def _keeper(self, runs: list[FusedRun], keep: tuple[str, ...]) -> FusedRun | None:
+        """The fused run that keeps the last good state: one that can, when no item of
+        the step outside it writes the kept embeddings."""
+        run = next((s for s in runs if s.program.keeps), None)
+        if run is None:
+            return None
+        inside = {id(i) for i in run.all_items}
+        outside = [i for i in self.plan.active if id(i) not in inside]
+        return None if any(set(keep) & i.writes for i in outside) else run
 
     def _count_fused(self) -> None:
         """Add the fused calls to the report: each at the mean time of the timed ones."""

@@ -89,6 +89,12 @@ attribute tick(v: vertex) { v.count = v.count + 1 }
 attribute poison(v: vertex) { v.force += vec3(sqrt(c - v.count), 0, 0) }
 attribute poison_tmp(v: vertex) { v.tmp = sqrt(c - v.count) }
 attribute clear_tmp(v: vertex) { v.tmp = min(v.tmp, 0) }
+embedding fixed : bool on vertex = false
+attribute my_euler(v: vertex) when not v.fixed {
+    let v1 = v.vel + dt * v.force / v.mass
+    v.vel = v1
+    v.pos = v.pos + dt * v1
+}
 
 scene osc {
     mesh polyline(1, length=1.1)
@@ -203,12 +209,14 @@ def test_explain_and_report_show_the_fused_loops(capsys: pytest.CaptureFixture[s
     assert "fused loop 1 over" in capsys.readouterr().out
 
 
-def test_a_fused_step_keeps_the_last_good_state_itself(tmp_path: Path) -> None:
-    """Output pos, vel only: the fused integrator loop keeps the step's start state; the
-    last good frame of a blow-up (ω dt = 2.1) equals a run stopped at that step."""
+@pytest.mark.parametrize("integrator", ["symplectic_euler", "my_euler"])
+def test_a_fused_step_keeps_the_last_good_state_itself(tmp_path: Path, integrator: str) -> None:
+    """Output pos, vel only: the fused loop that first writes them keeps the step's start
+    state (built-in integrator or a rule); the last good frame of a blow-up (ω dt = 2.1)
+    equals a run stopped at that step."""
     import meshio
 
-    text = SPRING.replace("STEP", "").replace("INTEGRATOR", "symplectic_euler")
+    text = SPRING.replace("STEP", "").replace("INTEGRATOR", integrator)
     text = text.replace("write pos, vel, tmp", "write pos, vel")
     path = tmp_path / "blow.rules"
     path.write_text(text)
@@ -225,6 +233,24 @@ def test_a_fused_step_keeps_the_last_good_state_itself(tmp_path: Path) -> None:
     again.run()
     assert np.array_equal(last.points, again.gmap.values("pos"))
     assert np.array_equal(last.point_data["vel"], again.gmap.values("vel"))
+
+
+def test_a_step_that_rewrites_keeps_a_whole_copy() -> None:
+    """With an apply in the step, the last good state is a copy of the G-map: the fused
+    run does not keep it."""
+    path, overrides = CASES["tearing"]
+    assert _run(path, overrides, True, steps=5)._keeping is None
+
+
+def test_no_keeping_when_an_item_outside_the_run_writes_the_state(tmp_path: Path) -> None:
+    text = SPRING.replace("STEP", "").replace("INTEGRATOR", "symplectic_euler\n        floor")
+    text = text.replace("write pos, vel, tmp", "write pos, vel")
+    text += "attribute floor(v: vertex) { v.pos = vec3(v.pos.x, max(v.pos.y, -1), v.pos.z) }\n"
+    path = tmp_path / "floor.rules"
+    path.write_text(text)
+    fused, plain = _run(path, {}, True), _run(path, {}, False)
+    assert fused._segments is not None and fused._keeping is None
+    _assert_same_state(fused, plain)
 
 
 def test_auto_fusion_compiles_in_the_background(tmp_path: Path,
