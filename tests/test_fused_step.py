@@ -126,6 +126,9 @@ def test_spring_integrators_fused_equal_unfused(tmp_path: Path, integrator: str)
     assert _fused_calls(fused) > 0
     stages = {"explicit_euler": 1, "symplectic_euler": 1, "verlet": 2, "rk4": 4}[integrator]
     assert fused.report.rules["spring"].calls == stages * STEPS
+    if stages > 1:  # the force items run fused at every stage of the fused steps
+        assert fused._force_run is not None
+        assert fused._force_run.program.calls == stages * (STEPS - 2)
 
 
 def _divergence(path: Path, fuse: bool, tmp_path: Path) -> DivergenceError:
