@@ -203,9 +203,10 @@ def _median_s(fn: Callable[[], object], reps: int = 40, blocks: int = 5) -> floa
     return min(statistics.median(time_steps(fn, reps)) for _ in range(blocks))  # type: ignore[arg-type]
 
 
-def breakdown(runner: Runner, pairs: int = 21) -> dict[str, float]:
+def breakdown(runner: Runner, sim: object, pairs: int = 21) -> dict[str, float]:
     """Where one (fused) gmrules step goes: the fused functions alone, as a fraction of the
-    whole step (interleaved blocks), and how the last good state is kept."""
+    whole step and against the numba reference ``sim`` (interleaved blocks), and how the
+    last good state is kept."""
     g, params = runner.gmap, runner.params
     programs = [s.program for s in runner._segments or () if isinstance(s, FusedRun)]
 
@@ -214,9 +215,11 @@ def breakdown(runner: Runner, pairs: int = 21) -> dict[str, float]:
             p.run(g, params)
 
     ratio, lo, hi = interleaved(fused_only, runner._one_step, pairs)
-    kept = "by the fused integrator loop" if runner._keeping is not None else "by a copy"
+    vs_ref = interleaved(fused_only, lambda: sim.step(runner.dt), pairs)  # type: ignore[attr-defined]
+    kept = "by the fused loop" if runner._keeping is not None else "by a copy"
     return {"fused functions / whole step": ratio, "min": lo, "max": hi,
-            f"last good state kept {kept}": 0.0}
+            "fused functions / numba": vs_ref[0], "numba min": vs_ref[1],
+            "numba max": vs_ref[2], f"last good state kept {kept}": 0.0}
 
 
 def interleaved(step_a: Callable[[], object], step_b: Callable[[], object], pairs: int = 21,
@@ -293,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
                                        args.warmup, nblock)
                 res["numpy"] = min(np_med)
                 res["spread"] = (max(g_med) - min(g_med)) / min(g_med)
-                res["breakdown"] = breakdown(runner)  # type: ignore[assignment]
+                res["breakdown"] = breakdown(runner, numba)  # type: ignore[assignment]
                 res["loops"] = runner.report.fused  # type: ignore[assignment]
                 _, t_rule = gmrules_run(folder, n, total, rule_integrator=True)
                 res["rule"] = min(block_medians(t_rule, args.warmup, nblock))
@@ -343,7 +346,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nat {n0}², the fused function alone takes {share:.0f} % "
           f"[{100 * bd['min']:.0f}, {100 * bd['max']:.0f}] of the whole step (interleaved "
           f"blocks; the rest is the runner's checks, the energy check and one step in "
-          f"{TIMED_EVERY} run item by item for the report); the {what}")
+          f"{TIMED_EVERY} run item by item for the report); the {what}; the fused function "
+          f"alone / numba: {bd['fused functions / numba']:.2f}× [{bd['numba min']:.2f}, "
+          f"{bd['numba max']:.2f}]")
     ratio, lo, hi = skip_ratio
     verdict = "ok" if ratio <= 1.05 else "FAILS the 5 % bound"
     print(f"\nskip check at {n0}²: {len(skipped)} skipped rules ({', '.join(skipped)}); "
