@@ -303,7 +303,11 @@ class FusedStep:
         except ValueError:
             background, types = False, []
         if self.job is None and background and not compiled_before(path, "step", types):
-            self.job = BackgroundCompile(path, "step", types)
+            try:
+                self.job = BackgroundCompile(path, "step", types)
+            except OSError as exc:  # no interpreter to start: the step stays unfused
+                self.failed = f"no worker process: {exc}"
+                return False
             return False
         if self.job is not None:
             if not self.job.done():

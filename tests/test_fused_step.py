@@ -309,3 +309,16 @@ def test_a_failed_background_compile_is_a_warning(tmp_path: Path,
     assert any("the fused step could not be compiled" in w for w in runner.report.warnings)
     monkeypatch.undo()
     _assert_same_state(runner, _run(path, overrides, False))
+
+
+def test_no_worker_process_is_a_warning(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setenv("GMRULES_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "no-such-python"))
+    path, overrides = CASES["rope"]
+    runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=STEPS))
+    runner.setup.run = None
+    runner.run()
+    assert runner._segments is None
+    assert any("no worker process" in w for w in runner.report.warnings)
