@@ -215,6 +215,7 @@ class _Codegen:
         self.count = 0
         self.count_phases = 0
         self.counter = "b0"
+        self.checks: list[str] = []
         self.orbit_of = {n: o for n, _, o in k.embeddings}
 
     def line(self, s: str) -> None:
@@ -337,7 +338,7 @@ class _Codegen:
 
     def _begin(self) -> None:
         self.lines = []
-        self.checks: list[str] = []
+        self.checks = []
         self.depth = 2
         self.count_phases += 1
         self.counter = f"b{self.count_phases - 1}"

@@ -3,7 +3,7 @@
 numba compiles on the thread that asks, holding the GIL for seconds.  A fused step
 (:mod:`gmrules.engine.fused_step`) is compiled instead by ``python -m
 gmrules.engine.compile_worker SOURCE FUNC TYPES``: the worker imports the generated file,
-compiles ``FUNC`` for the argument types described in the JSON file ``TYPES`` and lets
+compiles ``FUNC`` for the argument types described by the JSON text ``TYPES`` and lets
 numba's on-disk cache (``cache=True``) keep the machine code; the run loads it from there
 when the worker is done.  A run that ends first leaves the worker to finish, so that the
 next run finds the function compiled.  A marker file beside the source records the types
@@ -95,14 +95,12 @@ class BackgroundCompile:
     def __init__(self, source: Path, func: str, types: list[list[Any]]) -> None:
         self.source, self.func, self.types = source, func, types
         self.log = source.with_name(f"{source.stem}.{func}.log")
-        spec = source.with_name(f"{source.stem}.{func}.types.json")
-        spec.write_text(json.dumps(types))
         self.started = time.perf_counter()
         self.seconds: float | None = None
         with self.log.open("w") as log:
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "gmrules.engine.compile_worker", str(source), func,
-                 str(spec)], stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+                 json.dumps(types)], stdin=subprocess.DEVNULL, stdout=log, stderr=log)
         self._threads = numba.get_num_threads()
         numba.set_num_threads(max(1, self._threads - 1))
 
@@ -145,7 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     source, func, spec = (argv if argv is not None else sys.argv[1:])
     path = Path(source)
-    types = json.loads(Path(spec).read_text())
+    types = json.loads(spec)
     fn = load_source(path.read_text(), func)
     fn.compile(tuple(numba.typeof(_example(t)) for t in types))
     mark_compiled(path, func, types)

@@ -48,7 +48,7 @@ from gmrules.engine.gmap import GMap
 from gmrules.engine.kernels import _GENERATIONS, Kernel, _bump, _param_array
 from gmrules.physics import fused as fused_rows
 
-__all__ = ["FusedRun", "FusedStep", "Member", "fusable_integrator", "fused_runs"]
+__all__ = ["FusedRun", "FusedStep", "fusable_integrator", "fused_runs"]
 
 _IDENT = re.compile(r"(?<![A-Za-z0-9_.])[A-Za-z_][A-Za-z0-9_]*")
 _LOCAL = re.compile(r"(?:t|c|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1")
@@ -58,14 +58,6 @@ _ROWS_DIGEST = hashlib.sha256(Path(fused_rows.__file__).read_bytes()).hexdigest(
 INTEGRATOR_EMBS = (("pos", "vec3"), ("vel", "vec3"), ("force", "vec3"), ("mass", "float"),
                    ("fixed", "bool"))
 """What the integrator's row function takes, in order (mass and fixed may be absent)."""
-
-
-@dataclass(frozen=True)
-class Member:
-    """A kernel of the fused run: its name in reports and the compiled kernel."""
-
-    name: str
-    kernel: Kernel
 
 
 def fusable_integrator(name: str, gmap: GMap) -> bool:
@@ -103,7 +95,7 @@ class FusedStep:
     """Kernels of a step (and optionally the integrator after them) as one function.
 
     Args:
-        members: the kernels, in step order (numba back end).
+        kernels: the compiled kernels, in step order (numba back end).
         integrator: a name from :data:`gmrules.physics.fused.ROWS`, or None.
         gmap: the G-map (for the vertex orbit and which integrator inputs exist).
         keep: embeddings whose values at the start of the run the function copies into
@@ -114,7 +106,7 @@ class FusedStep:
     Attributes:
         job: the background compile, while there is one (see :meth:`prepare`).
         failed: why the background compile failed, or None.
-        groups: the loops, each a list of (member index or -1 for the integrator, phase kind).
+        groups: the loops, each a list of (kernel index or -1 for the integrator, phase kind).
         domains: the orbit type each loop runs over.
         source: the generated source.
         compile_s: seconds spent compiling (or loading from the disk cache).
@@ -123,9 +115,9 @@ class FusedStep:
         kept: name -> the values of ``keep`` embeddings before the last run's update.
     """
 
-    def __init__(self, members: Sequence[Member], integrator: str | None, gmap: GMap,
+    def __init__(self, kernels: Sequence[Kernel], integrator: str | None, gmap: GMap,
                  keep: Sequence[str] = ()) -> None:
-        self.members = list(members)
+        self.kernels = list(kernels)
         self.integrator = integrator
         self.kept: dict[str, np.ndarray] = {}
         self.compile_s = 0.0
@@ -134,8 +126,8 @@ class FusedStep:
         phases: list[Phase] = []
         owners: list[int] = []
         self._args: list[str] = []
-        for k, m in enumerate(self.members):
-            prog = m.kernel._program
+        for k, kernel in enumerate(self.kernels):
+            prog = kernel._program
             local = {j: self._emb(("emb", e)) for j, e in enumerate(prog.layout.embs)}
             names = arg_names(prog.layout)
             self._args += [_rename(a, k, local) for a in names if not _EMB.fullmatch(a)]
@@ -163,7 +155,7 @@ class FusedStep:
         self.failed: str | None = None
         self._token: tuple[Any, ...] | None = None
         self._call: tuple[Any, ...] = ()
-        self.bad = np.zeros(max(len(self.members), 1), dtype=np.int64)
+        self.bad = np.zeros(max(len(self.kernels), 1), dtype=np.int64)
 
     # -------------------------------------------------------------------- source
 
@@ -207,7 +199,7 @@ class FusedStep:
         return replace(phase, lines=copy + phase.lines, access=access)
 
     def _source(self, phases: list[Phase], owners: list[int], order: list[list[int]]) -> str:
-        body = [f"    bad[{k}] = 0" for k in range(len(self.members))]
+        body = [f"    bad[{k}] = 0" for k in range(len(self.kernels))]
         body.append("    ke = 0.0")
         for g in order:
             group = [phases[p] for p in g]
@@ -234,8 +226,7 @@ class FusedStep:
         args: list[Any] = []
         arrays: dict[Resource, np.ndarray] = {}
         invariant: list[tuple[int, Any]] = []
-        for m in self.members:
-            kernel = m.kernel
+        for kernel in self.kernels:
             topo = kernel.topology(gmap)
             values = kernel._values(gmap)
             prm = _param_array(kernel.ir.params, kernel.ir.param_defaults, params,
@@ -263,7 +254,7 @@ class FusedStep:
         args += [arrays[r] for r in self._embs]
         args += [float(params["dt"]) if self.integrator is not None else 0.0, self.bad]
         live = [(r[1], gmap.embeddings[r[1]], arrays[r]) for r in self._embs if r[0] == "emb"]
-        written = [arrays[("emb", e)] for m in self.members for e in m.kernel.ir.writes]
+        written = [arrays[("emb", e)] for kernel in self.kernels for e in kernel.ir.writes]
         if self.integrator is not None:
             written += [arrays[("emb", "pos")], arrays[("emb", "vel")]]
         self._call = tuple(args)
@@ -333,7 +324,7 @@ class FusedStep:
     def run(self, gmap: GMap, params: Mapping[str, float]) -> float:
         """Run once (compiling here first if needed, see :meth:`prepare`); returns the
         integrator's kinetic energy (J, 0.0 without one).  After the call, :attr:`bad` is
-        nonzero for each member that wrote a NaN/±Inf value."""
+        nonzero for each kernel that wrote a NaN/±Inf value."""
         if not self._valid(gmap, params):
             self._gather(gmap, params)
         if self._fn is None and not self.prepare(gmap, params):
@@ -408,8 +399,8 @@ def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> l
                 out.append(integrate)
         else:
             name = integrate.name if integrate is not None else None
-            members = [Member(i.name, i.kernel.impl) for i in run]
-            out.append(FusedRun(list(run), integrate, FusedStep(members, name, gmap, keep)))
+            kernels = [i.kernel.impl for i in run]
+            out.append(FusedRun(list(run), integrate, FusedStep(kernels, name, gmap, keep)))
         run.clear()
 
     for item in active:

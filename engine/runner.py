@@ -253,9 +253,9 @@ class _LastGood:
 
     Only what that frame writes is kept: the output's embeddings and ``pos`` (``pos`` and
     ``vel`` without an output), copied into buffers allocated once.  A step that may rewrite
-    the topology keeps a whole copy of the G-map instead.  A fused step may keep ``pos`` and
-    ``vel`` itself (its integrator loop copies them before updating them): then
-    :meth:`kept_by` replaces :meth:`take`.
+    the topology keeps a whole copy of the G-map instead.  A fused step may keep them itself
+    (the loop that first writes them copies them just before): then :meth:`kept_by`
+    replaces :meth:`take`.
     """
 
     def __init__(self, runner: Runner) -> None:
@@ -281,7 +281,7 @@ class _LastGood:
             np.copyto(buf, values)
 
     def kept_by(self, program: FusedStep) -> None:
-        """This step's state is the one ``program`` keeps (``program.keep == names``)."""
+        """This step's state is the one ``program`` keeps (its ``keep`` is :attr:`names`)."""
         self._fused = program
 
     def gmap(self) -> GMap:
