@@ -17,10 +17,10 @@ import time
 from collections.abc import Callable
 
 import meshio
-from gmrules.engine.generators import box_cells, from_spec
 from gmrules.engine.gmap import GMap
-from gmrules.engine.mesh_build import from_meshio
-from gmrules.engine.mesh_write import to_meshio
+from gmrules.engine.mesh.build import from_meshio
+from gmrules.engine.mesh.generators import box_cells, from_spec
+from gmrules.engine.mesh.write import to_meshio
 
 
 def median_time(fn: Callable[[], object], repeat: int) -> float:

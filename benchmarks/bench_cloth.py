@@ -38,9 +38,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from gmrules.engine.fused_step import FusedRun
-from gmrules.engine.runner import TIMED_EVERY, Runner, RunOptions
-from gmrules.engine.scene import SceneSetup, setup_scene
+from gmrules.engine.compile.fused_step import FusedRun
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.options import TIMED_EVERY
+from gmrules.engine.run.scene import SceneSetup, setup_scene
 
 HERE = Path(__file__).resolve().parent
 
@@ -208,7 +209,7 @@ def breakdown(runner: Runner, sim: object, pairs: int = 21) -> dict[str, float]:
     whole step and against the numba reference ``sim`` (interleaved blocks), and how the
     last good state is kept."""
     g, params = runner.gmap, runner.params
-    programs = [s.program for s in runner._segments or () if isinstance(s, FusedRun)]
+    programs = [s.program for s in runner.fusion.segments or () if isinstance(s, FusedRun)]
 
     def fused_only() -> None:
         for p in programs:
@@ -216,7 +217,7 @@ def breakdown(runner: Runner, sim: object, pairs: int = 21) -> dict[str, float]:
 
     ratio, lo, hi = interleaved(fused_only, runner._one_step, pairs)
     vs_ref = interleaved(fused_only, lambda: sim.step(runner.dt), pairs)  # type: ignore[attr-defined]
-    kept = "by the fused loop" if runner._keeping is not None else "by a copy"
+    kept = "by the fused loop" if runner.fusion.keeping is not None else "by a copy"
     return {"fused functions / whole step": ratio, "min": lo, "max": hi,
             "fused functions / numba": vs_ref[0], "numba min": vs_ref[1],
             "numba max": vs_ref[2], f"last good state kept {kept}": 0.0}

@@ -24,9 +24,9 @@ import statistics
 import time
 
 import numpy as np
-from gmrules.engine.apply import apply_rule, load_rules
 from gmrules.engine.gmap import GMap
-from gmrules.engine.mesh_io import from_cells
+from gmrules.engine.mesh import from_cells
+from gmrules.engine.rewrite.apply import apply_rule, load_rules
 
 
 def one_triangle() -> GMap:

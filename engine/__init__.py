@@ -1,4 +1,9 @@
-"""The gmrules engine: G-maps, embeddings, mesh I/O, rewriting, scheduling and the CLI.
+"""The gmrules engine: G-maps, mesh I/O, rewriting, kernels, the time loop and the CLI.
+
+The engine is in rooms (see ARCHITECTURE.md), each a subpackage that imports only the rooms
+below it: ``gmap`` ← ``mesh``; ``gmap`` ← ``compile`` ← ``rewrite`` ← ``run`` ← ``cli``.
+The names below are the public API; each is imported from its room when first used, so
+``import gmrules.engine`` stays cheap.
 
 Example:
     >>> from gmrules.engine import grid
@@ -9,33 +14,73 @@ Example:
     1
 """
 
-from gmrules.engine.embedding import Embedding
-from gmrules.engine.errors import (
-    DivergenceError,
-    GmrulesError,
-    InvalidGMapError,
-    MatchError,
-    MeshError,
-    SceneError,
-    SewError,
-)
-from gmrules.engine.generators import box, from_spec, grid, polyline
-from gmrules.engine.gmap import CELL_ORBITS, GMap
-from gmrules.engine.kernels import Kernel, KernelError, KernelStats, build_kernel, evaluate
-from gmrules.engine.mesh_io import (
-    MeshBuild,
-    TimeSeriesWriter,
-    from_cells,
-    from_meshio,
-    load_mesh,
-    read_mesh,
-    to_meshio,
-    write_mesh,
-)
-from gmrules.engine.orbits import CellIndex
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gmrules.engine.compile.kernels import (
+        Kernel,
+        KernelError,
+        KernelStats,
+        build_kernel,
+        evaluate,
+    )
+    from gmrules.engine.errors import (
+        DivergenceError,
+        GmrulesError,
+        InvalidGMapError,
+        MatchError,
+        MeshError,
+        SceneError,
+        SewError,
+    )
+    from gmrules.engine.gmap import CELL_ORBITS, CellIndex, Embedding, GMap
+    from gmrules.engine.mesh import (
+        MeshBuild,
+        TimeSeriesWriter,
+        box,
+        from_cells,
+        from_meshio,
+        from_spec,
+        grid,
+        load_mesh,
+        polyline,
+        read_mesh,
+        to_meshio,
+        write_mesh,
+    )
+    from gmrules.engine.rewrite.apply import ApplyReport, apply_named, apply_rule, load_rules
+    from gmrules.engine.run.explain import explain
+    from gmrules.engine.run.options import RunOptions
+    from gmrules.engine.run.report import RunReport
+    from gmrules.engine.run.runner import Runner, run_scene
+    from gmrules.engine.run.scene import SceneSetup, setup_scene
+
+#: public name -> the module that defines it
+_HOMES = {
+    **dict.fromkeys(["Kernel", "KernelError", "KernelStats", "build_kernel", "evaluate"],
+                    "gmrules.engine.compile.kernels"),
+    **dict.fromkeys(["DivergenceError", "GmrulesError", "InvalidGMapError",
+                     "MatchError", "MeshError", "SceneError", "SewError"],
+                    "gmrules.engine.errors"),
+    **dict.fromkeys(["CELL_ORBITS", "CellIndex", "Embedding", "GMap"], "gmrules.engine.gmap"),
+    **dict.fromkeys(["MeshBuild", "TimeSeriesWriter", "box", "from_cells", "from_meshio",
+                     "from_spec", "grid", "load_mesh", "polyline", "read_mesh", "to_meshio",
+                     "write_mesh"], "gmrules.engine.mesh"),
+    **dict.fromkeys(["ApplyReport", "apply_named", "apply_rule", "load_rules"],
+                    "gmrules.engine.rewrite.apply"),
+    "explain": "gmrules.engine.run.explain",
+    "RunOptions": "gmrules.engine.run.options",
+    "RunReport": "gmrules.engine.run.report",
+    **dict.fromkeys(["Runner", "run_scene"], "gmrules.engine.run.runner"),
+    **dict.fromkeys(["SceneSetup", "setup_scene"], "gmrules.engine.run.scene"),
+}
 
 __all__ = [
     "CELL_ORBITS",
+    "ApplyReport",
     "CellIndex",
     "DivergenceError",
     "Embedding",
@@ -48,19 +93,43 @@ __all__ = [
     "MatchError",
     "MeshBuild",
     "MeshError",
+    "RunOptions",
+    "RunReport",
+    "Runner",
     "SceneError",
+    "SceneSetup",
     "SewError",
     "TimeSeriesWriter",
+    "apply_named",
+    "apply_rule",
     "box",
     "build_kernel",
     "evaluate",
+    "explain",
     "from_cells",
     "from_meshio",
     "from_spec",
     "grid",
     "load_mesh",
+    "load_rules",
     "polyline",
     "read_mesh",
+    "run_scene",
+    "setup_scene",
     "to_meshio",
     "write_mesh",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name from its room on first use (PEP 562)."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

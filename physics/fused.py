@@ -6,7 +6,8 @@ function gives bit for bit the result of its array version in :mod:`gmrules.phys
 with ``a = f / m`` (0 where m ≤ 0) and fixed vertices left as they are.
 
 The update of one vertex is a function of its own (``*_row``), so that generated code can
-run it inside a loop that also does other per-vertex work (see :mod:`gmrules.engine.fusion`).
+run it inside a loop that also does other per-vertex work (see
+:mod:`gmrules.engine.compile.fusion`).
 
 Arguments, for N vertices: ``x`` positions (N, 3) m and ``v`` velocities (N, 3) m/s, updated in
 place; ``f`` forces (N, 3) N; ``m`` masses (N,) kg; ``fixed`` bool (N,); ``dt`` s.  The whole-

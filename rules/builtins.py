@@ -3,7 +3,7 @@
 Each entry gives the name, the signatures (argument types → result type), whether the numba
 back end supports it, and its scalar expansion for numba: a function from the arguments'
 scalar components (generated local names, row-major for mat3) to the result's components.
-The numpy back end implements every built-in (``gmrules.engine.backend_numpy.FUNCTIONS``).
+The numpy back end implements every built-in (``gmrules.engine.compile.backend_numpy.FUNCTIONS``).
 
 Typing decisions (see also :mod:`gmrules.rules.types`):
 

@@ -2,7 +2,7 @@
 
 Generators.  ``rules/`` does not import ``engine/`` (DESIGN.md §1), so the mesh generators a
 scene may call are listed here, in :data:`GENERATORS`, with the G-map dimension each builds
-and its arguments, mirroring :mod:`gmrules.engine.generators` (``grid``, ``box``,
+and its arguments, mirroring :mod:`gmrules.engine.mesh.generators` (``grid``, ``box``,
 ``polyline`` and its alias ``line``).  A test of the engine's side keeps the two in step;
 argument *values* the checker cannot see (parameters) are left to the generator itself.
 
@@ -60,7 +60,7 @@ GENERATORS: dict[str, Generator] = {
     "polyline": Generator("polyline", 1, 1, (("length", "number"), ("direction", "tuple3"))),
     "line": Generator("line", 1, 1, (("length", "number"), ("direction", "tuple3"))),
 }
-"""The generators of :mod:`gmrules.engine.generators`, by the name a scene calls."""
+"""The generators of :mod:`gmrules.engine.mesh.generators`, by the name a scene calls."""
 
 _SINGLE = {ast.MeshFile: "mesh", ast.MeshGen: "mesh", ast.Fix: "fix", ast.Run: "run",
            ast.Init: "init", ast.Step: "step"}

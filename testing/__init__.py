@@ -9,19 +9,19 @@ Example:
 
 Rule checks, for a rule of your own file::
 
-    from gmrules.engine.apply import load_rules
+    from gmrules.engine import load_rules
     from gmrules.testing import check_rule
 
-    symbols = load_rules("my_rules.rules")          # see gmrules.engine.apply
+    symbols = load_rules("my_rules.rules")          # see gmrules.engine.load_rules
     check_rule("my_split", symbols, dim=2)          # stays valid, batch == sequential
 
-See :mod:`gmrules.engine.testing` for the strategies and :mod:`gmrules.engine.testing_rules`
+See :mod:`gmrules.testing.strategies` for the strategies and :mod:`gmrules.testing.rules`
 for the rule assertions.
 """
 
-from gmrules.engine import testing as _strategies
-from gmrules.engine import testing_rules as _rules
-from gmrules.engine.testing import *  # noqa: F403 - re-export of the public testing API
-from gmrules.engine.testing_rules import *  # noqa: F403
+from gmrules.testing import rules as _rules
+from gmrules.testing import strategies as _strategies
+from gmrules.testing.rules import *  # noqa: F403
+from gmrules.testing.strategies import *  # noqa: F403 - re-export of the public testing API
 
 __all__ = [*_strategies.__all__, *_rules.__all__]

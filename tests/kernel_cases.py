@@ -4,8 +4,8 @@ test_backends_agree)."""
 from __future__ import annotations
 
 import numpy as np
-from gmrules.engine.generators import grid
 from gmrules.engine.gmap import GMap
+from gmrules.engine.mesh.generators import grid
 from gmrules.rules import ast
 from gmrules.rules.compile import lower_attribute, lower_whole_assign
 from gmrules.rules.ir import KernelIR

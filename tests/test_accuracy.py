@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from gmrules.engine.cli import main
 from gmrules.engine.errors import DivergenceError
-from gmrules.engine.runner import Runner, RunOptions
-from gmrules.engine.scene import setup_scene
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.scene import setup_scene
 
 MASS = 0.5  # kg
 OMEGA = 2.0 * math.pi  # rad/s: a period of 1 s

@@ -11,8 +11,8 @@ from pathlib import Path
 import numba
 import numpy as np
 import pytest
-from gmrules.engine.backend_numba import UnsupportedError
-from gmrules.engine.kernels import Kernel, KernelError, build_kernel
+from gmrules.engine.compile.backend_numba import UnsupportedError
+from gmrules.engine.compile.kernels import Kernel, KernelError, build_kernel
 from gmrules.rules.compile import lower_attribute
 from gmrules.rules.parser import parse
 from gmrules.rules.symbols import Symbols, collect
@@ -115,7 +115,7 @@ def test_second_process_loads_from_cache(tmp_path: Path) -> None:
         import sys
         sys.path.insert(0, sys.argv[1])
         from kernel_cases import kernel_ir, random_gmap, symbols
-        from gmrules.engine.kernels import build_kernel
+        from gmrules.engine.compile.kernels import build_kernel
         s = symbols()
         k = build_kernel(kernel_ir(s, "spring"), "numba")
         k.run(random_gmap(s))
@@ -147,7 +147,7 @@ attribute lowest(v: vertex) { v.a0.lo min= sqrt(c - v.pos.y) }
 def test_numba_kernels_report_the_nan_they_write(rule: str) -> None:
     """A numba kernel counts the rows whose written values are NaN/±Inf, however the write
     lands (direct, buffered '=', '+=' or 'min=' through a CSR): the runner scans only then."""
-    from gmrules.engine.generators import grid
+    from gmrules.engine.mesh.generators import grid
 
     s = collect([parse(FINITENESS)])
     kernel = build_kernel(lower_attribute(s.attributes[rule], s), "numba")

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gmrules.engine.apply import apply_rule, load_rules
-from gmrules.engine.generators import grid
-from gmrules.engine.testing import relabel
-from gmrules.engine.testing_rules import (
+from gmrules.engine.mesh.generators import grid
+from gmrules.engine.rewrite.apply import apply_rule, load_rules
+from gmrules.testing.rules import (
     assert_batch_equals_sequential,
     assert_keeps_valid,
     check_rule,
 )
+from gmrules.testing.strategies import relabel
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -6,7 +6,7 @@ import inspect
 from pathlib import Path
 
 import pytest
-from gmrules.engine import generators
+from gmrules.engine.mesh import generators
 from gmrules.rules.check import check_text, errors_of
 from gmrules.rules.check_scene import GENERATORS
 

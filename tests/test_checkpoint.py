@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gmrules.engine.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from gmrules.engine.errors import SceneError
-from gmrules.engine.runner import RunOptions, run_scene
-from gmrules.engine.scene import setup_scene
+from gmrules.engine.run import RunOptions, run_scene
+from gmrules.engine.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from gmrules.engine.run.scene import setup_scene
 
 CLOTH = """use "std/mass_spring"
 param dt = 2e-3

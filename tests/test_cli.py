@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from gmrules.engine import cli
 from gmrules.engine.errors import MeshError
-from gmrules.engine.generators import box_cells, grid_cells
+from gmrules.engine.mesh.generators import box_cells, grid_cells
 
 # Hand-computed characteristics of small generated meshes.
 #   grid:3x2      4×3 vertices; 3·3 + 4·2 = 17 edges; 6 quads × 8 darts; 2·(3+2) boundary edges

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gmrules.engine.checkpoint import load_checkpoint
 from gmrules.engine.cli import main
-from gmrules.engine.cli_run import ProgressBar
+from gmrules.engine.cli.run import ProgressBar
+from gmrules.engine.run.checkpoint import load_checkpoint
 
 SCENE = """gmap 1
 param k = 100, m = 1, l0 = 1, dt = 2e-3

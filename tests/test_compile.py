@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gmrules.engine.generators import grid
-from gmrules.engine.kernels import evaluate
+from gmrules.engine.compile.kernels import evaluate
+from gmrules.engine.mesh.generators import grid
 from gmrules.rules import ir
 from gmrules.rules.compile import hoist, lower_attribute, lower_expression, lower_whole_assign
 from gmrules.rules.errors import CheckError

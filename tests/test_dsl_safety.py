@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
-from gmrules.engine.backend_numba import generate, plan_layout, validate_source
+from gmrules.engine.compile.backend_numba import generate, plan_layout, validate_source
 from gmrules.rules.compile import lower_attribute
 from gmrules.rules.errors import CheckError, RulesSyntaxError
 from gmrules.rules.parser import parse
@@ -75,7 +75,8 @@ def test_validate_source_rejects_foreign_identifiers(bad: str) -> None:
 def test_no_eval_or_exec_in_the_language_modules() -> None:
     root = Path(__file__).resolve().parents[1]
     files = ["rules/types.py", "rules/compile.py", "rules/builtins.py", "rules/ir.py",
-             "engine/kernels.py", "engine/backend_numpy.py", "engine/backend_numba.py"]
+             "engine/compile/kernels.py", "engine/compile/backend_numpy.py",
+             "engine/compile/backend_numba.py"]
     for f in files:
         text = (root / f).read_text()
         for word in (r"(?<![.\w])eval\(", r"(?<![.\w])exec\(", r"(?<![.\w])compile\(",

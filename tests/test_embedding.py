@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import make_polygons
-from gmrules.engine.embedding import TYPE_SHAPES, coerce_default
 from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap.embedding import TYPE_SHAPES, coerce_default
 
 
 def valid(g: GMap) -> GMap:

@@ -10,8 +10,8 @@ import meshio
 import numpy as np
 import pytest
 from gmrules.engine.cli import main
-from gmrules.engine.runner import Runner, RunOptions
-from gmrules.engine.scene import setup_scene
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.scene import setup_scene
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 SCENES = sorted(EXAMPLES.glob("*.rules"))

@@ -1,4 +1,4 @@
-"""Fused steps (engine/fused_step.py): the same results as running the items one by one, bit
+"""Fused steps (engine/compile/fused_step.py): the same results as running the items one by one, bit
 for bit, on every example (tearing included); the same divergence reports; counts in the
 report; resume; safety of the generated source."""
 
@@ -8,11 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gmrules.engine.backend_numba import validate_source
+from gmrules.engine.compile.backend_numba import validate_source
+from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.errors import DivergenceError
-from gmrules.engine.fused_step import FusedRun
-from gmrules.engine.runner import TIMED_EVERY, Runner, RunOptions
-from gmrules.engine.scene import setup_scene
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.options import TIMED_EVERY
+from gmrules.engine.run.scene import setup_scene
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -37,7 +38,7 @@ def _run(path: Path, overrides: dict[str, float], fuse: bool, steps: int = STEPS
 
 
 def _fused_calls(runner: Runner) -> int:
-    return sum(s.program.calls for s in runner._segments or () if isinstance(s, FusedRun))
+    return sum(s.program.calls for s in runner.fusion.segments or () if isinstance(s, FusedRun))
 
 
 def _assert_same_state(a: Runner, b: Runner) -> None:
@@ -127,8 +128,8 @@ def test_spring_integrators_fused_equal_unfused(tmp_path: Path, integrator: str)
     stages = {"explicit_euler": 1, "symplectic_euler": 1, "verlet": 2, "rk4": 4}[integrator]
     assert fused.report.rules["spring"].calls == stages * STEPS
     if stages > 1:  # the force items run fused at every stage of the fused steps
-        assert fused._force_run is not None
-        assert fused._force_run.program.calls == stages * (STEPS - 2)
+        assert fused.fusion.force_run is not None
+        assert fused.fusion.force_run.program.calls == stages * (STEPS - 2)
 
 
 def _divergence(path: Path, fuse: bool, tmp_path: Path) -> DivergenceError:
@@ -172,7 +173,7 @@ def test_short_runs_do_not_fuse_by_default() -> None:
     runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=20))
     runner.setup.run = None
     runner.run()
-    assert runner._segments is None
+    assert runner.fusion.segments is None
 
 
 def test_resume_of_a_fused_run_is_bit_for_bit(tmp_path: Path) -> None:
@@ -187,7 +188,7 @@ def test_resume_of_a_fused_run_is_bit_for_bit(tmp_path: Path) -> None:
 def test_fused_source_is_checked_and_holds_no_user_names() -> None:
     path, overrides = CASES["tearing"]
     runner = _run(path, overrides, True, steps=STEPS)
-    sources = [s.program.source for s in runner._segments or () if isinstance(s, FusedRun)]
+    sources = [s.program.source for s in runner.fusion.segments or () if isinstance(s, FusedRun)]
     assert sources
     for src in sources:
         validate_source(src)
@@ -227,7 +228,7 @@ def test_a_fused_step_keeps_the_last_good_state_itself(tmp_path: Path, integrato
     runner = Runner(setup, RunOptions(steps=200, fuse=True, out_dir=tmp_path / "a"))
     with pytest.raises(DivergenceError) as info:
         runner.run()
-    assert runner._keeping is not None  # the fused run kept the state
+    assert runner.fusion.keeping is not None  # the fused run kept the state
     err = info.value
     assert 1 < err.step < 100 and err.last_good is not None  # a fused step
     last = meshio.read(err.last_good)
@@ -242,7 +243,7 @@ def test_a_step_that_rewrites_keeps_a_whole_copy() -> None:
     """With an apply in the step, the last good state is a copy of the G-map: the fused
     run does not keep it."""
     path, overrides = CASES["tearing"]
-    assert _run(path, overrides, True, steps=5)._keeping is None
+    assert _run(path, overrides, True, steps=5).fusion.keeping is None
 
 
 def test_no_keeping_when_an_item_outside_the_run_writes_the_state(tmp_path: Path) -> None:
@@ -252,7 +253,7 @@ def test_no_keeping_when_an_item_outside_the_run_writes_the_state(tmp_path: Path
     path = tmp_path / "floor.rules"
     path.write_text(text)
     fused, plain = _run(path, {}, True), _run(path, {}, False)
-    assert fused._segments is not None and fused._keeping is None
+    assert fused.fusion.segments is not None and fused.fusion.keeping is None
     _assert_same_state(fused, plain)
 
 
@@ -269,7 +270,7 @@ def test_auto_fusion_compiles_in_the_background(tmp_path: Path,
         runner.setup.run = None
 
         def wait(done: int, total: int) -> None:
-            for seg in runner._segments or ():
+            for seg in runner.fusion.segments or ():
                 if done == 5 and isinstance(seg, FusedRun) and seg.program.job is not None:
                     assert seg.program.job.wait(), seg.program.job.error()
         runner.opt.progress = wait
@@ -284,7 +285,7 @@ def test_auto_fusion_compiles_in_the_background(tmp_path: Path,
     assert list((tmp_path / "cache").glob("*.step.compiled.json"))
     _assert_same_state(first, _run(path, overrides, False))
     second = runner_waiting_for_the_worker()
-    assert all(s.program.job is None for s in second._segments or ()
+    assert all(s.program.job is None for s in second.fusion.segments or ()
                if isinstance(s, FusedRun))
     assert _fused_calls(second) == STEPS - 2
 
@@ -300,12 +301,12 @@ def test_a_failed_background_compile_is_a_warning(tmp_path: Path,
     runner.setup.run = None
 
     def wait(done: int, total: int) -> None:
-        for seg in runner._segments or ():
+        for seg in runner.fusion.segments or ():
             if isinstance(seg, FusedRun) and seg.program.job is not None:
                 seg.program.job.wait()
     runner.opt.progress = wait
     runner.run()
-    assert runner._segments is None
+    assert runner.fusion.segments is None
     assert any("the fused step could not be compiled" in w for w in runner.report.warnings)
     monkeypatch.undo()
     _assert_same_state(runner, _run(path, overrides, False))
@@ -320,5 +321,5 @@ def test_no_worker_process_is_a_warning(tmp_path: Path, monkeypatch: pytest.Monk
     runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=STEPS))
     runner.setup.run = None
     runner.run()
-    assert runner._segments is None
+    assert runner.fusion.segments is None
     assert any("no worker process" in w for w in runner.report.warnings)

@@ -1,4 +1,4 @@
-"""Loop fusion (:mod:`gmrules.engine.fusion`).
+"""Loop fusion (:mod:`gmrules.engine.compile.fusion`).
 
 - units: ``conflict``, ``fusable`` and ``touch`` on hand-built phases; ``schedule`` on the
   mass-spring shape (one loop per spring row domain, then one vertex loop) and on a
@@ -15,7 +15,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from functools import cache
 
-from gmrules.engine.fusion import Access, Phase, Resource, conflict, fusable, schedule, touch
+from gmrules.engine.compile.fusion import (
+    Access,
+    Phase,
+    Resource,
+    conflict,
+    fusable,
+    schedule,
+    touch,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from gmrules.engine.errors import MeshError
-from gmrules.engine.generators import box, box_cells, from_spec, grid, grid_cells, polyline
-from gmrules.engine.mesh_build import signed_volume
+from gmrules.engine.mesh.build import signed_volume
+from gmrules.engine.mesh.generators import box, box_cells, from_spec, grid, grid_cells, polyline
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

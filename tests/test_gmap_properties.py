@@ -1,4 +1,4 @@
-"""Property tests of the G-map on random small meshes (strategies from ``engine/testing.py``).
+"""Property tests of the G-map on random small meshes (strategies from ``testing/strategies.py``).
 
 The cell counts are checked against a slow reference: a breadth-first search per orbit in
 pure Python over lists, which shares no code with the numba union-find.
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from gmrules.engine.errors import SewError
 from gmrules.engine.gmap import GMap
-from gmrules.engine.testing import (
+from gmrules.testing.strategies import (
     SewOp,
     apply_ops,
     assert_gmaps_equal,

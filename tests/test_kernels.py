@@ -1,10 +1,10 @@
-"""Running kernels (engine/kernels.py) with the numpy back end: semantics and caching."""
+"""Running kernels (engine/compile/kernels.py) with the numpy back end: semantics, caching."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from gmrules.engine.kernels import KernelError, build_kernel
+from gmrules.engine.compile.kernels import KernelError, build_kernel
 from gmrules.rules.compile import lower_attribute
 from gmrules.rules.parser import parse
 from gmrules.rules.symbols import Symbols, collect
@@ -182,7 +182,7 @@ def test_run_on_some_rows(syms: Symbols) -> None:
 
 
 def test_write_generations_of_freed_arrays_are_pruned() -> None:
-    from gmrules.engine import kernels
+    from gmrules.engine.compile import kernels
 
     kept = np.zeros(3)
     kernels._bump(kept)

@@ -5,16 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gmrules.engine import matcher
-from gmrules.engine.apply import apply_rule, load_rules
 from gmrules.engine.errors import MatchError
-from gmrules.engine.generators import grid
-from gmrules.engine.matcher import greedy, match_all
-from gmrules.engine.rule_plan import plan_rule
-from gmrules.engine.testing import relabel
+from gmrules.engine.mesh.generators import grid
+from gmrules.engine.rewrite import matcher
+from gmrules.engine.rewrite.apply import apply_rule, load_rules
+from gmrules.engine.rewrite.matcher import greedy, match_all
+from gmrules.engine.rewrite.plan import plan_rule
 from gmrules.rules.errors import CheckError
 from gmrules.rules.parser import parse
 from gmrules.rules.symbols import collect
+from gmrules.testing.strategies import relabel
 
 from tests.conftest import make_polygons
 

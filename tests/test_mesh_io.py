@@ -9,11 +9,11 @@ from pathlib import Path
 import meshio
 import numpy as np
 import pytest
-from gmrules.engine import mesh_write
 from gmrules.engine.errors import MeshError
-from gmrules.engine.generators import box_cells, grid_cells
 from gmrules.engine.gmap import GMap
-from gmrules.engine.mesh_build import (
+from gmrules.engine.mesh import load_mesh
+from gmrules.engine.mesh import write as mesh_write
+from gmrules.engine.mesh.build import (
     build_gmap,
     from_cells,
     from_meshio,
@@ -21,8 +21,8 @@ from gmrules.engine.mesh_build import (
     signed_volume,
     template,
 )
-from gmrules.engine.mesh_io import load_mesh
-from gmrules.engine.mesh_write import TimeSeriesWriter, to_meshio, write_mesh
+from gmrules.engine.mesh.generators import box_cells, grid_cells
+from gmrules.engine.mesh.write import TimeSeriesWriter, to_meshio, write_mesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

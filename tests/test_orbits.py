@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import make_polygons
 from gmrules.engine.gmap import GMap
-from gmrules.engine.orbits import CellIndex, compute_cell_index, normalize_orbit
+from gmrules.engine.gmap.orbits import CellIndex, compute_cell_index, normalize_orbit
 
 
 def test_normalize_orbit_sorts_and_deduplicates():

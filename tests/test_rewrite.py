@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gmrules.engine.apply import apply_rule, load_rules
-from gmrules.engine.generators import grid
-from gmrules.engine.mesh_io import from_cells
-from gmrules.engine.testing import relabel
+from gmrules.engine.mesh import from_cells
+from gmrules.engine.mesh.generators import grid
+from gmrules.engine.rewrite.apply import apply_rule, load_rules
 from gmrules.rules.parser import parse
 from gmrules.rules.symbols import collect
+from gmrules.testing.strategies import relabel
 
 from tests.conftest import make_polygons
 

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gmrules.engine.errors import DivergenceError
-from gmrules.engine.runner import AUTO_DT_FRACTION, Runner, RunOptions, run_scene
-from gmrules.engine.scene import setup_scene
+from gmrules.engine.run import Runner, RunOptions, run_scene
+from gmrules.engine.run.scene import setup_scene
+from gmrules.engine.run.stability import AUTO_DT_FRACTION
 
 SPRING = """gmap 1
 param k = 100, m = 1, l0 = 1, dt = 2e-3

@@ -8,7 +8,7 @@ import meshio
 import numpy as np
 import pytest
 from gmrules.engine.errors import SceneError
-from gmrules.engine.scene import parse_overrides, setup_scene
+from gmrules.engine.run.scene import parse_overrides, setup_scene
 from gmrules.rules.errors import GmrulesError
 
 HEADER = """gmap 2
@@ -100,8 +100,8 @@ def test_mesh_dimension_must_match(tmp_path: Path) -> None:
 def test_rewrites_and_scenes_resolve_derived_params_alike() -> None:
     """A parameter defined from another sees the other's override, whether the values come
     from the scene (``-p``) or from ``apply_rule(params=...)``."""
-    from gmrules.engine.rule_eval import param_values
-    from gmrules.engine.scene import resolve_params
+    from gmrules.engine.rewrite.rule_eval import param_values
+    from gmrules.engine.run.scene import resolve_params
     from gmrules.rules.parser import parse
     from gmrules.rules.symbols import collect
 

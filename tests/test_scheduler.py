@@ -8,10 +8,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from gmrules.engine import bridge
-from gmrules.engine.runner import Runner, RunOptions
-from gmrules.engine.scene import setup_scene
-from gmrules.engine.scheduler import build_plan
+from gmrules.engine.run import Runner, RunOptions, bridge
+from gmrules.engine.run.scene import setup_scene
+from gmrules.engine.run.scheduler import build_plan
 
 SCENE = """gmap 2
 param dt = 1e-3
@@ -165,6 +164,6 @@ def test_init_items_reading_the_state_run_once(tmp_path: Path) -> None:
 
 
 def explain_text(setup: Any) -> str:
-    from gmrules.engine.runner import explain
+    from gmrules.engine.run import explain
 
     return explain(setup, RunOptions(backend="numpy"))

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gmrules.engine import bridge
-from gmrules.engine.generators import grid_cells
 from gmrules.engine.gmap import GMap
-from gmrules.engine.scene import SceneSetup, setup_scene
+from gmrules.engine.mesh.generators import grid_cells
+from gmrules.engine.run import bridge
+from gmrules.engine.run.scene import SceneSetup, setup_scene
 from gmrules.physics.mass import (
     lump_to_vertices,
     quad_corner_masses,

@@ -7,13 +7,13 @@ import importlib.resources
 
 import numpy as np
 import pytest
-from gmrules.engine.apply import apply_rule, load_rules
-from gmrules.engine.generators import from_spec, grid
-from gmrules.engine.mesh_io import from_cells
-from gmrules.engine.testing import assert_valid
-from gmrules.engine.testing_rules import assert_preserves_euler
+from gmrules.engine.mesh import from_cells
+from gmrules.engine.mesh.generators import from_spec, grid
+from gmrules.engine.rewrite.apply import apply_rule, load_rules
 from gmrules.rules.check import check_files
 from gmrules.rules.loader import std_folder
+from gmrules.testing.rules import assert_preserves_euler
+from gmrules.testing.strategies import assert_valid
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gmrules.engine.apply import load_rules
+from gmrules.engine.rewrite.apply import load_rules
 from gmrules.testing import assert_valid, check_rule, gmaps
 from hypothesis import given, settings
 

@@ -1,0 +1,63 @@
+"""``gmrules apply FILE.rules RULE MESH [-n ROUNDS] -o OUT``: rewrite a mesh with one rule.
+
+RULE (a topological rule of FILE.rules or of the files it uses; ``std/topology2d`` names a
+file of the standard library) is applied in batch ROUNDS times to MESH (a mesh file or a
+generator spec such as ``grid:4x4:tri``), and the result is written to OUT with meshio::
+
+    $ gmrules apply std/topology2d sierpinski tri.vtu -n 3 -o out.vtu
+    round 1: sierpinski: 1 applied (1 matches of 1 candidates), +12 -0 darts, ...
+    ...
+    out.vtu: #Darts=162, #0-cells=81, #1-cells=81, #2-cells=27, #ccs=27
+
+``gmrules info --json OUT`` then describes the result.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from gmrules.engine.errors import SceneError
+
+__all__ = ["HELP", "configure", "run"]
+
+HELP = "apply a topological rule in batch to a mesh and write the result"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``gmrules apply``."""
+    parser.add_argument("rules", metavar="FILE.rules",
+                        help="the rules file (std/NAME for the standard library)")
+    parser.add_argument("rule", metavar="RULE", help="the topological rule to apply")
+    parser.add_argument("mesh", metavar="MESH",
+                        help="a mesh file meshio reads or a generator spec (grid:4x4:tri)")
+    parser.add_argument("-n", "--rounds", type=int, default=1, metavar="ROUNDS",
+                        help="apply the rule this many times, each in one batch (default 1)")
+    parser.add_argument("-o", "--output", required=True, metavar="OUT",
+                        help="the mesh file to write (format from the extension)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load, apply ``rounds`` times, write, print one line per round and a summary."""
+    from gmrules.engine.mesh import load_mesh
+    from gmrules.engine.mesh.write import write_mesh
+    from gmrules.engine.rewrite.apply import apply_rule, load_rules
+
+    if args.rounds < 0:
+        raise SceneError(f"-n takes a count of rounds >= 0, not {args.rounds}")
+    symbols = load_rules(args.rules)
+    if args.rule not in symbols.rules:
+        known = ", ".join(sorted(symbols.rules)) or "none"
+        raise SceneError(f"{args.rules} has no topological rule '{args.rule}' "
+                         f"(rules: {known})")
+    gmap = load_mesh(args.mesh)
+    if gmap.dim != symbols.dim:
+        raise SceneError(f"{args.rules} is for {symbols.dim}-G-maps but {args.mesh} is a "
+                         f"{gmap.dim}-G-map")
+    rule = symbols.rules[args.rule]
+    for k in range(1, args.rounds + 1):
+        report = apply_rule(gmap, rule, symbols)
+        print(f"round {k}: {report.summary()}")
+    write_mesh(gmap, args.output)
+    cells = ", ".join(f"#{i}-cells={c}" for i, c in gmap.n_cells().items())
+    print(f"{args.output}: #Darts={gmap.n_darts}, {cells}, #ccs={gmap.n_components()}")
+    return 0

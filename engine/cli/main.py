@@ -1,0 +1,119 @@
+"""The ``gmrules`` command line.
+
+``gmrules`` (the console script) and ``python -m gmrules.engine`` both call :func:`main`.
+Tests call ``main([...])`` directly and read the exit code it returns.
+
+Adding a sub-command
+--------------------
+Each sub-command lives in a module of its own, ``engine/cli/<name>.py`` (the meshio
+pattern), which defines three things and no others are needed::
+
+    HELP = "one line shown by gmrules --help"
+
+    def configure(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("MESH", help="...")      # the sub-command's arguments
+
+    def run(args: argparse.Namespace) -> int:
+        ...                                          # do the work; print only here
+        return 0                                     # the exit code
+
+then imports it below and adds one line to :data:`SUBCOMMANDS`.  ``run`` raises
+:class:`~gmrules.rules.errors.GmrulesError` (or a subclass) for every user error; ``main``
+prints it as ``gmrules: error: <message>`` on stderr and exits 1.
+
+Exit codes: 0 success, 1 user error (bad file, bad mesh, bad spec: any ``GmrulesError``, or
+an ``OSError`` on a path the user gave), 2 usage error (argparse), 130 interrupted.  Any other
+exception is a bug in gmrules and is allowed to show its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib import metadata
+from types import ModuleType
+
+from gmrules.engine.cli import apply as cli_apply
+from gmrules.engine.cli import check as cli_check
+from gmrules.engine.cli import explain as cli_explain
+from gmrules.engine.cli import info as cli_info
+from gmrules.engine.cli import run as cli_run
+from gmrules.rules.errors import GmrulesError
+
+__all__ = ["SUBCOMMANDS", "build_parser", "main", "version"]
+
+PROG = "gmrules"
+
+#: Sub-command name -> module defining ``HELP``, ``configure(parser)`` and ``run(args)``.
+SUBCOMMANDS: dict[str, ModuleType] = {
+    "info": cli_info,
+    "check": cli_check,
+    "run": cli_run,
+    "explain": cli_explain,
+    "apply": cli_apply,
+}
+
+
+def version() -> str:
+    """The installed version of the ``gmrules`` distribution."""
+    try:
+        return metadata.version("gmrules")
+    except metadata.PackageNotFoundError:  # running from a source tree that is not installed
+        return "0+unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every registered sub-command."""
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Deformable bodies simulated by rules on generalized maps.",
+    )
+    parser.add_argument("--version", action="version", version=f"{PROG} {version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.configure(p)
+        p.set_defaults(run=module.run)
+    return parser
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace | int:
+    """Parse ``argv``; an int is the exit code argparse asked for (``--help``, usage error)."""
+    try:
+        return parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits; main returns instead, so tests can call it
+        return exc.code if isinstance(exc.code, int) else 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``gmrules`` command.
+
+    Args:
+        argv: the arguments after the program name (``sys.argv[1:]`` when ``None``).
+
+    Returns:
+        The exit code: 0 success, 1 user error, 2 usage error.
+    """
+    parser = build_parser()
+    args = _parse(parser, argv)
+    if isinstance(args, int):
+        return args
+    if args.command is None:
+        parser.print_usage(sys.stderr)
+        print(f"{PROG}: error: a command is required (see {PROG} --help)", file=sys.stderr)
+        return 2
+    try:
+        return int(args.run(args))
+    except (GmrulesError, OSError) as exc:
+        print(f"{PROG}: error: {_describe(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _describe(exc: BaseException) -> str:
+    """The one-line message of a user error."""
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror or exc}"
+    return str(exc) or type(exc).__name__

@@ -1,0 +1,165 @@
+"""``gmrules run`` and ``gmrules explain``: run a scene, or print its plan.
+
+::
+
+    gmrules run SCENE.rules [--scene NAME] [--steps N] [--dt DT|auto] [-p k=v]...
+                [--backend numba|numpy] [--out DIR] [--checkpoint P [--checkpoint-every K]]
+                [--resume P] [--report] [--json]
+    gmrules explain SCENE.rules [--scene NAME] [--dt DT|auto] [-p k=v]... [--backend ...]
+
+``run`` shows a progress bar on stderr when stderr is a terminal, prints warnings (a dt above
+the stability limit) on stderr as ``gmrules: warning: ...``, and ends with a one-line
+summary, the ``--report`` table, or ONE JSON object (``--json``) with the keys ``steps``,
+``dt``, ``wall_s``, ``compile_s``, ``step_ms`` (``median``/``min``/``max``), ``rules``
+(name -> ``rows``/``calls``/``ms``), ``skipped``, ``hoisted`` and ``outputs``.  A diverging
+run exits 1 with the message (step, rule, cells, where the last good state went).
+
+``explain`` lives in :mod:`gmrules.engine.cli.explain` (one module per sub-command) and
+shares the scene arguments defined here (:func:`add_scene_arguments`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+import time
+from typing import TextIO
+
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.scene import parse_overrides, setup_scene
+
+__all__ = ["HELP", "ProgressBar", "add_scene_arguments", "configure", "overrides_of", "run"]
+
+HELP = "run a scene: time steps, outputs, checkpoints, a report"
+
+
+def _dt(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds or 'auto', got "
+                                         f"{text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"dt must be > 0, got {text}")
+    return value
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    return value
+
+
+def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments ``run`` and ``explain`` share: the file, --scene, --dt, -p, --backend."""
+    parser.add_argument("scene_file", metavar="SCENE", help="the .rules file holding the scene")
+    parser.add_argument("--scene", metavar="NAME", help="the scene to use (when the file has "
+                                                        "several)")
+    parser.add_argument("--dt", type=_dt, metavar="DT|auto",
+                        help="time step in s (like -p dt=DT), or 'auto': 0.9 of the "
+                             "estimated stability limit")
+    parser.add_argument("-p", dest="params", action="append", default=[], metavar="NAME=VALUE",
+                        help="override a param (repeatable)")
+    parser.add_argument("--backend", choices=("numba", "numpy"), default="numba",
+                        help="kernel back end (default: numba)")
+    parser.add_argument("--fuse", choices=("auto", "on", "off"), default="auto",
+                        help="run consecutive numba items of the step as one fused function: "
+                             "on, off, or auto (default: when the run has 100 steps or more)")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``gmrules run``."""
+    add_scene_arguments(parser)
+    parser.add_argument("--steps", type=_positive, metavar="N",
+                        help="total number of steps (default: the scene's run N steps)")
+    parser.add_argument("--out", metavar="DIR",
+                        help="write outputs under DIR instead of beside the scene file")
+    parser.add_argument("--checkpoint", metavar="PATH",
+                        help="save the complete state to PATH (.npz) periodically and at "
+                             "the end")
+    parser.add_argument("--checkpoint-every", type=_positive, metavar="K",
+                        help="steps between checkpoints (default: the output's every K, "
+                             "else 100)")
+    parser.add_argument("--resume", metavar="PATH", help="continue a run from a checkpoint")
+    parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+class ProgressBar:
+    """A one-line progress bar on a terminal (redrawn at most ~10 times a second)."""
+
+    def __init__(self, stream: TextIO, width: int = 30) -> None:
+        self.stream, self.width = stream, width
+        self._last = 0.0
+        self._t0 = time.perf_counter()
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.perf_counter()
+        if done < total and now - self._last < 0.1:
+            return
+        self._last = now
+        frac = done / total if total else 1.0
+        bar = "#" * int(frac * self.width)
+        self.stream.write(f"\r[{bar:<{self.width}}] {done}/{total} steps "
+                          f"{now - self._t0:6.1f} s")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def overrides_of(args: argparse.Namespace) -> dict[str, float]:
+    """Parameter overrides from ``-p`` and a numeric ``--dt``."""
+    overrides = parse_overrides(args.params)
+    if isinstance(args.dt, float):
+        overrides["dt"] = args.dt
+    return overrides
+
+
+def fuse_option(args: argparse.Namespace) -> bool | None:
+    """``RunOptions.fuse`` from ``--fuse``."""
+    return {"on": True, "off": False}.get(getattr(args, "fuse", "auto"))
+
+
+def _warn(message: str) -> None:
+    print(f"gmrules: warning: {message}", file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the scene and print the summary, the report or the JSON object."""
+    setup = setup_scene(args.scene_file, args.scene, overrides_of(args))
+    progress = ProgressBar(sys.stderr) if sys.stderr.isatty() else None
+    options = RunOptions(steps=args.steps, dt="auto" if args.dt == "auto" else None,
+                         backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,
+                         checkpoint_every=args.checkpoint_every, resume=args.resume,
+                         progress=progress, on_warning=_warn, fuse=fuse_option(args))
+    report = Runner(setup, options).run()
+    if args.json:
+        print(json.dumps(report.as_json()))
+    elif args.report:
+        print(report.format())
+    else:
+        files = f", {len(report.outputs)} file(s) written" if report.outputs else ""
+        print(f"scene {report.scene}: {report.steps} steps, t = {report.t:.4g} s, "
+              f"dt = {report.dt:.4g} s, {report.wall_s:.2f} s{files}")
+        print(_where(report.outputs))
+    return 0
+
+
+def _where(outputs: list[str]) -> str:
+    """Where the output is and how to open it."""
+    if not outputs:
+        return "no output (the scene's run has no '-> \"path\"')"
+    index = [p for p in outputs if p.lower().endswith((".pvd", ".xdmf", ".xmf"))]
+    main = os.path.abspath(index[0] if index else outputs[-1])
+    return (f"output: {main}\n"
+            "open it in ParaView: File > Open, pick that file, Apply, then Play "
+            "(or: paraview " + shlex.quote(main) + ")")

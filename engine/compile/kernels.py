@@ -1,0 +1,394 @@
+"""Executing the IR on a G-map: gathered topology, hoisting, kernels and ``evaluate``.
+
+A :class:`Kernel` runs one lowered attribute rule (:class:`~gmrules.rules.ir.KernelIR`) on a
+:class:`~gmrules.engine.gmap.GMap`: one row per orbit of the rule's type, at its
+representative dart.  What only changes with the topology is gathered once per topology
+version in a :class:`Topology` and reused by every call: the darts of every path (``alphas[a,
+d]`` fancy indexing), the cell of each path's dart for each orbit type read, the orbit → cell
+CSRs of reductions, and the cell → contribution CSRs of ``+=``-style writes.  Invariant
+subexpressions (see :func:`gmrules.rules.compile.hoist`) are computed once per topology
+version, values of the invariant embeddings and parameter values.
+
+Two back ends execute a kernel: ``"numba"`` (the default, :mod:`.backend_numba`) and
+``"numpy"`` (the reference, :mod:`.backend_numpy`).  :func:`evaluate` computes a lowered
+expression (guards, node assignments, ``fix``) with numpy for given darts.
+
+Example:
+    >>> k = build_kernel(ir, "numba")                     # doctest: +SKIP
+    >>> stats = k.run(gmap, {"dt": 1e-3})                 # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import time
+import weakref
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gmrules.engine.compile.backend_numpy import Inputs, NumpyEvaluator, run_numpy
+from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap.embedding import TYPE_SHAPES
+from gmrules.rules import ir
+from gmrules.rules.compile import hoist
+from gmrules.rules.errors import GmrulesError
+from gmrules.rules.ir import KernelIR
+
+__all__ = ["BACKENDS", "Kernel", "KernelError", "KernelStats", "Topology", "build_kernel",
+           "evaluate"]
+
+BACKENDS = ("numba", "numpy")
+
+
+class KernelError(GmrulesError):
+    """A kernel cannot run on a G-map (missing embedding, wrong type, missing parameter) or
+    uses what its back end does not support.
+
+    Attributes:
+        rule: the rule's name.
+        reason: a short stable code: ``"missing-embedding"``, ``"embedding-mismatch"``,
+            ``"missing-param"``, ``"dimension"``, ``"unsupported"``, ``"backend"``,
+            ``"rows"``.
+    """
+
+    def __init__(self, message: str, rule: str | None = None, reason: str = "") -> None:
+        self.rule = rule
+        self.reason = reason
+        super().__init__(f"rule {rule}: {message}" if rule else message)
+
+
+@dataclass(frozen=True)
+class KernelStats:
+    """What one run did: number of rows, wall time in milliseconds, and whether it wrote NaN
+    or ±Inf float values (nonzero if so, 0 if not, None when the back end does not check:
+    numpy)."""
+
+    rows: int
+    ms: float
+    nonfinite: int | None = None
+
+
+# ------------------------------------------------------------------- write tracking
+
+_GENERATIONS: dict[int, tuple[weakref.ref[np.ndarray], int]] = {}
+
+
+def _generation(a: np.ndarray) -> int:
+    got = _GENERATIONS.get(id(a))
+    return got[1] if got is not None and got[0]() is a else 0
+
+
+_PRUNE_AT = [1024]
+
+
+def _bump(a: np.ndarray) -> None:
+    """Count a write into ``a`` (hoisted values read through it are then recomputed)."""
+    _GENERATIONS[id(a)] = (weakref.ref(a), _generation(a) + 1)
+    if len(_GENERATIONS) > _PRUNE_AT[0]:
+        for key in [k for k, (ref, _) in _GENERATIONS.items() if ref() is None]:
+            del _GENERATIONS[key]
+        _PRUNE_AT[0] = max(1024, 2 * len(_GENERATIONS))
+
+
+# ------------------------------------------------------------------------ topology
+
+class Topology:
+    """Everything a kernel needs that only changes with the topology, gathered lazily.
+
+    Args:
+        gmap: the G-map (held while this object lives).
+        paths: the kernel's dart paths.
+        roots: darts of each root variable, int arrays (rows,).
+
+    Attributes:
+        n: number of rows.
+        version: the G-map topology version gathered at.
+        darts: int64 array (rows,) per path.
+    """
+
+    def __init__(self, gmap: GMap, paths: Sequence[ir.Path], roots: Mapping[str, np.ndarray],
+                 n: int | None = None) -> None:
+        self.gmap = gmap
+        self.version = gmap.version
+        arrays = {k: np.asarray(v, dtype=np.int64).ravel() for k, v in roots.items()}
+        self.n = n if n is not None else (next(iter(arrays.values())).size if arrays else 1)
+        alpha = gmap.alphas
+        self.darts: list[np.ndarray] = []
+        for p in paths:
+            d = arrays[p.root]
+            for a in p.alphas:
+                d = alpha[a, d].astype(np.int64)
+            self.darts.append(d)
+        self._cid: dict[tuple[int, tuple[int, ...]], np.ndarray] = {}
+        self._red: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[np.ndarray, np.ndarray]] = {}
+        self._wcsr: dict[object, tuple[np.ndarray, np.ndarray]] = {}
+        self._scratch: dict[object, np.ndarray] = {}
+        self.cache: dict[object, Any] = {}
+
+    def cid(self, path: int, orbit: tuple[int, ...]) -> np.ndarray:
+        """Cell id (of orbit type ``orbit``) of each row's dart of ``path``, int64 (rows,)."""
+        key = (path, orbit)
+        got = self._cid.get(key)
+        if got is None:
+            labels = self.gmap.cell_index(orbit).labels
+            got = labels[self.darts[path]].astype(np.int64)
+            self._cid[key] = got
+        return got
+
+    def red(self, orbit: tuple[int, ...], cells_of: tuple[int, ...]) -> tuple[np.ndarray,
+                                                                               np.ndarray]:
+        """The distinct cells of type ``cells_of`` inside each orbit of type ``orbit``.
+
+        Returns:
+            ``(offsets int64 (orbits+1,), cells int64 (pairs,))``: the cells inside orbit
+            ``o`` are ``cells[offsets[o]:offsets[o+1]]``, ascending.
+        """
+        key = (orbit, cells_of)
+        got = self._red.get(key)
+        if got is None:
+            io = self.gmap.cell_index(orbit)
+            ie = self.gmap.cell_index(cells_of)
+            alive = np.flatnonzero(io.labels >= 0)
+            lo = io.labels[alive].astype(np.int64)
+            le = ie.labels[alive].astype(np.int64)
+            pairs = np.unique(lo * max(ie.count, 1) + le)
+            owner = pairs // max(ie.count, 1)
+            off = np.zeros(io.count + 1, dtype=np.int64)
+            np.cumsum(np.bincount(owner, minlength=io.count), out=off[1:])
+            got = (off, pairs % max(ie.count, 1))
+            self._red[key] = got
+        return got
+
+    def write_csr(self, key: object, targets: Sequence[np.ndarray], cells: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Contributions grouped by target cell.
+
+        Slot ``k * rows + r`` is row r's contribution from store k; ``targets[k]`` gives the
+        target cell of each row for store k.
+
+        Returns:
+            ``(offsets int64 (cells+1,), slots int64 (k*rows,))``: the slots of cell ``c``
+            are ``slots[offsets[c]:offsets[c+1]]``, ascending (the deterministic order).
+        """
+        got = self._wcsr.get(key)
+        if got is None:
+            tgt = np.concatenate(list(targets)) if targets else np.zeros(0, np.int64)
+            slots = np.argsort(tgt, kind="stable").astype(np.int64)
+            off = np.zeros(cells + 1, dtype=np.int64)
+            np.cumsum(np.bincount(tgt, minlength=cells), out=off[1:])
+            got = (off, slots)
+            self._wcsr[key] = got
+        return got
+
+    def scratch(self, key: object, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+        """A buffer reused across calls at this topology version."""
+        got = self._scratch.get(key)
+        if got is None or got.shape != shape or got.dtype != dtype:
+            got = np.empty(shape, dtype=dtype)
+            self._scratch[key] = got
+        return got
+
+    def matches(self, gmap: GMap) -> bool:
+        return gmap is self.gmap and gmap.version == self.version
+
+
+# -------------------------------------------------------------------------- helpers
+
+def _param_array(names: Sequence[str], defaults: Sequence[float | None],
+                 params: Mapping[str, float] | None, rule: str | None) -> np.ndarray:
+    out = np.empty(len(names), dtype=np.float64)
+    for k, (name, default) in enumerate(zip(names, defaults, strict=True)):
+        value = params.get(name) if params is not None else None
+        if value is None:
+            value = default
+        if value is None:
+            raise KernelError(f"parameter '{name}' has no value", rule, "missing-param")
+        out[k] = float(value)
+    return out
+
+
+def _embedding_values(gmap: GMap, embeddings: Sequence[tuple[str, str, tuple[int, ...]]],
+                      rule: str | None) -> dict[str, np.ndarray]:
+    out = {}
+    for name, type_, orbit in embeddings:
+        if name not in gmap.embeddings:
+            raise KernelError(f"the G-map has no embedding '{name}'", rule, "missing-embedding")
+        emb = gmap.embedding(name)
+        if emb.type != type_ or tuple(emb.orbit) != tuple(orbit):
+            raise KernelError(f"embedding '{name}' is a {emb.type} on {emb.orbit} in the G-map "
+                              f"but a {type_} on {orbit} in the rules", rule,
+                              "embedding-mismatch")
+        if not (emb.values.flags.c_contiguous and emb.values.flags.writeable):
+            emb.values = np.ascontiguousarray(emb.values).copy()
+        out[name] = emb.values
+    return out
+
+
+def evaluate(expr: ir.ExprIR, gmap: GMap, bindings: Mapping[str, np.ndarray],
+             params: Mapping[str, float] | None = None) -> np.ndarray:
+    """Evaluate a lowered expression (numpy, vectorised over rows).
+
+    Args:
+        expr: from :func:`gmrules.rules.compile.lower_expression`.
+        gmap: the G-map whose embeddings are read.
+        bindings: each dart variable -> its darts, int arrays (rows,), all of one length.
+        params: parameter values (declared constants are used for the others).
+
+    Returns:
+        array (rows, *shape) of the expression's type (bool, int64 or float64).
+    """
+    embs = _embedding_values(gmap, expr.embeddings, None)
+    orbits = {n: o for n, _, o in expr.embeddings}
+    prm = _param_array(expr.params, expr.param_defaults, params, None)
+    n = None
+    if bindings:
+        n = int(np.asarray(next(iter(bindings.values()))).size)
+    topo = Topology(gmap, expr.paths, bindings, n)
+    ev = NumpyEvaluator(Inputs(topo, embs, orbits, prm), expr.lets)
+    return ev.value(expr.node)
+
+
+# ---------------------------------------------------------------------------- kernel
+
+class Kernel:
+    """A compiled attribute rule.
+
+    Args:
+        ir: the lowered rule.
+        backend: ``"numba"`` or ``"numpy"``.
+        invariant: embeddings no rule of the step writes; subexpressions reading only those
+            are hoisted (computed once per topology version).
+
+    Attributes:
+        ir: the IR executed (with ``hoisted`` filled when ``invariant`` is given).
+        backend: the back end's name.
+        compile_s: seconds spent compiling (or loading from the disk cache) on first run.
+        loaded_from_cache: True when the numba kernel came from the on-disk cache.
+        hoist_evaluations: how many times the hoisted values were computed.
+    """
+
+    def __init__(self, ir: KernelIR, backend: str = "numba",
+                 invariant: frozenset[str] = frozenset()) -> None:
+        if backend not in BACKENDS:
+            raise KernelError(f"unknown back end {backend!r}; expected one of {BACKENDS}",
+                              ir.name, "backend")
+        self.ir = hoist(ir, frozenset(invariant)) if invariant else ir
+        self.backend = backend
+        self.compile_s = 0.0
+        self.loaded_from_cache = False
+        self.hoist_evaluations = 0
+        self._orbits = {n: o for n, _, o in self.ir.embeddings}
+        self._writes = tuple(sorted(self.ir.writes))
+        self._topo: Topology | None = None
+        self._hoist_key: object = None
+        self._hoisted: list[np.ndarray] = []
+        self._program: Any = None
+        self._inv_sorted = tuple(sorted(self.ir.invariant))
+        self._emb_cache: tuple[int, int, tuple[Any, ...]] | None = None
+        if backend == "numba":
+            from gmrules.engine.compile.backend_numba import NumbaProgram
+
+            self._program = NumbaProgram(self.ir)
+
+    @property
+    def hoisted(self) -> tuple[ir.Node, ...]:
+        """The hoisted subexpressions (for ``gmrules explain``)."""
+        return self.ir.hoisted
+
+    @property
+    def source(self) -> str | None:
+        """The generated numba source (None for the numpy back end)."""
+        return None if self._program is None else self._program.source
+
+    def topology(self, gmap: GMap) -> Topology:
+        """The gathered topology for this G-map's current version (cached)."""
+        if self._topo is None or not self._topo.matches(gmap):
+            if gmap.dim != self.ir.dim:
+                raise KernelError(f"the rule is for a {self.ir.dim}-G-map, not a {gmap.dim}-G-map",
+                                  self.ir.name, "dimension")
+            reps = gmap.cell_index(self.ir.orbit).reps
+            self._topo = Topology(gmap, self.ir.paths, {self.ir.var: reps})
+        return self._topo
+
+    def _values(self, gmap: GMap) -> dict[str, np.ndarray]:
+        """The embedding arrays, checked once per G-map and topology version (the Embedding
+        objects are then only asked for their current arrays)."""
+        cache = self._emb_cache
+        if cache is None or cache[0] != id(gmap) or cache[1] != gmap.version:
+            values = _embedding_values(gmap, self.ir.embeddings, self.ir.name)
+            self._emb_cache = (id(gmap), gmap.version,
+                               tuple((n, gmap.embeddings[n]) for n in values))
+            return values
+        out = {}
+        embeddings = gmap.embeddings
+        for name, emb in cache[2]:
+            a = emb.values
+            if embeddings.get(name) is not emb or not (a.flags.c_contiguous
+                                                       and a.flags.writeable):
+                self._emb_cache = None
+                return self._values(gmap)
+            out[name] = a
+        return out
+
+    def _hoisted_values(self, topo: Topology, values: dict[str, np.ndarray],
+                        prm: np.ndarray) -> list[np.ndarray]:
+        if not self.ir.hoisted:
+            return []
+        key = (id(topo), tuple((id(values[e]), _generation(values[e]))
+                               for e in self._inv_sorted if e in values), prm.tobytes())
+        if key != self._hoist_key:
+            out: list[np.ndarray] = []
+            ev = NumpyEvaluator(Inputs(topo, values, self._orbits, prm, out), self.ir.lets)
+            for node in self.ir.hoisted:
+                out.append(np.ascontiguousarray(ev.value(node)))
+            self._hoisted, self._hoist_key = out, key
+            self.hoist_evaluations += 1
+        return self._hoisted
+
+    def run(self, gmap: GMap, params: Mapping[str, float] | None = None,
+            rows: np.ndarray | None = None) -> KernelStats:
+        """Run the rule once on every row (synchronously: reads see the state before).
+
+        Args:
+            gmap: the G-map; its embeddings are updated in place.
+            params: parameter values (declared constants are used for the others).
+            rows: if given, only these cell ids of the rule's orbit run (e.g. the cells a
+                rewrite touched); this path always uses the numpy back end, which agrees
+                with numba to round-off.
+        """
+        t0 = time.perf_counter()
+        topo = self.topology(gmap)
+        values = self._values(gmap)
+        prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
+        hoisted = self._hoisted_values(topo, values, prm)
+        nonfinite = None
+        if rows is not None:
+            sel = np.unique(np.asarray(rows, dtype=np.int64).ravel())
+            if sel.size and (sel[0] < 0 or sel[-1] >= topo.n):
+                raise KernelError(f"rows outside 0..{topo.n - 1}", self.ir.name, "rows")
+            count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted, sel)
+        elif self._program is None:
+            count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted)
+        else:
+            count = self._program.run(self, topo, values, prm, hoisted)
+            nonfinite = self._program.nonfinite
+        for name in self._writes:
+            _bump(values[name])
+        return KernelStats(count, (time.perf_counter() - t0) * 1e3, nonfinite)
+
+
+def build_kernel(ir: KernelIR, backend: str = "numba",
+                 invariant: frozenset[str] = frozenset()) -> Kernel:
+    """Compile a lowered attribute rule for a back end (see :class:`Kernel`).
+
+    Raises:
+        KernelError: if the back end is unknown or does not support a built-in the rule uses
+            (``reason="unsupported"``).
+    """
+    return Kernel(ir, backend, invariant)
+
+
+def item_shape(type_: str) -> tuple[int, ...]:
+    """Item shape of a type (``()``, ``(3,)`` or ``(3, 3)``)."""
+    return TYPE_SHAPES[type_][1]

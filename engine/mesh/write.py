@@ -1,0 +1,408 @@
+"""G-maps back to meshio meshes, single files and time series, vectorised.
+
+:func:`to_meshio` turns vertex cells into points (from ``pos``) and the top cells into cell
+blocks: edges → ``line``; faces → ``triangle`` / ``quad`` / ``polygon`` (their vertex cycles
+walked with α1∘α0 from each face's smallest dart, all faces at once, one step per vertex);
+volumes → ``tetra`` / ``pyramid`` / ``wedge`` / ``hexahedron`` recognised from their faces,
+with meshio's vertex order read off the G-map (a base face walked with α1∘α0, the opposite
+vertices reached by α0∘α1∘α2) and the sign of the orientation fixed from the geometry.
+
+Every file is written atomically: to a hidden temporary file in the same folder, then
+``os.replace``.  A crash never leaves a truncated file, and a time series keeps its earlier
+frames.
+
+Time series (:class:`TimeSeriesWriter`):
+
+- ``.pvd``: one ``name_000012.vtu`` per frame and a PVD index rewritten after each frame.
+  Each frame costs O(frame).  This is the format to use for long runs.
+- ``.xdmf`` / ``.xmf``: one XDMF file holding a temporal collection of complete grids, one
+  per frame, with inline XML data (no HDF5).  Every frame carries its own topology and
+  geometry, so meshes that change between frames (tearing, fracture, refinement) are
+  written as they are.  The XML of each grid is made by meshio's own XDMF writer
+  (``meshio.xdmf.TimeSeriesWriter`` with ``data_format="XML"``); the file is rewritten
+  (copied and extended, then replaced) after each frame, which costs O(file) per frame.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import meshio
+import meshio.xdmf
+import numpy as np
+from gmrules.engine.errors import MeshError
+from gmrules.engine.gmap import GMap
+from gmrules.engine.mesh.build import signed_volume
+
+__all__ = ["TimeSeriesWriter", "to_meshio", "write_mesh"]
+
+#: volume type by (darts in triangles, darts in quads), and the face size its walk starts on
+_VOLUME_TYPES = {(24, 0): ("tetra", 3), (24, 8): ("pyramid", 4), (12, 24): ("wedge", 3),
+                 (0, 48): ("hexahedron", 4)}
+#: column order that flips a volume's orientation and keeps its vertex roles
+_FLIP = {"tetra": [0, 2, 1, 3], "pyramid": [0, 3, 2, 1, 4], "wedge": [0, 2, 1, 3, 5, 4],
+         "hexahedron": [0, 3, 2, 1, 4, 7, 6, 5]}
+_TOP_CELL = {1: "edge", 2: "face", 3: "volume"}
+
+
+def _closed(g: GMap, alphas: Sequence[int], what: str) -> None:
+    ds = g.darts()
+    for i in alphas:
+        free = ds[g.alphas[i, ds] == ds]
+        if free.size:
+            raise MeshError(f"cannot write {what}: darts {free[:8].tolist()} are a{i}-free "
+                            "(open cells)", reason="unsupported")
+
+
+def _line_cells(g: GMap, vlab: np.ndarray) -> tuple[list[tuple[str, np.ndarray]], np.ndarray]:
+    _closed(g, [0], "edges")
+    reps = g.cell_index("edge").reps.astype(np.int64)
+    return [("line", np.stack([vlab[reps], vlab[g.alphas[0, reps]]], axis=1))], \
+        np.arange(reps.size)
+
+
+def _face_cells(g: GMap, vlab: np.ndarray) -> tuple[list[tuple[str, np.ndarray]], np.ndarray]:
+    """Faces as vertex cycles, grouped by size; also the face id of each output cell."""
+    _closed(g, [0, 1], "faces")
+    index = g.cell_index("face")
+    k = index.sizes() // 2
+    a0, a1 = g.alphas[0], g.alphas[1]
+    verts = np.full((index.count, int(k.max(initial=0))), -1, dtype=np.int64)
+    d = index.reps.astype(np.int64)
+    for j in range(verts.shape[1]):  # one step per vertex, for all faces at once
+        active = j < k
+        verts[active, j] = vlab[d[active]]
+        d = a1[a0[d]]
+    blocks, order = [], []
+    for size in np.unique(k):
+        ids = np.flatnonzero(k == size)
+        name = {3: "triangle", 4: "quad"}.get(int(size), "polygon")
+        blocks.append((name, verts[ids, :size]))
+        order.append(ids)
+    return blocks, np.concatenate(order) if order else np.zeros(0, np.int64)
+
+
+def _volume_cells(g: GMap, vlab: np.ndarray, pos: np.ndarray
+                  ) -> tuple[list[tuple[str, np.ndarray]], np.ndarray]:
+    """Volumes in meshio vertex order, grouped by type; also the volume id of each cell."""
+    _closed(g, [0, 1, 2], "volumes")
+    vol = g.cell_index("volume")
+    fiv = g.cell_index((0, 1))
+    ds = g.darts().astype(np.int64)
+    fsize = (fiv.sizes() // 2)[fiv.labels[ds]]
+    vl = vol.labels[ds]
+    n3 = np.bincount(vl, weights=fsize == 3, minlength=vol.count).astype(np.int64)
+    n4 = np.bincount(vl, weights=fsize == 4, minlength=vol.count).astype(np.int64)
+    total = vol.sizes()
+    a0, a1, a2 = (g.alphas[i].astype(np.int64) for i in range(3))
+    blocks, order = [], []
+    known = np.zeros(vol.count, dtype=bool)
+    for (t3, t4), (name, start_face) in _VOLUME_TYPES.items():
+        ids = np.flatnonzero((n3 == t3) & (n4 == t4) & (total == t3 + t4))
+        known[ids] = True
+        if not ids.size:
+            continue
+        is_type = np.zeros(vol.count, dtype=bool)
+        is_type[ids] = True
+        cand = ds[is_type[vl] & (fsize == start_face)]  # ascending: first = smallest
+        _, first = np.unique(vol.labels[cand], return_index=True)
+        cells = _walk_volume(name, cand[first], a0, a1, a2, vlab)
+        flip = signed_volume(pos, cells, name) < 0
+        cells[flip] = cells[flip][:, _FLIP[name]]
+        blocks.append((name, cells))
+        order.append(ids)
+    if not known.all():
+        bad = np.flatnonzero(~known)
+        raise MeshError(f"volumes {bad[:8].tolist()} are not tetrahedra, pyramids, wedges or "
+                        "hexahedra", reason="unsupported", cells=bad)
+    return blocks, np.concatenate(order) if order else np.zeros(0, np.int64)
+
+
+def _walk_volume(name: str, d: np.ndarray, a0: np.ndarray, a1: np.ndarray, a2: np.ndarray,
+                 vlab: np.ndarray) -> np.ndarray:
+    """Vertex lists (C, k) read from a start dart on each volume's base face."""
+    base = {"tetra": 3, "pyramid": 4, "wedge": 3, "hexahedron": 4}[name]
+    ring = [d]
+    for _ in range(base - 1):
+        ring.append(a1[a0[ring[-1]]])
+    cols = [vlab[r] for r in ring]
+    def up(x: np.ndarray) -> np.ndarray:
+        return a0[a1[a2[x]]]  # across the side face, to the vertex off the base
+    if name in ("tetra", "pyramid"):
+        cols.append(vlab[up(d)])
+    else:
+        cols.extend(vlab[up(r)] for r in ring)
+    return np.stack(cols, axis=1)
+
+
+def _as_data(values: np.ndarray, type_: str) -> np.ndarray:
+    if type_ == "mat3":
+        return values.reshape(values.shape[0], 9)
+    if type_ == "bool":
+        return values.astype(np.uint8)
+    return values
+
+
+def _select(g: GMap, names: Sequence[str] | None, orbit: str, kind: str) -> list[str]:
+    key = g.orbit_type(orbit)
+    if names is None:
+        return [n for n, e in g.embeddings.items() if e.orbit == key and n != "pos"]
+    for n in names:
+        if n not in g.embeddings:
+            raise MeshError(f"no embedding {n!r} to write as {kind} (embeddings: "
+                            f"{sorted(g.embeddings)})", reason="spec")
+        if g.embeddings[n].orbit != key:
+            raise MeshError(f"embedding {n!r} is on orbit {g.embeddings[n].orbit}, but {kind} "
+                            f"must be on the {orbit} orbit {key}", reason="unsupported")
+    return list(names)
+
+
+def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
+              cell_data: Sequence[str] | None = None) -> meshio.Mesh:
+    """A meshio mesh of a G-map.
+
+    Args:
+        gmap: a G-map with ``pos : vec3 on vertex`` and closed top cells (supported volumes:
+            tetrahedra, pyramids, wedges, hexahedra).
+        point_data: vertex embeddings to write (default: all but ``pos``).
+        cell_data: embeddings on the top cell (edge / face / volume) to write (default: all).
+
+    Returns:
+        the mesh; points are the vertex cells in cell-id order, cells are grouped in blocks
+        by type.  ``mat3`` values are written as 9 components, ``bool`` as 0/1.
+
+    Raises:
+        MeshError: ``"unsupported"`` (no ``pos``, open cells, other polyhedra, embedding on
+            another orbit), ``"spec"`` (unknown embedding name).
+    """
+    g = gmap
+    if "pos" not in g.embeddings or g.embeddings["pos"].orbit != g.orbit_type("vertex"):
+        raise MeshError("cannot write a G-map without a 'pos' embedding on vertices",
+                        reason="unsupported")
+    pos = g.values("pos")
+    vlab = g.embedding("pos").labels.astype(np.int64)
+    if g.dim == 1:
+        blocks, order = _line_cells(g, vlab)
+    elif g.dim == 2:
+        blocks, order = _face_cells(g, vlab)
+    else:
+        blocks, order = _volume_cells(g, vlab, pos)
+    pd = {n: _as_data(g.values(n), g.embeddings[n].type)
+          for n in _select(g, point_data, "vertex", "point data")}
+    splits = np.cumsum([len(c) for _, c in blocks])[:-1]
+    cd = {}
+    for n in _select(g, cell_data, _TOP_CELL[g.dim], "cell data"):
+        vals = _as_data(g.values(n), g.embeddings[n].type)[order]
+        cd[n] = np.split(vals, splits)
+    return meshio.Mesh(pos.copy(), blocks, point_data=pd, cell_data=cd)
+
+
+# ------------------------------------------------------------------------ files
+
+
+def _atomic(path: str, write: Callable[[str], None]) -> None:
+    """Call ``write(tmp)`` on a hidden file next to ``path``, then move it onto ``path``."""
+    folder, base = os.path.split(os.path.abspath(path))
+    stem, ext = os.path.splitext(base)
+    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _is_xdmf(path: str) -> bool:
+    return path.lower().endswith((".xdmf", ".xmf"))
+
+
+def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | None = None,
+               cell_data: Sequence[str] | None = None) -> str:
+    """Write a G-map to one mesh file (format from the extension), atomically.
+
+    XDMF files are written with inline XML data, but meshio's single-file XDMF writer imports
+    h5py all the same, so a single ``.xdmf`` file needs the ``xdmf`` extra
+    (``pip install 'gmrules[xdmf]'``); :class:`TimeSeriesWriter` does not.
+
+    Returns:
+        the path written.
+
+    Raises:
+        MeshError: ``"io"`` if the file cannot be written, ``"unsupported"`` for a single
+            ``.xdmf`` file without h5py; see :func:`to_meshio`.
+    """
+    path = os.fspath(path)
+    if _is_xdmf(path) and importlib.util.find_spec("h5py") is None:
+        raise MeshError(f"cannot write {path!r}: a single XDMF file needs h5py "
+                        "(pip install 'gmrules[xdmf]'); write .vtu, or a .pvd/.xdmf time "
+                        "series, without it", reason="unsupported")
+    mesh = to_meshio(gmap, point_data, cell_data)
+    kwargs = {"data_format": "XML"} if _is_xdmf(path) else {}
+
+    def write(tmp: str) -> None:
+        file_format = "xdmf" if _is_xdmf(path) else None
+        meshio.write(tmp, mesh, file_format=file_format, **kwargs)
+
+    _guarded(path, write)
+    return path
+
+
+def _guarded(path: str, write: Callable[[str], None]) -> None:
+    try:
+        _atomic(path, write)
+    except OSError as e:
+        raise MeshError(f"cannot write {path!r}: {e}", reason="io") from e
+    except meshio.WriteError as e:
+        raise MeshError(f"cannot write {path!r}: {e}", reason="unsupported") from e
+
+
+_XDMF_HEAD = ('<?xml version="1.0"?>\n<Xdmf Version="3.0" '
+              'xmlns:xi="http://www.w3.org/2001/XInclude">\n<Domain>\n'
+              '<Grid Name="TimeSeries" GridType="Collection" CollectionType="Temporal">\n')
+_XDMF_TAIL = "</Grid>\n</Domain>\n</Xdmf>\n"
+
+
+class TimeSeriesWriter:
+    """Frames of a simulation, as files ParaView opens (``.pvd`` or ``.xdmf``).
+
+    Each frame is written atomically; the mesh may change between frames.  See the module
+    docstring for the layout of each format.
+
+    Example:
+        >>> with TimeSeriesWriter(folder / "run.pvd") as w:   # doctest: +SKIP
+        ...     w.write(0.0, g, point_data=["vel"])
+
+    Attributes:
+        path: the index file (``.pvd``) or the XDMF file.
+        paths: every file written so far (frames, then the index), without duplicates.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = os.fspath(path)
+        lower = self.path.lower()
+        if not lower.endswith((".pvd", ".xdmf", ".xmf")):
+            raise MeshError(f"time series {self.path!r}: use a .pvd or .xdmf file",
+                            reason="unsupported")
+        self.format = "pvd" if lower.endswith(".pvd") else "xdmf"
+        self.paths: list[str] = []
+        self.times: list[float] = []
+        self._frames: list[str] = []
+        self._body_end = len(_XDMF_HEAD.encode())
+        self.closed = False
+
+    def __enter__(self) -> TimeSeriesWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _note(self, path: str) -> None:
+        if path not in self.paths:
+            self.paths.append(path)
+
+    def write(self, t: float, gmap: GMap, point_data: Sequence[str] | None = None,
+              cell_data: Sequence[str] | None = None) -> str:
+        """Write one frame at time ``t``; returns the file it went to.
+
+        Raises:
+            MeshError: ``"io"`` if writing fails (earlier frames stay intact).
+        """
+        if self.closed:
+            raise MeshError(f"time series {self.path!r} is closed", reason="io")
+        if self.format == "pvd":
+            out = self._write_vtu_frame(t, gmap, point_data, cell_data)
+        else:
+            out = self._write_xdmf_frame(t, to_meshio(gmap, point_data, cell_data))
+        self.times.append(float(t))
+        return out
+
+    # -------------------------------------------------------------------- PVD
+
+    def _write_vtu_frame(self, t: float, g: GMap, pd: Sequence[str] | None,
+                         cd: Sequence[str] | None) -> str:
+        stem = os.path.splitext(self.path)[0]
+        frame = f"{stem}_{len(self._frames):06d}.vtu"
+        write_mesh(g, frame, pd, cd)
+        self._note(frame)
+        entries = [*self._frames, _pvd_entry(t, os.path.basename(frame))]
+        text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" '
+                'byte_order="LittleEndian">\n<Collection>\n' + "".join(entries)
+                + "</Collection>\n</VTKFile>\n")
+
+        def write(tmp: str) -> None:
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(text)
+
+        _guarded(self.path, write)
+        self._frames = entries
+        self._note(self.path)
+        return frame
+
+    # ------------------------------------------------------------------- XDMF
+
+    def _write_xdmf_frame(self, t: float, mesh: meshio.Mesh) -> str:
+        helper = meshio.xdmf.TimeSeriesWriter(self.path, data_format="XML")
+        grid = ET.Element("Grid", Name=f"frame_{len(self.times):06d}", GridType="Uniform")
+        ET.SubElement(grid, "Time", Value=repr(float(t)))
+        helper.points(grid, mesh.points)
+        helper.cells(mesh.cells, grid)
+        if mesh.point_data:
+            helper.point_data(mesh.point_data, grid)
+        if mesh.cell_data:
+            helper.cell_data(mesh.cell_data, grid)
+        body = ET.tostring(grid, encoding="unicode").encode() + b"\n"
+        keep = self._body_end if self.times else 0
+
+        def write(tmp: str) -> None:
+            with open(tmp, "wb") as out:
+                if keep:
+                    with open(self.path, "rb") as old:
+                        _copy_prefix(old, out, keep)
+                else:
+                    out.write(_XDMF_HEAD.encode())
+                out.write(body)
+                out.write(_XDMF_TAIL.encode())
+
+        _guarded(self.path, write)
+        self._body_end = (keep or len(_XDMF_HEAD.encode())) + len(body)
+        self._note(self.path)
+        return self.path
+
+    def close(self) -> None:
+        """Finish the series (every frame is already complete on disk)."""
+        self.closed = True
+
+    def state(self) -> dict[str, Any]:
+        """What a checkpoint keeps to extend this series later (plain JSON types)."""
+        return {"entries": list(self._frames), "times": list(self.times),
+                "paths": list(self.paths), "body_end": self._body_end}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Continue a series from :meth:`state` (the files on disk must be those frames)."""
+        self._frames = list(state["entries"])
+        self.times = [float(t) for t in state["times"]]
+        self.paths = list(state["paths"])
+        if state.get("body_end") is not None:
+            self._body_end = int(state["body_end"])
+
+
+def _pvd_entry(t: float, file: str) -> str:
+    return f'<DataSet timestep="{float(t)!r}" group="" part="0" file={quoteattr(file)}/>\n'
+
+
+def _copy_prefix(src, dst, n: int, chunk: int = 1 << 20) -> None:
+    while n > 0:
+        buf = src.read(min(chunk, n))
+        if not buf:
+            raise OSError("the XDMF file was truncated by someone else")
+        dst.write(buf)
+        n -= len(buf)

@@ -1,0 +1,354 @@
+"""Apply a topological rule to a G-map: the Python API of matching and rewriting.
+
+>>> from gmrules.engine.mesh.generators import grid
+>>> from gmrules.engine.rewrite.apply import apply_named
+>>> g = grid(2, 1, tri="right")
+>>> report = apply_named(g, "std/topology2d", "split_edge")
+>>> report.applied, g.n_cells(), g.is_valid()
+(9, {0: 15, 1: 18, 2: 4}, True)
+
+Modes (DESIGN.md §3.1 "Application"):
+
+- ``"all"``: every match whose guard holds, in one batch.  Candidates whose match succeeds
+  and whose guard holds are taken in ascending order of their smallest hook dart, skipping
+  any whose darts overlap an already taken match; the result equals applying the taken
+  matches one after the other in that order, dart ids included.
+- ``"once"``: the first such match only.
+- ``"at"``: only the matches that contain given darts.  ``at`` is an int array of darts
+  (``anchor="match"``: matches with one of the darts in any node; ``anchor="hook"``: matches
+  whose hook orbit holds one of the darts), or an expression over the rule's left node
+  variables (the scene form ``apply r at <expr>``: evaluated per row, it selects the
+  candidates with a true row).  A rule with several hooks is only applied ``at`` tuples of
+  darts, an int array (M, hooks) with one dart per hook per match (rows pair up by
+  traversal, see :mod:`gmrules.engine.rewrite.matcher`).
+
+With ``strict=True``, ``at`` darts that lie in no applicable match (none matches there, or
+its guard is false) raise :class:`~gmrules.engine.errors.MatchError` (its ``darts`` attribute
+lists them); by default they are ignored, as ``apply r at`` in a scene ignores them.
+
+Expressions (the guard and ``m0.pos = ...``) are evaluated on the state before the rewrite;
+embedding values then move to the new cells (:mod:`gmrules.engine.rewrite.rewriter`).  The report
+lists the cells the rewrite touched for each orbit type in use, for the scheduler's ``init``
+re-run.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from gmrules.engine.errors import MatchError
+from gmrules.engine.gmap import GMap
+from gmrules.engine.rewrite import rule_eval
+from gmrules.engine.rewrite.matcher import Matching, greedy, match_all, match_tuples, taken_rows
+from gmrules.engine.rewrite.plan import RulePlan, cached_plan
+from gmrules.engine.rewrite.rewriter import rewrite_topology, touched_cells, update_embeddings
+from gmrules.rules import ast
+from gmrules.rules.reads import expr_reads
+from gmrules.rules.symbols import Symbols
+
+__all__ = ["ApplyReport", "apply_named", "apply_rule", "load_rules", "prepare_embeddings"]
+
+MODES = ("all", "once", "at")
+
+
+@dataclass
+class ApplyReport:
+    """The outcome of one application of a rule.
+
+    Attributes:
+        candidates: number of candidates (orbits of the hook type, or ``at`` tuples).
+        matches: candidates that matched and whose guard held.
+        applied: matches taken and rewritten.
+        match_ms: time to match, evaluate the guard and select (ms).
+        apply_ms: time to rewrite the topology and the embeddings (ms).
+        touched: orbit type -> ascending cell ids (after the rewrite) of the cells that
+            contain a matched, created or re-linked dart, or lost darts; one entry per
+            embedding orbit type of the G-map plus any asked for.
+        created: darts created.
+        removed: darts removed.
+        taken: the representative hook dart of each applied match, in application order:
+            int64 array (applied,), or (applied, hooks) for a rule with several hooks.
+        rule: the rule's name.
+    """
+
+    candidates: int
+    matches: int
+    applied: int
+    match_ms: float
+    apply_ms: float
+    touched: dict[tuple[int, ...], np.ndarray] = field(default_factory=dict)
+    created: int = 0
+    removed: int = 0
+    taken: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    rule: str = ""
+
+    def summary(self) -> str:
+        """One line: ``split_edge: 12 applied (12 matches of 24 candidates), ...``."""
+        return (f"{self.rule}: {self.applied} applied ({self.matches} matches of "
+                f"{self.candidates} candidates), +{self.created} -{self.removed} darts, "
+                f"match {self.match_ms:.2f} ms, apply {self.apply_ms:.2f} ms")
+
+
+def _resolve(rule: ast.Rule | str, symbols: Symbols | None, dim: int) -> tuple[ast.Rule,
+                                                                              Symbols]:
+    if symbols is None:
+        symbols = Symbols(dim=dim)
+    if isinstance(rule, str):
+        if rule not in symbols.rules:
+            known = ", ".join(sorted(symbols.rules)) or "none"
+            raise MatchError(f"no topological rule named '{rule}' (rules: {known})")
+        rule = symbols.rules[rule]
+    return rule, symbols
+
+
+def _orbit(plan: RulePlan) -> tuple[int, ...]:
+    return tuple(sorted(plan.hook_types[0]))
+
+
+def _guard(plan: RulePlan, m: Matching, ids: np.ndarray, gmap: GMap, symbols: Symbols,
+           params: dict[str, float]) -> np.ndarray:
+    """bool array (len(ids),): the guard at each candidate's representative row."""
+    if plan.guard is None or not ids.size:
+        return np.ones(ids.size, dtype=bool)
+    rows = m.first[ids]
+    bindings = {n: m.darts[n][rows] for n in plan.left}
+    out = rule_eval.evaluate(plan.guard, gmap, symbols, params, bindings, ids.size,
+                             _orbit(plan))
+    return np.asarray(out, dtype=bool).reshape(ids.size)
+
+
+def _as_darts(gmap: GMap, at: object) -> np.ndarray:
+    ds = np.atleast_1d(np.asarray(at, dtype=np.int64))
+    bad = ds[(ds < 0) | (ds >= gmap.size)]
+    if bad.size == 0:
+        bad = ds[~gmap._alive[ds]]
+    if bad.size:
+        raise MatchError(f"at: not alive darts {bad[:8].tolist()}")
+    return ds
+
+
+def _select_at(plan: RulePlan, m: Matching, ok: np.ndarray, at: object, anchor: str,
+               gmap: GMap, symbols: Symbols, params: dict[str, float]
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Candidates selected by ``at`` (bool mask (C,)) and the darts asked for (or None)."""
+    rows = np.flatnonzero(m.row_mask(ok))
+    if isinstance(at, ast.Expr):
+        bindings = {n: m.darts[n][rows] for n in plan.left}
+        hit = np.asarray(rule_eval.evaluate(at, gmap, symbols, params, bindings, rows.size,
+                                            _orbit(plan)), dtype=bool).reshape(rows.size)
+        sel = np.zeros(m.count, dtype=bool)
+        sel[m.cand[rows[hit]]] = True
+        return sel & ok, None
+    ds = _as_darts(gmap, at)
+    if anchor == "hook":
+        sel = np.zeros(m.count, dtype=bool)
+        sel[m.cand[ds]] = True
+        return sel & ok, ds
+    if anchor != "match":
+        raise ValueError(f"anchor is 'match' or 'hook', not {anchor!r}")
+    mark = np.zeros(gmap.size, dtype=bool)
+    mark[ds] = True
+    hit = np.zeros(rows.size, dtype=bool)
+    for n in plan.left:
+        hit |= mark[m.darts[n][rows]]
+    sel = np.zeros(m.count, dtype=bool)
+    sel[m.cand[rows[hit]]] = True
+    return sel, ds
+
+
+def _strict_check(m: Matching, taken: np.ndarray, ds: np.ndarray, gmap: GMap,
+                  plan: RulePlan) -> None:
+    """Raise MatchError for asked darts that lie in no applied match."""
+    mark = np.zeros(gmap.size, dtype=bool)
+    rows = np.flatnonzero(m.row_mask(np.isin(np.arange(m.count), taken)))
+    for n in plan.left:
+        mark[m.darts[n][rows]] = True
+    missing = ds[~mark[ds]]
+    if missing.size:
+        err = MatchError(f"rule {plan.name} matches nowhere at darts "
+                         f"{missing[:8].tolist()}" + (" ..." if missing.size > 8 else ""))
+        err.darts = missing  # type: ignore[attr-defined]
+        raise err
+
+
+def _ensure_embeddings(gmap: GMap, plan: RulePlan, symbols: Symbols, at: object,
+                       params: dict[str, float]) -> None:
+    """Declare on ``gmap`` the embeddings the rule reads or writes but the G-map lacks, from
+    their declarations (values: the declared default, or zero)."""
+    names = [name for _, name, _ in plan.assigns]
+    exprs = [plan.guard, at if isinstance(at, ast.Expr) else None,
+             *(expr for _, _, expr in plan.assigns)]
+    for expr in exprs:
+        names.extend(sorted(expr_reads(expr, symbols.embeddings)))
+    for name in dict.fromkeys(names):
+        if name in gmap.embeddings:
+            continue
+        info = symbols.embeddings.get(name)
+        if info is None:
+            raise MatchError(f"rule {plan.name} uses embedding '{name}', which is neither "
+                             "on the G-map nor declared")
+        default = None
+        if info.default is not None:
+            default = rule_eval.evaluate(info.default, gmap, symbols, params, {}, 1)[0]
+        gmap.add_embedding(name, info.type, info.orbit, default=default)
+
+
+def prepare_embeddings(gmap: GMap, rule: ast.Rule | str, symbols: Symbols | None = None,
+                       at: object = None, params: dict[str, float] | None = None) -> None:
+    """Declare on ``gmap`` every embedding the rule reads or writes that it lacks (what
+    :func:`apply_rule` does first)."""
+    rule, symbols = _resolve(rule, symbols, gmap.dim)
+    plan = cached_plan(rule, gmap.dim)
+    values = rule_eval.param_values(symbols, params) if (symbols.params or params) else {}
+    _ensure_embeddings(gmap, plan, symbols, at, values)
+
+
+def _tuples(plan: RulePlan, at: object) -> np.ndarray:
+    if at is None or isinstance(at, ast.Expr):
+        raise MatchError(f"rule {plan.name} has {len(plan.hooks)} hooks: apply it at tuples "
+                         "of darts, one per hook")
+    tuples = np.asarray(at, dtype=np.int64)
+    if tuples.ndim == 1:
+        tuples = tuples.reshape(1, -1)
+    if tuples.ndim != 2 or tuples.shape[1] != len(plan.hooks):
+        raise MatchError(f"rule {plan.name}: at takes an array (matches, {len(plan.hooks)})")
+    return tuples
+
+
+def apply_rule(
+    gmap: GMap,
+    rule: ast.Rule | str,
+    symbols: Symbols | None = None,
+    mode: str = "all",
+    at: object = None,
+    params: dict[str, float] | None = None,
+    *,
+    strict: bool = False,
+    anchor: str = "match",
+    orbits: Iterable[Iterable[int]] = (),
+) -> ApplyReport:
+    """Apply a topological rule in batch (see the module docstring).
+
+    Args:
+        gmap: the G-map, modified in place.
+        rule: the rule, or its name in ``symbols.rules``.
+        symbols: the program's declarations (parameters, embedding declarations); ``None``
+            for a rule without parameters that writes only embeddings the G-map has.
+        mode: ``"all"``, ``"once"`` or ``"at"`` (``at`` given with ``"all"`` means ``"at"``).
+        at: int array of darts, an expression, or (several hooks) an int array (M, hooks).
+        params: parameter values overriding the declared ones.
+        strict: raise :class:`MatchError` for ``at`` darts in no applied match.
+        anchor: ``"match"`` or ``"hook"``: how ``at`` darts select matches (one hook).
+        orbits: more orbit types to report touched cells for.
+
+    Returns:
+        the :class:`ApplyReport`.
+
+    Raises:
+        MatchError: an unknown rule name, dead ``at`` darts, a strict miss, or a rule with
+            several hooks applied without tuples.
+        CheckError: a rule shape the engine cannot execute.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode is one of {MODES}, not {mode!r}")
+    t0 = time.perf_counter()
+    rule, symbols = _resolve(rule, symbols, gmap.dim)
+    plan = cached_plan(rule, gmap.dim)
+    values = rule_eval.param_values(symbols, params) if (symbols.params or params) else {}
+    _ensure_embeddings(gmap, plan, symbols, at, values)
+    if plan.multi_hook:
+        tuples = _tuples(plan, at)
+        _as_darts(gmap, tuples.ravel())
+        m = match_tuples(gmap, plan, tuples)
+        at = at if isinstance(at, ast.Expr) else None
+    else:
+        m = match_all(gmap, plan)
+    ids = np.flatnonzero(m.matched)
+    ok = np.zeros(m.count, dtype=bool)
+    ok[ids[_guard(plan, m, ids, gmap, symbols, values)]] = True
+    asked = None
+    sel = ok
+    if at is not None:
+        sel, asked = _select_at(plan, m, ok, at, anchor, gmap, symbols, values)
+    chosen = np.flatnonzero(sel)
+    if plan.multi_hook:
+        chosen = chosen[np.argsort(m.order_key[chosen], kind="stable")]
+    if mode == "once":
+        chosen = chosen[:1]
+    taken = greedy(m, chosen, gmap.size)
+    if strict and asked is not None:
+        _strict_check(m, taken, asked, gmap, plan)
+    t1 = time.perf_counter()
+    report = ApplyReport(m.count, int(ok.sum()), int(taken.size), (t1 - t0) * 1e3, 0.0,
+                         rule=plan.name)
+    orbit_list = sorted({e.orbit for e in gmap.embeddings.values()}
+                        | {gmap.orbit_type(o) for o in orbits})
+    if not taken.size:
+        report.touched = {o: np.zeros(0, dtype=np.int64) for o in orbit_list}
+        return report
+    rows = taken_rows(m, taken)
+    bindings = {n: rows.darts[n] for n in plan.left}
+    assigned = [(node, name, rule_eval.evaluate(expr, gmap, symbols, values, bindings,
+                                                rows.rows, _orbit(plan)))
+                for node, name, expr in plan.assigns]
+    for name in gmap.embeddings:
+        gmap.embedding(name)  # bring every embedding to the topology before the rewrite
+    old = ({o: gmap.cell_index(o).labels for o in orbit_list} if plan.deleted else {})
+    rw = rewrite_topology(gmap, plan, rows)
+    update_embeddings(gmap, rw, assigned)
+    report.touched = touched_cells(gmap, rw, orbit_list, old)
+    report.created, report.removed = rw.created, int(rw.deleted.size)
+    first = rows.first
+    report.taken = (np.stack([rows.darts[h][first] for h in plan.hooks], axis=1).astype(np.int64)
+                    if plan.multi_hook else rows.darts[plan.hooks[0]][first].astype(np.int64))
+    report.apply_ms = (time.perf_counter() - t1) * 1e3
+    return report
+
+
+# ------------------------------------------------------------------- rules from files
+
+
+def load_rules(*paths: str | Path) -> Symbols:
+    """Load and check `.rules` files and the files they use, as one program.
+
+    ``"std/topology2d"`` names a file of the shipped standard library.  Several paths are
+    loaded as if one file had a ``use`` of each of them, in turn.
+
+    Raises:
+        RulesSyntaxError, LoadError, CheckError: on a bad program.
+    """
+    from gmrules.rules.check import check_symbols, load_checked
+    from gmrules.rules.errors import CheckError
+    from gmrules.rules.loader import STD_PREFIX, load_text, std_folder
+    from gmrules.rules.symbols import collect
+
+    if not paths:
+        raise ValueError("load_rules needs at least one path")
+    if len(paths) > 1:
+        uses = [str(p) if str(p).startswith(STD_PREFIX) and not Path(p).exists()
+                else str(Path(p).resolve()) for p in paths]
+        program = load_text("\n".join(f'use "{u}"' for u in uses), "<rules>")
+        symbols = collect(program.files)
+        check_symbols(program.files, symbols)
+        errors = [d for d in symbols.diagnostics if d.severity == "error"]
+        if errors:
+            raise CheckError(tuple(errors))
+        return symbols
+    text = str(paths[0])
+    if text.startswith(STD_PREFIX) and not Path(text).exists():
+        name = text[len(STD_PREFIX):]
+        target = std_folder() / (name if name.endswith(".rules") else name + ".rules")
+        with importlib.resources.as_file(target) as real:
+            return load_checked(real).symbols
+    return load_checked(paths[0]).symbols
+
+
+def apply_named(gmap: GMap, path: str | Path, rule: str, mode: str = "all", at: object = None,
+                params: dict[str, float] | None = None, **kw: object) -> ApplyReport:
+    """Load rules from a file and apply one by name (see :func:`apply_rule`)."""
+    return apply_rule(gmap, rule, load_rules(path), mode, at, params, **kw)  # type: ignore[arg-type]

@@ -1,0 +1,18 @@
+"""The run room: a scene set up, planned and stepped through time.
+
+:mod:`~.scene` resolves a scene's mesh, parameters and fixed vertices; :mod:`~.scheduler`
+plans its items (what runs, what is skipped or hoisted); :mod:`~.bridge` lowers and compiles
+them; :mod:`~.runner` is the time loop, :mod:`~.items` runs a step's items, and around them
+are the stable time step (:mod:`~.stability`), the divergence guard (:mod:`~.guard`), the
+files (:mod:`~.outputs`, :mod:`~.frames`, :mod:`~.checkpoint`), the last good state
+(:mod:`~.last_good`), fused steps (:mod:`~.fusing`) and ``explain`` (:mod:`~.explain`).
+"""
+
+from gmrules.engine.run.explain import explain
+from gmrules.engine.run.options import RunOptions
+from gmrules.engine.run.report import RuleStats, RunReport
+from gmrules.engine.run.runner import Runner, run_scene
+from gmrules.engine.run.scene import SceneSetup, setup_scene
+
+__all__ = ["RuleStats", "RunOptions", "RunReport", "Runner", "SceneSetup", "explain",
+           "run_scene", "setup_scene"]

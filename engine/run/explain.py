@@ -1,0 +1,124 @@
+"""``gmrules explain``: a scene's plan as text.
+
+For each init and step item: its orbit, rows, reads and writes, and why it was kept or
+skipped; the hoisted invariants, the fused loops, the stability estimate and the run.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gmrules.engine.compile.fused_step import FusedRun, fused_runs
+from gmrules.engine.gmap import GMap
+from gmrules.engine.run.options import FUSE_MIN_STEPS, RunOptions
+from gmrules.engine.run.runner import Runner
+from gmrules.engine.run.scene import FIXED, SceneSetup
+from gmrules.engine.run.scheduler import PlanItem
+from gmrules.physics.integrators import INTEGRATORS
+from gmrules.rules import ast
+
+__all__ = ["explain"]
+
+
+def _names(names: Any) -> str:
+    return ", ".join(sorted(names)) or "-"
+
+
+def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
+    if item.lowered is not None:
+        what = f"{item.kind} on {gmap.orbit_name(item.lowered.orbit)}"
+        rows = gmap.count_cells(item.lowered.orbit)
+    elif item.kind == "integrate":
+        integ = INTEGRATORS[item.name]
+        what = f"integrate (built-in, order {integ.order}, {integ.stages} stage(s))"
+        rows = gmap.count_cells("vertex")
+    elif item.kind == "apply" and item.rule is not None:
+        hook = item.rule.hooks[0].orbit if item.rule.hooks else None
+        orbit = _hook_orbit(hook, gmap.dim) if hook else ()
+        what = f"apply ({getattr(item.node, 'mode', 'all')}) on {gmap.orbit_name(orbit)}"
+        rows = gmap.count_cells(orbit) if orbit else 0
+    else:
+        what, rows = item.kind, 0
+    head = (f"  {k}. {item.name:<18} {what:<28} rows {rows:<7} reads {_names(item.reads)}; "
+            f"writes {_names(item.writes)}")
+    if item.skipped is not None:
+        return f"{head}\n       SKIPPED: {item.skipped}"
+    notes = []
+    if item.force:
+        notes.append("force item (re-run at the integrator's stages)")
+    if item.kernel is not None and item.kernel.hoisted:
+        notes.append(f"{item.kernel.hoisted} hoisted subexpression(s)")
+    if item.why:
+        notes.append(f"kept: {item.why}")
+    return head + "".join(f"\n       {n}" for n in notes)
+
+
+def _fusion_lines(runner: Runner) -> list[str]:
+    """How the step's loops are fused (``explain``)."""
+    run = runner.setup.run
+    steps = runner.opt.steps if runner.opt.steps is not None else (run.steps if run else 0)
+    fuse = runner.opt.fuse
+    when = {True: "on", False: "off"}.get(fuse) if fuse is not None else (
+        f"auto: {'on' if steps >= FUSE_MIN_STEPS else 'off'} for {steps} steps "
+        f"(on from {FUSE_MIN_STEPS})")
+    if fuse is False or runner.plan.backend != "numba":
+        return [f"fused step: off ({'--fuse off' if fuse is False else 'numpy back end'})"]
+    runs = [s for s in fused_runs(runner.plan.active, runner.gmap) if isinstance(s, FusedRun)]
+    if not runs:
+        return ["fused step: nothing to fuse (no numba kernels in the step)"]
+    out = [f"fused step ({when}; bit for bit the unfused step):"]
+    for k, seg in enumerate(runs, 1):
+        names = ", ".join(i.name for i in seg.all_items)
+        out.append(f"  run {k}: {names} -> {len(seg.program.groups)} loop(s)")
+        out += [f"    {line}" for line in seg.describe(runner.gmap.orbit_name)]
+    return out
+
+
+def _hook_orbit(ref: Any, dim: int) -> tuple[int, ...]:
+    """Sorted alpha indices of an AST orbit reference (``_`` dropped)."""
+    return tuple(sorted(a for a in ast.resolve_orbit(ref, dim) if a is not None))
+
+
+def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
+    """The plan of a scene as text (what ``gmrules explain`` prints).
+
+    The init items are run once on the scene's G-map, so that the stability estimate sees
+    the masses and stiffnesses they compute; nothing is written.
+    """
+    runner = Runner(setup, options)
+    runner.run_init()
+    runner.choose_dt()
+    est = runner.stability_check(0)
+    plan, gmap = runner.plan, runner.gmap
+    counts = ", ".join(f"{c} {n}" for n, c in zip(("vertices", "edges", "faces", "volumes"),
+                                                  gmap.n_cells().values(), strict=False))
+    lines = [f"scene {setup.name} ({setup.path})",
+             f"mesh {setup.mesh}: {gmap.dim}-G-map, {gmap.n_darts} darts, {counts}",
+             "params: " + (", ".join(f"{k} = {v:.6g}" for k, v in runner.params.items())
+                           or "none"),
+             f"back end: {_names({i.kernel.backend for i in plan.init + plan.step if i.kernel})}"]
+    if setup.fix:
+        lines.append(f"fixed vertices: {int(np.count_nonzero(gmap.values(FIXED)))}")
+    lines.append("init (once, then on the cells each rewrite touches):")
+    for k, item in enumerate(plan.init, 1):
+        lines.append(_item_line(k, item, gmap))
+        if plan.has_apply and plan.rerun_reason(item):
+            lines.append(f"      not re-run after a rewrite: {plan.rerun_reason(item)}")
+    if not plan.init:
+        lines.append("  (none)")
+    lines.append("step:")
+    lines += [_item_line(k, i, gmap) for k, i in enumerate(plan.step, 1)] or ["  (none)"]
+    lines.append("hoisted (invariant during a step, computed once per topology): "
+                 + (_names(plan.hoisted)))
+    lines += _fusion_lines(runner)
+    lines.append(f"stability: {est.describe()}")
+    run = setup.run
+    if run is None:
+        lines.append("run: none (0 steps)")
+    else:
+        out = (f", every {run.every or 1} -> {run.path} write {_names(run.write)} "
+               "(first frame at t = 0)") if run.path else ", no output"
+        lines.append(f"run: {run.steps} steps{out}")
+    lines.extend(f"warning: {w}" for w in runner.report.warnings)
+    return "\n".join(lines)

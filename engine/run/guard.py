@@ -1,0 +1,122 @@
+"""The divergence guard: NaN/Inf in what an item wrote, and kinetic-energy blow-ups.
+
+After every item, the float embeddings it wrote are checked for NaN/Inf (a numba kernel
+checks the values it writes as it writes them, so only a failed check costs a scan with
+:func:`nonfinite`).  After every step the kinetic energy ``K = ½ Σ m |v|²`` (free vertices)
+is compared with its running scale ``S = max(max of K up to ENERGY_WINDOW steps ago,
+K_floor)``, where ``K_floor = ½ M (L / T)²`` (M total mass, L the diagonal of the initial
+bounding box, T the planned simulated time).  ``K > ENERGY_FACTOR · S`` (10⁶) is an energy
+blow-up: a stable scheme's energy stays bounded or grows polynomially, while an unstable
+one multiplies it by a constant factor per step, so a lag of 10 steps separates them.
+Either stops the run with :class:`~gmrules.engine.errors.DivergenceError` (step, rule,
+embedding, cells; see :func:`divergence_error`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gmrules.engine.errors import DivergenceError
+from gmrules.engine.gmap import GMap
+from gmrules.engine.run.stability import Stability, vertex_arrays
+from gmrules.physics.fused import kinetic_energy
+
+__all__ = ["ENERGY_FACTOR", "ENERGY_WINDOW", "MAX_CELLS", "EnergyGuard", "divergence_error",
+           "energy_floor", "kinetic", "kinetic_total", "nonfinite"]
+
+ENERGY_FACTOR = 1e6
+"""Kinetic energy above this many times its running scale is a blow-up."""
+
+ENERGY_WINDOW = 10
+"""The running scale is the largest kinetic energy at least this many steps old."""
+
+MAX_CELLS = 8
+"""A divergence message names at most this many cells."""
+
+
+def nonfinite(gmap: GMap, names: Any) -> tuple[str, np.ndarray] | None:
+    """The first float embedding of ``names`` holding NaN/Inf, with its bad cells."""
+    embeddings = gmap.embeddings
+    for name in names:
+        emb = embeddings.get(name)
+        if emb is None or emb.type in ("bool", "int"):
+            continue
+        values = gmap.values(name)
+        if np.isfinite(values).all():
+            continue
+        bad = ~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1)
+        if bad.any():
+            return name, np.flatnonzero(bad)
+    return None
+
+
+def divergence_error(what: str, rule: str, embedding: str, cells: np.ndarray, step: int,
+                     t: float, stability: Stability | None) -> DivergenceError:
+    """The error that stops a diverging run at ``step`` (``t`` in s); ``stability`` is the
+    latest estimate, whose advice is added when dt is above its limit."""
+    cells = np.asarray(cells)[:MAX_CELLS]
+    hint = ""
+    if stability is not None and not stability.ok:
+        hint = f"; {stability.describe()}: try --dt auto"
+    msg = (f"the simulation diverged at step {step} (t = {t:.4g} s): {what}; "
+           f"cells of {embedding}: {cells.tolist()}{hint}")
+    return DivergenceError(msg, step, rule, embedding, cells)
+
+
+def kinetic(gmap: GMap) -> np.ndarray | None:
+    """½ m |v|² per vertex (J, array (vertices,); 0 on fixed ones), None without ``vel``."""
+    if "vel" not in gmap.embeddings:
+        return None
+    mass, fixed = vertex_arrays(gmap)
+    v = np.asarray(gmap.values("vel"), dtype=np.float64)
+    if v.ndim != 2 or v.shape[0] != mass.shape[0]:
+        return None
+    return np.where(fixed, 0.0, 0.5 * mass * np.einsum("ij,ij->i", v, v))
+
+
+def kinetic_total(gmap: GMap) -> float | None:
+    """½ Σ m |v|² over the free vertices (J), None without a per-vertex ``vel``."""
+    emb = gmap.embeddings.get("vel")
+    if emb is None:
+        return None
+    mass, fixed = vertex_arrays(gmap)
+    v = gmap.values("vel")
+    if emb.type != "vec3" or v.shape[0] != mass.shape[0]:
+        per_vertex = kinetic(gmap)
+        return None if per_vertex is None else float(per_vertex.sum())
+    return float(kinetic_energy(v, mass, fixed))
+
+
+def energy_floor(gmap: GMap, dt: float, total_steps: int) -> float:
+    """``K_floor = ½ M (L / T)²`` (J): the scale below which energy is never a blow-up."""
+    mass, fixed = vertex_arrays(gmap)
+    pos = np.asarray(gmap.values("pos"), dtype=np.float64)
+    length = float(np.linalg.norm(pos.max(axis=0) - pos.min(axis=0))) if pos.size else 1.0
+    duration = max(total_steps, 1) * dt if dt > 0 else 1.0
+    return 0.5 * float(mass[~fixed].sum()) * (max(length, 1e-12) / duration) ** 2
+
+
+class EnergyGuard:
+    """The running scale of the kinetic energy (its :attr:`state` goes into checkpoints).
+
+    Args:
+        factor: see :data:`ENERGY_FACTOR`.
+        window: see :data:`ENERGY_WINDOW`.
+    """
+
+    def __init__(self, factor: float = ENERGY_FACTOR, window: int = ENERGY_WINDOW) -> None:
+        self.factor = factor
+        self.window = window
+        self.state: dict[str, Any] = {"window": [], "lagged_max": 0.0, "floor": 0.0}
+
+    def check(self, k: float) -> float | None:
+        """Record this step's energy ``k`` (J); the running scale (J) if ``k`` is a blow-up."""
+        e = self.state
+        scale = max(e["lagged_max"], e["floor"])
+        if scale > 0 and k > self.factor * scale:
+            return scale
+        e["window"].append(k)
+        if len(e["window"]) > self.window:
+            e["lagged_max"] = max(e["lagged_max"], e["window"].pop(0))
+        return None

@@ -1,0 +1,221 @@
+"""One step's items, run and checked: kernels, integrators, rewrites, fused runs.
+
+:class:`StepItems` holds a run's state (G-map, parameters, plan, report, time) and runs the
+plan's items on it (DESIGN.md §3.3, §4.3):
+
+- a rule or whole assignment runs its kernel on every row;
+- ``integrate NAME`` with a built-in integrator (:data:`gmrules.physics.integrators.
+  INTEGRATORS`) calls ``step(x, v, t, dt, accel, fixed)`` on ``pos``/``vel``; ``accel(x, v)``
+  writes x, v into ``pos``/``vel``, re-runs the force items (the kept items before
+  ``integrate``) and returns ``force / mass``, zero on ``fixed`` vertices.  The first stage at
+  the step's own state reuses the forces the step has just computed.  Force items must
+  therefore *set* ``force`` (``force = ...`` first, then ``+=``), not only accumulate it;
+- ``integrate RULE`` (an attribute rule) simply runs that rule;
+- ``apply RULE`` rewrites the topology, re-runs the ``init`` items on the touched cells and
+  re-estimates the stable time step;
+- a fused run (:mod:`~gmrules.engine.run.fusing`) runs several of them as one function.
+
+Every item's float writes are checked for NaN/Inf (:mod:`~gmrules.engine.run.guard`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+from gmrules.engine.compile.fused_step import FusedRun
+from gmrules.engine.errors import DivergenceError
+from gmrules.engine.run import bridge
+from gmrules.engine.run.fusing import Fusion
+from gmrules.engine.run.guard import EnergyGuard, divergence_error, nonfinite
+from gmrules.engine.run.integrate import fusable, integrate_arrays, integrate_in_place
+from gmrules.engine.run.last_good import LastGood
+from gmrules.engine.run.options import RunOptions
+from gmrules.engine.run.outputs import Outputs
+from gmrules.engine.run.report import RuleStats, RunReport
+from gmrules.engine.run.scene import SceneSetup
+from gmrules.engine.run.scheduler import PlanItem, build_plan
+from gmrules.engine.run.stability import Stability, estimate_stability, inverse_masses
+from gmrules.physics.integrators import INTEGRATORS
+
+__all__ = ["StepItems"]
+
+
+class StepItems:
+    """A run's state, and its step items run on it (the runner adds the time loop:
+    :class:`~gmrules.engine.run.runner.Runner`).
+
+    Args:
+        setup: the scene (its G-map is modified in place).
+        options: how to run it.
+    """
+
+    def __init__(self, setup: SceneSetup, options: RunOptions | None = None) -> None:
+        self.setup = setup
+        self.opt = options or RunOptions()
+        self.gmap = setup.gmap
+        self.params = dict(setup.params)
+        self.plan = build_plan(setup, self.opt.backend)
+        backends = {i.kernel.backend for i in self.plan.init + self.plan.step if i.kernel}
+        self.report = RunReport(setup.name, backend=", ".join(sorted(backends)) or "-",
+                                skipped=self.plan.skipped, hoisted=self.plan.hoisted,
+                                compile_s=self.plan.compile_s)
+        self.step = 0
+        self.t = 0.0
+        self.dt = 0.0
+        self.guard = EnergyGuard(self.opt.energy_factor, self.opt.energy_window)
+        self.outputs = Outputs(setup, self.opt, self.report)
+        self.fusion = Fusion()
+        self._force_fresh = False
+        self._ke: float | None = None  # kinetic energy from a fused integrator, this step
+        self._last_good = LastGood(self._kept_names(), self.plan.has_apply)
+        self._timed = True  # this step runs its items one by one
+
+    def _kept_names(self) -> tuple[str, ...]:
+        run = self.setup.run
+        names = {"pos", *(run.write if run is not None and run.path else ("vel",))}
+        return tuple(sorted(n for n in names if n in self.gmap.embeddings))
+
+    # ---------------------------------------------------------------- bookkeeping
+
+    def warn(self, message: str) -> None:
+        """Record a warning (and pass it to ``on_warning``)."""
+        self.report.warnings.append(message)
+        if self.opt.on_warning is not None:
+            self.opt.on_warning(message)
+
+    def _stats(self, key: str) -> RuleStats:
+        st = self.report.rules.get(key)
+        if st is None:
+            st = self.report.rules[key] = RuleStats()
+        return st
+
+    def _count(self, key: str, rows: int, t0: float, applied: int = 0) -> None:
+        st = self._stats(key)
+        st.rows, st.calls, st.applied = rows, st.calls + 1, st.applied + applied
+        st.ms += 1e3 * (time.perf_counter() - t0)
+
+    def _check_finite(self, item_name: str, names: object) -> None:
+        found = nonfinite(self.gmap, names)
+        if found is not None:
+            name, cells = found
+            raise self._diverged(f"{name} holds NaN/Inf after {item_name}", item_name, name,
+                                 cells)
+
+    def _diverged(self, what: str, rule: str, embedding: str, cells: np.ndarray
+                  ) -> DivergenceError:
+        last = self.report.stability[-1] if self.report.stability else None
+        return divergence_error(what, rule, embedding, cells, self.step, self.t, last)
+
+    # ------------------------------------------------------------------ items
+
+    def run_kernel(self, item: PlanItem, key: str | None = None, check: bool = True) -> None:
+        """Run a rule, assignment or integrate-rule item, count it and check its writes."""
+        assert item.kernel is not None
+        t0 = time.perf_counter()
+        rows = item.kernel.run(self.gmap, self.params)
+        self._count(key or item.name, rows, t0)
+        if check and item.kernel.nonfinite != 0:
+            self._check_finite(item.name, item.writes)
+
+    def _accel(self, x0: np.ndarray, v0: np.ndarray) -> Callable[..., np.ndarray]:
+        gmap, items = self.gmap, self.plan.force_items
+        inv = inverse_masses(gmap)[:, None]
+
+        def accel(x: np.ndarray, v: np.ndarray, t: float) -> np.ndarray:
+            if not (self._force_fresh and x is x0 and v is v0):
+                gmap.set_values("pos", x)
+                gmap.set_values("vel", v)
+                if self.fusion.force_run is not None and not self._timed:
+                    self._run_fused(self.fusion.force_run)
+                else:
+                    for item in items:
+                        self.run_kernel(item)
+            self._force_fresh = False
+            return np.asarray(gmap.values("force"), dtype=np.float64) * inv
+
+        return accel
+
+    def _integrate(self, item: PlanItem) -> None:
+        integ = INTEGRATORS[item.name]
+        t0 = time.perf_counter()
+        if integ.fused is not None and self._force_fresh and fusable(self.gmap):
+            # the forces of this very state: one in-place pass, which gives the energy too
+            self._ke = integrate_in_place(self.gmap, integ.fused, self.dt)
+            self._force_fresh = False
+            rows = self.gmap.values("pos").shape[0]
+        else:
+            rows = integrate_arrays(self.gmap, integ, self.t, self.dt, self._accel)
+        self._count(item.name, rows, t0)
+        self._check_finite(item.name, ("pos", "vel"))
+
+    def _apply(self, item: PlanItem) -> None:
+        assert item.rule is not None
+        node = item.node
+        t0 = time.perf_counter()
+        rep = bridge.apply_topological(self.gmap, item.rule, self.setup.symbols,
+                                       getattr(node, "mode", "all"), getattr(node, "at", None),
+                                       self.params)
+        applied = int(getattr(rep, "applied", 0))
+        self._count(item.name, int(getattr(rep, "matches", 0)), t0, applied)
+        if not applied:
+            return
+        self._force_fresh = False
+        touched = getattr(rep, "touched", {}) or {}
+        for name, rows in self.plan.rerun_init(self.gmap, self.params, touched).items():
+            st = self._stats(f"init:{name}")
+            st.rows, st.calls = rows, st.calls + 1
+        self._check_finite(item.name, self.gmap.embeddings)
+        self.stability_check(self.step)
+
+    def run_item(self, item: PlanItem) -> None:
+        """Run one kept step item."""
+        if item.kind == "integrate":
+            self._integrate(item)
+        elif item.kind == "apply":
+            self._apply(item)
+        else:
+            self.run_kernel(item)
+            if item.force:
+                self._force_fresh = True
+
+    # -------------------------------------------------------------- stability
+
+    def _probe(self, item: PlanItem) -> None:
+        """Run a force item for the stability estimate (not counted in the report)."""
+        assert item.kernel is not None
+        item.kernel.run(self.gmap, self.params)
+
+    def stability_check(self, step: int) -> Stability:
+        est = estimate_stability(self.plan, self.gmap, self.params, self.dt,
+                                 self._probe, step)
+        self.report.stability.append(est)
+        if not est.ok:
+            self.warn(f"dt = {self.dt:.4g} s is above the stability limit at step {step}: "
+                      f"{est.describe()}; use a smaller --dt or --dt auto")
+        return est
+
+    def _run_fused(self, seg: FusedRun) -> None:
+        ke = seg.program.run(self.gmap, self.params)
+        if seg.program.bad.any() or not math.isfinite(ke):
+            self._fused_divergence(seg)
+        if seg.integrate is not None:
+            self._ke = ke
+            self._force_fresh = False
+        else:
+            self._force_fresh = True
+
+    def _fused_divergence(self, seg: FusedRun) -> None:
+        """Name the first item of a fused run that wrote NaN/Inf, as the unfused run does
+        (a value a later item of the step overwrote is reported without cells)."""
+        for item, bad in zip(seg.items, seg.program.bad, strict=True):
+            if bad:
+                self._check_finite(item.name, item.writes)
+                names = sorted(item.writes)
+                raise self._diverged(f"{', '.join(names)} got NaN/Inf values from "
+                                     f"{item.name} (overwritten later in the step)",
+                                     item.name, names[0], np.empty(0, dtype=np.int64))
+        if seg.integrate is not None:
+            self._check_finite(seg.integrate.name, ("pos", "vel"))

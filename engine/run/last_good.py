@@ -1,0 +1,59 @@
+"""The state at the start of the current step, kept for the last good frame of a run."""
+
+from __future__ import annotations
+
+import numpy as np
+from gmrules.engine.compile.fused_step import FusedStep
+from gmrules.engine.gmap import GMap
+
+__all__ = ["LastGood"]
+
+
+class LastGood:
+    """The state at the start of the current step.
+
+    Only what the last good frame writes is kept: ``names`` (the output's embeddings and
+    ``pos``; ``pos`` and ``vel`` without an output), copied into buffers allocated once.  A
+    step that may rewrite the topology keeps a whole copy of the G-map instead.  A fused step
+    may keep them itself (the loop that first writes them copies them just before): then
+    :meth:`kept_by` replaces :meth:`take`.
+
+    Args:
+        names: the embeddings to keep.
+        whole: keep a whole copy of the G-map (the step may rewrite it).
+    """
+
+    def __init__(self, names: tuple[str, ...], whole: bool) -> None:
+        self.names = names
+        self.whole = whole
+        self.buffers: dict[str, np.ndarray] = {}
+        self.copy: GMap | None = None
+        self._fused: FusedStep | None = None
+
+    def take(self, g: GMap) -> None:
+        """Keep the state of ``g`` now."""
+        self._fused = None
+        if self.whole:
+            self.copy = g.copy()
+            return
+        for name in self.names:
+            values = g.values(name)
+            buf = self.buffers.get(name)
+            if buf is None or buf.shape != values.shape:
+                buf = self.buffers[name] = np.empty_like(values)
+            np.copyto(buf, values)
+
+    def kept_by(self, program: FusedStep) -> None:
+        """This step's state is the one ``program`` keeps (its ``keep`` is :attr:`names`)."""
+        self._fused = program
+
+    def gmap(self, live: GMap) -> GMap:
+        """A G-map holding the kept state: a copy of ``live`` (which may hold NaN) with the
+        kept values, or the kept whole copy."""
+        if self.copy is not None:
+            return self.copy
+        g = live.copy()
+        buffers = self._fused.kept if self._fused is not None else self.buffers
+        for name, buf in buffers.items():
+            g.set_values(name, buf)
+        return g

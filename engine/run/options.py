@@ -1,0 +1,56 @@
+"""How to run a scene: :class:`RunOptions` and the defaults the run loop uses."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from gmrules.engine.run.guard import ENERGY_FACTOR, ENERGY_WINDOW
+from gmrules.engine.run.stability import AUTO_DT_FRACTION
+
+__all__ = ["AUTO_DT_FRACTION", "FUSE_MIN_STEPS", "TIMED_EVERY", "RunOptions"]
+
+FUSE_MIN_STEPS = 100
+"""With ``fuse=None``, a run of this many steps or more runs its step fused."""
+
+TIMED_EVERY = 100
+"""A fused run times its items one by one on one step in this many (and on its first)."""
+
+
+@dataclass
+class RunOptions:
+    """How to run a scene.
+
+    Attributes:
+        steps: total number of steps (default: the scene's ``run N steps``); a resumed run
+            continues up to it.
+        dt: a time step in s, ``"auto"`` (0.9 of the stability limit) or None (``param dt``).
+        backend: ``numba`` or ``numpy``.
+        out_dir: folder for outputs (default: the scene file's folder).
+        checkpoint: checkpoint file to write every ``checkpoint_every`` steps and at the end.
+        checkpoint_every: steps between checkpoints (default: the output's K, else 100).
+        resume: checkpoint file to continue from.
+        progress: ``progress(steps_done, steps_total)`` after each step.
+        on_warning: called with each warning as it happens.
+        energy_factor: see :data:`ENERGY_FACTOR`.
+        energy_window: see :data:`ENERGY_WINDOW`.
+        fuse: run consecutive numba items of the step (and a single-stage integrator
+            after them) as one fused function (:mod:`gmrules.engine.compile.fused_step`): True
+            (compiled before the first fused step), False, or None: when the run has at
+            least :data:`FUSE_MIN_STEPS` steps, with a function not compiled before
+            compiled by a worker process while the run goes on item by item.
+    """
+
+    steps: int | None = None
+    dt: float | str | None = None
+    backend: str = "numba"
+    out_dir: str | os.PathLike | None = None
+    checkpoint: str | os.PathLike | None = None
+    checkpoint_every: int | None = None
+    resume: str | os.PathLike | None = None
+    progress: Callable[[int, int], None] | None = None
+    on_warning: Callable[[str], None] | None = None
+    energy_factor: float = ENERGY_FACTOR
+    energy_window: int = ENERGY_WINDOW
+    fuse: bool | None = None

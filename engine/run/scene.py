@@ -1,0 +1,331 @@
+"""Setting a scene up: its mesh, parameters, embeddings and fixed vertices (DESIGN.md §3.3).
+
+:func:`setup_scene` loads a `.rules` file, picks its scene and returns a :class:`SceneSetup`
+holding a G-map ready for the ``init`` items.
+
+Conventions:
+
+- ``mesh "part.msh"`` is a file relative to the scene file (or a spec such as
+  ``"grid:4x4"``); ``mesh grid(w, h, size=(1, 1), tri=None)``, ``box(nx, ny, nz, size=...,
+  kind="hex"|"tet")``, ``polyline(n, length=1)`` and its alias ``line(n, length=1)`` call the
+  generators of :mod:`gmrules.engine.mesh.generators`.  **Counts are cells**: ``grid(w, h)`` has
+  w·h faces and (w+1)(h+1) vertices, ``polyline(n)`` n edges and n+1 vertices.  Generator
+  arguments may name parameters (``grid(n, n)``).
+- ``param`` values are constant expressions (they may use earlier parameters);
+  ``-p name=value`` replaces one, ``--dt`` replaces ``dt``.  An unknown name is an error that
+  lists the parameters.
+- Every declared embedding is created on the G-map with its default (a constant expression,
+  zero when absent); ``pos`` comes from the mesh.  The runner's integrators use ``pos`` and
+  ``vel`` (vec3), ``force`` (vec3) and ``mass`` (float), all on vertices.
+- ``fix EXPR`` (over the vertex variable ``v``) sets ``fixed : bool on vertex``, declared
+  implicitly when the program does not declare it; several ``fix`` items are or-ed.
+  Integrators neither move nor accelerate fixed vertices.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gmrules.engine.errors import MeshError, SceneError
+from gmrules.engine.gmap import GMap
+from gmrules.engine.run import bridge
+from gmrules.rules import ast
+from gmrules.rules.symbols import Symbols
+
+__all__ = ["FIXED", "GENERATORS", "SceneSetup", "build_mesh", "create_embeddings", "mark_fixed",
+           "parse_overrides", "resolve_params", "select_scene", "setup_scene"]
+
+FIXED = "fixed"
+"""Name of the bool vertex embedding ``fix`` sets."""
+
+GENERATORS = ("grid", "box", "polyline", "line")
+"""Generator names a ``mesh`` item may call (``line`` is ``polyline``)."""
+
+
+@dataclass
+class SceneSetup:
+    """A scene ready to run.
+
+    Attributes:
+        path: the scene file.
+        name: the scene's name.
+        scene: its declaration.
+        files: the parsed program (used files first).
+        symbols: its declarations.
+        gmap: the G-map, with every embedding created and ``fixed`` set.
+        params: parameter name -> value, overrides applied.
+        mesh: a description of the mesh source (``grid(30, 30)`` or a path).
+        init: the ``init`` items, in order.
+        step: the ``step`` items, in order.
+        run: the ``run`` item, or None.
+        fix: the ``fix`` items.
+        source_hash: sha256 of the program's sources (checkpoints compare it).
+    """
+
+    path: Path
+    name: str
+    scene: ast.Scene
+    files: list[ast.File]
+    symbols: Symbols
+    gmap: GMap
+    params: dict[str, float]
+    mesh: str
+    init: tuple[ast.StepItem, ...] = ()
+    step: tuple[ast.StepItem, ...] = ()
+    run: ast.Run | None = None
+    fix: tuple[ast.Fix, ...] = field(default_factory=tuple)
+    source_hash: str = ""
+
+    @property
+    def folder(self) -> Path:
+        """The folder of the scene file (relative paths start there)."""
+        return self.path.parent
+
+
+# ------------------------------------------------------------------------- scene choice
+
+
+def select_scene(symbols: Symbols, name: str | None = None) -> ast.Scene:
+    """The scene to run: the only one, or the one named.
+
+    Raises:
+        SceneError: no scene, several scenes and no name, or an unknown name.
+    """
+    scenes = symbols.scenes
+    if name is not None:
+        if name not in scenes:
+            known = ", ".join(scenes) or "none"
+            raise SceneError(f"no scene named '{name}' (scenes: {known})")
+        return scenes[name]
+    if not scenes:
+        raise SceneError("the file declares no scene (add 'scene NAME { mesh ...; step { ... } }')")
+    if len(scenes) > 1:
+        raise SceneError(f"the file declares {len(scenes)} scenes ({', '.join(scenes)}): "
+                         "choose one with --scene NAME")
+    return next(iter(scenes.values()))
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, float]:
+    """``["k=1e3", "dt=0.01"]`` -> ``{"k": 1000.0, "dt": 0.01}``.
+
+    Raises:
+        SceneError: for an item without ``=`` or a value that is not a number.
+    """
+    out: dict[str, float] = {}
+    for item in items:
+        name, eq, text = item.partition("=")
+        name = name.strip()
+        if not eq or not name:
+            raise SceneError(f"-p expects name=value, got '{item}'")
+        try:
+            out[name] = float(text)
+        except ValueError:
+            raise SceneError(f"-p {name}: '{text}' is not a number") from None
+    return out
+
+
+def _constant(expr: ast.Expr, params: Mapping[str, float], symbols: Symbols) -> Any:
+    """Value of a constant expression (numbers, parameters, built-ins, tuples, strings)."""
+    if isinstance(expr, ast.Num | ast.Bool | ast.Str):
+        return expr.value
+    if isinstance(expr, ast.Tuple):
+        return tuple(_constant(e, params, symbols) for e in expr.items)
+    if isinstance(expr, ast.Name) and expr.id in params:
+        return params[expr.id]
+    if isinstance(expr, ast.UnaryOp) and expr.op == "-" and isinstance(expr.operand, ast.Num):
+        return -expr.operand.value
+    gmap = GMap(symbols.dim)
+    value = bridge.evaluate_rows(expr, gmap, symbols, dict(params), rows=1)
+    return value[0]
+
+
+def resolve_params(symbols: Symbols, overrides: Mapping[str, float] | None = None
+                   ) -> dict[str, float]:
+    """Evaluate every ``param`` in declaration order, then apply ``overrides``.
+
+    ``dt`` may be overridden even when undeclared (``--dt``).
+
+    Raises:
+        SceneError: an unknown override name (the message lists the parameters) or a
+            parameter that is not a constant number.
+    """
+    overrides = dict(overrides or {})
+    unknown = [k for k in overrides if k not in symbols.params and k != "dt"]
+    if unknown:
+        known = ", ".join(symbols.params) or "none"
+        raise SceneError(f"unknown parameter '{unknown[0]}' (parameters: {known})")
+    params: dict[str, float] = {}
+    for name, p in symbols.params.items():
+        if name in overrides:
+            params[name] = overrides[name]
+            continue
+        try:
+            value = _constant(p.value, params, symbols)
+            params[name] = float(value)
+        except (SceneError, TypeError, ValueError) as exc:
+            raise SceneError(f"{p.span.file}:{p.span.line}: param {name} is not a constant "
+                             f"number ({exc})") from None
+    if "dt" in overrides:
+        params["dt"] = overrides["dt"]
+    return params
+
+
+# -------------------------------------------------------------------------------- mesh
+
+
+def _generator(name: str) -> Any:
+    from gmrules.engine.mesh import generators
+
+    return {"grid": generators.grid, "box": generators.box, "polyline": generators.polyline,
+            "line": generators.polyline}[name]
+
+
+def _describe_call(call: ast.Call, args: list[Any], kwargs: dict[str, Any]) -> str:
+    parts = [repr(a) for a in args] + [f"{k}={v!r}" for k, v in kwargs.items()]
+    return f"{call.func}({', '.join(parts)})"
+
+
+def build_mesh(item: ast.MeshFile | ast.MeshGen, folder: Path, params: Mapping[str, float],
+               symbols: Symbols) -> tuple[GMap, str]:
+    """The G-map of a ``mesh`` item and a description of its source.
+
+    Raises:
+        SceneError: unknown generator, bad arguments; MeshError from the mesh reader.
+    """
+    from gmrules.engine.mesh import load_mesh
+    from gmrules.engine.mesh.generators import is_spec
+
+    if isinstance(item, ast.MeshFile):
+        source = item.path if is_spec(item.path) else str(folder / item.path)
+        return load_mesh(source), item.path
+    call = item.call
+    if call.func not in GENERATORS:
+        raise SceneError(f"unknown mesh generator '{call.func}' (generators: "
+                         f"{', '.join(GENERATORS)})")
+    args = [_constant(a, params, symbols) for a in call.args]
+    kwargs = {k: _constant(v, params, symbols) for k, v in call.kwargs}
+    args = [int(a) if isinstance(a, float) and a.is_integer() and i < 3 else a
+            for i, a in enumerate(args)]
+    desc = _describe_call(call, args, kwargs)
+    try:
+        return _generator(call.func)(*args, **kwargs), desc
+    except (TypeError, ValueError) as exc:
+        raise SceneError(f"mesh {desc}: {exc}") from None
+
+
+# -------------------------------------------------------------------------- embeddings
+
+
+def create_embeddings(gmap: GMap, symbols: Symbols, params: Mapping[str, float]) -> None:
+    """Create every declared embedding with its default; keep what the mesh brought.
+
+    Raises:
+        SceneError: a mesh embedding whose type or orbit contradicts its declaration, or a
+            default that is not constant.
+    """
+    for name, info in symbols.embeddings.items():
+        if name in gmap.embeddings:
+            have = gmap.embeddings[name]
+            if have.type != info.type or have.orbit != info.orbit:
+                raise SceneError(f"the mesh's '{name}' is {have.type} on {have.orbit}, but the "
+                                 f"program declares {info.type} on {info.orbit}")
+            continue
+        default = None
+        if info.default is not None:
+            try:
+                default = bridge.evaluate_rows(info.default, gmap, symbols, dict(params),
+                                               rows=1)[0]
+            except SceneError as exc:
+                span = info.decl.span
+                raise SceneError(f"{span.file}:{span.line}: the default of '{name}' is not "
+                                 f"constant ({exc})") from None
+        gmap.add_embedding(name, info.type, info.orbit, default)
+
+
+def mark_fixed(gmap: GMap, fixes: Sequence[ast.Fix], symbols: Symbols,
+               params: Mapping[str, float]) -> np.ndarray:
+    """Set the ``fixed`` vertex embedding from the ``fix`` items (or-ed).
+
+    Returns:
+        bool array (vertices,): the fixed mask.
+    """
+    vertex = gmap.orbit_type("vertex")
+    if FIXED not in gmap.embeddings:
+        gmap.add_embedding(FIXED, "bool", vertex, False)
+    mask = np.asarray(gmap.values(FIXED), dtype=bool).copy()
+    for fix in fixes:
+        value = bridge.evaluate_rows(fix.expr, gmap, symbols, dict(params), var=fix.var,
+                                     orbit=vertex)
+        mask |= np.broadcast_to(np.asarray(value, dtype=bool), mask.shape)
+    gmap.set_values(FIXED, mask)
+    return mask
+
+
+# ---------------------------------------------------------------------------- assembly
+
+
+def _parts(scene: ast.Scene) -> dict[str, list[Any]]:
+    parts: dict[str, list[Any]] = {"mesh": [], "init": [], "fix": [], "step": [], "run": []}
+    for item in scene.items:
+        key = {ast.MeshFile: "mesh", ast.MeshGen: "mesh", ast.Init: "init", ast.Fix: "fix",
+               ast.Step: "step", ast.Run: "run"}[type(item)]
+        parts[key].append(item)
+    if len(parts["mesh"]) != 1:
+        raise SceneError(f"scene {scene.name} needs exactly one 'mesh' item, "
+                         f"found {len(parts['mesh'])}")
+    for key in ("step", "run"):
+        if len(parts[key]) > 1:
+            raise SceneError(f"scene {scene.name} has {len(parts[key])} '{key}' items; "
+                             "write one")
+    return parts
+
+
+def _hash(files: Sequence[ast.File]) -> str:
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.source.encode())
+    return h.hexdigest()
+
+
+def setup_scene(path: str | Path, scene: str | None = None,
+                overrides: Mapping[str, float] | None = None) -> SceneSetup:
+    """Load ``path``, pick the scene, build the mesh, create embeddings, mark fixed vertices.
+
+    Args:
+        path: the `.rules` file.
+        scene: the scene's name (needed when the file has several).
+        overrides: parameter values replacing the declared ones (``-p``, ``--dt``).
+
+    Raises:
+        GmrulesError: any problem of the program, the mesh or the parameters.
+    """
+    path = Path(path)
+    files, symbols = bridge.load_program(path)
+    chosen = select_scene(symbols, scene)
+    parts = _parts(chosen)
+    params = resolve_params(symbols, overrides)
+    gmap, desc = build_mesh(parts["mesh"][0], path.parent, params, symbols)
+    if gmap.dim != symbols.dim:
+        raise SceneError(f"the mesh {desc} is a {gmap.dim}-G-map, but the program is "
+                         f"'gmap {symbols.dim}'")
+    create_embeddings(gmap, symbols, params)
+    mark_fixed(gmap, parts["fix"], symbols, params)
+    if "pos" not in gmap.embeddings:
+        raise MeshError(f"the mesh {desc} has no 'pos' embedding", reason="unsupported")
+    init = tuple(i for block in parts["init"] for i in block.items)
+    step = parts["step"][0].items if parts["step"] else ()
+    run = parts["run"][0] if parts["run"] else None
+    for name, value in params.items():
+        if not math.isfinite(value):
+            raise SceneError(f"param {name} = {value} is not finite")
+    return SceneSetup(path, chosen.name, chosen, files, symbols, gmap, params, desc, init,
+                      step, run, tuple(parts["fix"]), _hash(files))

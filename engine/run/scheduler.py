@@ -1,0 +1,338 @@
+"""The plan of a scene: its compiled items, what is skipped and what is hoisted (DESIGN.md §4.3).
+
+:func:`build_plan` turns a :class:`~gmrules.engine.run.scene.SceneSetup` into a :class:`Plan`:
+
+- each ``init`` and ``step`` item is classified (``rule``, ``assign``, ``integrate``,
+  ``integrate-rule``, ``apply``) and its read and write sets of embeddings are computed;
+- **skip analysis**: a step item (attribute rule or whole assignment) whose writes nobody
+  reads is skipped.  The readers are the other kept step items (a step is cyclic: an item
+  before the writer reads the value at the next step), the guards, ``at`` expressions and
+  node expressions of applied topological rules, the ``init`` items when the step rewrites
+  the topology (they re-run on touched cells), the built-in integrator (it reads ``pos vel
+  force mass fixed``) and the output (``pos`` and the embeddings it writes).  This is a
+  fixpoint: a rule read only by skipped rules is skipped too.  ``integrate`` and ``apply``
+  items are never skipped;
+- **hoisting**: the embeddings no kept step item writes (nor the integrator, nor a rewrite's
+  node expressions) are passed as ``invariant`` to the kernel builder;
+- the **force items** are the kept rule and assignment items before a built-in
+  ``integrate``: the integrator re-runs them at each of its stages.
+
+Init items run on every row at the start, then on the rows a rewrite touched
+(:meth:`Plan.rerun_init`) — but only the *derived* ones: an init item that reads an
+embedding the step writes (``rest_state`` reads ``pos``) sets an initial condition, and
+re-running it after a tear would overwrite the state; an item that reads only rest geometry,
+parameters and other derived values (masses, stiffness) is recomputed from the new topology.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from gmrules.engine.errors import SceneError
+from gmrules.engine.gmap import GMap
+from gmrules.engine.run import bridge
+from gmrules.engine.run.scene import FIXED, SceneSetup
+from gmrules.physics.integrators import INTEGRATORS
+from gmrules.rules import ast
+from gmrules.rules.reads import expr_reads
+from gmrules.rules.symbols import Symbols
+
+__all__ = ["INTEGRATOR_READS", "INTEGRATOR_WRITES", "Plan", "PlanItem", "build_plan",
+           "skip_analysis"]
+
+INTEGRATOR_READS = frozenset({"pos", "vel", "force", "mass", FIXED})
+"""Embeddings a built-in integrator reads."""
+
+INTEGRATOR_WRITES = frozenset({"pos", "vel"})
+"""Embeddings a built-in integrator writes."""
+
+
+@dataclass
+class PlanItem:
+    """One ``init`` or ``step`` item of the plan.
+
+    Attributes:
+        phase: ``init`` or ``step``.
+        index: position in its block.
+        kind: ``rule`` (attribute rule), ``assign`` (whole assignment), ``integrate``
+            (built-in integrator), ``integrate-rule`` (integrate names an attribute rule) or
+            ``apply`` (topological rule).
+        name: the name shown in reports (rule name, ``force =``, integrator name).
+        node: the AST item.
+        reads: embeddings read.
+        writes: embeddings written.
+        kernel: the compiled kernel (rule, assign, integrate-rule kept items).
+        rule: the topological rule (apply).
+        skipped: why the item is skipped, or None.
+        why: why it is kept (which reader needs what), for ``explain``.
+        force: True for the force items the integrator re-runs at its stages.
+    """
+
+    phase: str
+    index: int
+    kind: str
+    name: str
+    node: ast.StepItem
+    reads: frozenset[str] = frozenset()
+    writes: frozenset[str] = frozenset()
+    kernel: bridge.ItemKernel | None = None
+    rule: ast.Rule | None = None
+    lowered: bridge.Lowered | None = field(default=None, repr=False)
+    skipped: str | None = None
+    why: str = ""
+    force: bool = False
+
+    @property
+    def active(self) -> bool:
+        """Whether the item runs."""
+        return self.skipped is None
+
+
+@dataclass
+class Plan:
+    """The compiled scene.
+
+    Attributes:
+        init: the init items.
+        step: the step items (skipped ones included, marked).
+        integrator: the built-in integrator's name, or None.
+        invariant: embeddings no step item writes (hoisting).
+        outputs: embeddings the run output writes.
+        backend: ``numba`` or ``numpy``.
+    """
+
+    init: list[PlanItem]
+    step: list[PlanItem]
+    integrator: str | None
+    invariant: frozenset[str]
+    outputs: tuple[str, ...]
+    backend: str
+
+    @property
+    def active(self) -> list[PlanItem]:
+        """The step items that run, in order."""
+        return [i for i in self.step if i.active]
+
+    @property
+    def force_items(self) -> list[PlanItem]:
+        """The kept step items before the built-in ``integrate`` (re-run at its stages)."""
+        return [i for i in self.step if i.force]
+
+    @property
+    def skipped(self) -> dict[str, str]:
+        """Skipped item name -> reason."""
+        return {i.name: i.skipped for i in self.step if i.skipped is not None}
+
+    @property
+    def hoisted(self) -> list[str]:
+        """Invariant embeddings that kept step items read (computed once per topology)."""
+        kernels = [i for i in self.active if i.kernel is not None]
+        read = set().union(*(i.reads for i in kernels)) if kernels else set()
+        return sorted(read & self.invariant)
+
+    @property
+    def compile_s(self) -> float:
+        """Total compile time of every kernel, s."""
+        return sum(i.kernel.compile_s for i in self.init + self.step if i.kernel is not None)
+
+    @property
+    def has_apply(self) -> bool:
+        return any(i.kind == "apply" for i in self.step)
+
+    @property
+    def state(self) -> frozenset[str]:
+        """Embeddings the step writes (the evolving state, as opposed to derived values)."""
+        out: set[str] = set(INTEGRATOR_WRITES) if self.integrator else set()
+        for item in self.active:
+            out |= item.writes
+        return frozenset(out)
+
+    def rerun_reason(self, item: PlanItem) -> str | None:
+        """Why an init item is *not* re-run after a rewrite, or None if it is."""
+        state = item.reads & self.state
+        if state:
+            return (f"reads {', '.join(sorted(state))}, which the step writes: it sets an "
+                    "initial condition and runs once")
+        return None
+
+    def rerun_init(self, gmap: GMap, params: dict[str, float],
+                   touched: Mapping[Any, Iterable[int]]) -> dict[str, int]:
+        """Re-run the init items on the rows that contain a touched cell.
+
+        Args:
+            gmap: the G-map after the rewrite.
+            params: parameter values.
+            touched: orbit type (alpha tuple or cell name) -> touched cell ids.
+
+        Returns:
+            init item name -> rows run.
+        """
+        darts = _touched_darts(gmap, touched)
+        out: dict[str, int] = {}
+        if darts.size == 0:
+            return out
+        for item in self.init:
+            if item.kernel is None or self.rerun_reason(item) is not None:
+                continue
+            labels = gmap.cell_index(item.kernel.orbit).labels[darts]
+            rows = np.unique(labels[labels >= 0])
+            out[item.name] = item.kernel.run(gmap, params, rows=rows)
+        return out
+
+
+def _touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]]) -> np.ndarray:
+    parts = []
+    for orbit, cells in touched.items():
+        ids = np.asarray(list(cells) if not isinstance(cells, np.ndarray) else cells,
+                         dtype=np.int64)
+        if ids.size == 0:
+            continue
+        labels = gmap.cell_index(orbit).labels[: gmap.size]
+        parts.append(np.flatnonzero(np.isin(labels, ids)))
+    return np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+
+
+# ------------------------------------------------------------------------ classification
+
+
+def _classify(node: ast.StepItem, phase: str, index: int, symbols: Symbols) -> PlanItem:
+    if isinstance(node, ast.WholeAssign):
+        low = bridge.lower_item(node, symbols)
+        return PlanItem(phase, index, "assign", low.name, node, low.reads, low.writes,
+                        lowered=low)
+    if isinstance(node, ast.CallRule):
+        if node.name in symbols.attributes:
+            low = bridge.lower_item(symbols.attributes[node.name], symbols)
+            return PlanItem(phase, index, "rule", node.name, node, low.reads, low.writes,
+                            lowered=low)
+        if node.name in symbols.rules:
+            raise SceneError(f"'{node.name}' is a topological rule: write 'apply {node.name}'")
+        raise SceneError(f"unknown rule '{node.name}' in {phase}")
+    if isinstance(node, ast.Integrate):
+        if node.name in symbols.attributes:
+            low = bridge.lower_item(symbols.attributes[node.name], symbols)
+            return PlanItem(phase, index, "integrate-rule", node.name, node, low.reads,
+                            low.writes, lowered=low)
+        if node.name in INTEGRATORS:
+            return PlanItem(phase, index, "integrate", node.name, node, INTEGRATOR_READS,
+                            INTEGRATOR_WRITES)
+        known = ", ".join(sorted(INTEGRATORS))
+        raise SceneError(f"unknown integrator '{node.name}' (built-in: {known}; or name an "
+                         "attribute rule)")
+    assert isinstance(node, ast.Apply)
+    if node.rule not in symbols.rules:
+        raise SceneError(f"'apply {node.rule}': no topological rule of that name")
+    rule = symbols.rules[node.rule]
+    names = symbols.embeddings.keys() | {FIXED}
+    reads = expr_reads(rule.guard, names) | expr_reads(node.at, names)
+    for a in rule.assigns:
+        reads |= expr_reads(a.value, names)
+    writes = frozenset(a.embedding for a in rule.assigns)
+    return PlanItem(phase, index, "apply", node.rule, node, frozenset(reads), writes,
+                    rule=rule)
+
+
+# ------------------------------------------------------------------------- skip analysis
+
+
+def _roots(step: list[PlanItem], init: list[PlanItem], outputs: Iterable[str]
+           ) -> dict[str, str]:
+    """Embedding -> who reads it, for the readers that are always there."""
+    roots: dict[str, str] = {"pos": "the output (geometry)"}
+    for name in outputs:
+        roots[name] = "the output"
+    for item in step:
+        if item.kind == "integrate":
+            for name in item.reads:
+                roots.setdefault(name, f"the integrator {item.name}")
+        elif item.kind in ("apply", "integrate-rule"):
+            for name in item.reads:
+                roots.setdefault(name, f"{item.kind} {item.name}")
+    if any(i.kind == "apply" for i in step):
+        for item in init:
+            for name in item.reads:
+                roots.setdefault(name, f"init {item.name} (re-run after rewrites)")
+    return roots
+
+
+def skip_analysis(step: list[PlanItem], init: list[PlanItem], outputs: Iterable[str]) -> None:
+    """Mark the step items whose writes nobody reads (sets ``skipped`` and ``why``)."""
+    live = _roots(step, init, outputs)
+    kept = {i.index for i in step if i.kind in ("integrate", "integrate-rule", "apply")
+            or not i.writes}
+    for i in step:
+        if i.index in kept:
+            i.why = "always runs" if i.writes or i.kind != "rule" else "writes nothing"
+    changed = True
+    while changed:
+        changed = False
+        for item in step:
+            if item.index in kept:
+                continue
+            needed = sorted(item.writes & live.keys())
+            if needed:
+                kept.add(item.index)
+                item.why = "; ".join(f"{n} is read by {live[n]}" for n in needed)
+                for name in item.reads:
+                    live.setdefault(name, item.name)
+                changed = True
+    for item in step:
+        if item.index not in kept:
+            writes = ", ".join(sorted(item.writes))
+            item.skipped = (f"writes {writes}, which no kept rule, guard, integrator or output "
+                            "reads")
+
+
+def _mark_force_items(step: list[PlanItem]) -> str | None:
+    builtin = [i for i in step if i.kind == "integrate"]
+    if len([i for i in step if i.kind in ("integrate", "integrate-rule")]) > 1:
+        raise SceneError("a step may hold one 'integrate' item")
+    if not builtin:
+        return None
+    where = builtin[0].index
+    for item in step:
+        if item.index < where and item.active and item.kind in ("rule", "assign"):
+            item.force = True
+    return builtin[0].name
+
+
+# ------------------------------------------------------------------------------- plan
+
+
+def build_plan(setup: SceneSetup, backend: str = "numba",
+               outputs: Iterable[str] | None = None) -> Plan:
+    """Classify, analyse and compile a scene's items.
+
+    Args:
+        setup: the scene.
+        backend: ``numba`` or ``numpy``.
+        outputs: embeddings the output writes (default: the ``run`` item's list).
+
+    Raises:
+        SceneError: unknown rules or integrators, several ``integrate`` items.
+    """
+    symbols = setup.symbols
+    if outputs is None:
+        outputs = setup.run.write if setup.run is not None else ()
+    outputs = tuple(outputs)
+    init = [_classify(n, "init", k, symbols) for k, n in enumerate(setup.init)]
+    for item in init:
+        if item.kind not in ("rule", "assign"):
+            raise SceneError(f"init may hold rules and assignments, not '{item.kind}' "
+                             f"({item.name})")
+    step = [_classify(n, "step", k, symbols) for k, n in enumerate(setup.step)]
+    skip_analysis(step, init, outputs)
+    integrator = _mark_force_items(step)
+    written = set().union(*(i.writes for i in step if i.active)) if step else set()
+    everything = set(setup.gmap.embeddings) | set(symbols.embeddings)
+    invariant = frozenset(everything - written)
+    for item in init:
+        assert item.lowered is not None
+        item.kernel = bridge.compile_item(item.lowered, backend)
+    for item in step:
+        if item.active and item.lowered is not None:
+            item.kernel = bridge.compile_item(item.lowered, backend, invariant)
+    return Plan(init, step, integrator, invariant, outputs, backend)

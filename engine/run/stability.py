@@ -1,0 +1,167 @@
+"""Stable time steps of a scene's explicit integrator (DESIGN.md §4.4).
+
+:func:`estimate_stability` measures the highest angular frequency ω_max and the highest
+damping rate of the step's force items by power iteration on finite-difference products
+(no knowledge of the force rules is needed, only that they read ``pos``/``vel`` and write
+``force``), and compares the time step with the integrator's limit
+(:func:`gmrules.physics.stability.critical_dt`).  The runner redoes it after every
+topological change.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from gmrules.engine.errors import SceneError
+from gmrules.engine.gmap import GMap
+from gmrules.engine.run.scene import FIXED
+from gmrules.engine.run.scheduler import Plan, PlanItem
+from gmrules.physics.stability import critical_dt, fd_matvec, omega_max_power_iteration
+
+__all__ = ["AUTO_DT_FRACTION", "Stability", "choose_dt", "estimate_stability", "inverse_masses",
+           "vertex_arrays"]
+
+AUTO_DT_FRACTION = 0.9
+"""``dt="auto"`` picks this fraction of the estimated stability limit."""
+
+
+@dataclass
+class Stability:
+    """A stable-time-step estimate.
+
+    Attributes:
+        integrator: the built-in integrator, or None.
+        omega_max: estimated highest angular frequency, rad/s (None: not estimated).
+        dt_limit: the integrator's limit for ω_max and the damping rate, s (inf when both
+            are 0; 0 for schemes with no stable step on undamped oscillations).
+        dt: the time step in use, s.
+        step: the step at which it was estimated.
+        note: why there is no estimate, if so.
+    """
+
+    integrator: str | None
+    omega_max: float | None
+    dt_limit: float | None
+    dt: float
+    step: int = 0
+    note: str = ""
+    damping: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """Whether dt is within the limit (True when there is no estimate)."""
+        return self.dt_limit is None or self.dt <= self.dt_limit
+
+    def describe(self) -> str:
+        """One line for ``explain`` and warnings."""
+        if self.omega_max is None:
+            return f"no stability estimate: {self.note}"
+        limit = "none (unconditionally unstable without damping)" if self.dt_limit == 0 \
+            else f"{self.dt_limit:.4g} s"
+        verdict = "ok" if self.ok else "ABOVE THE LIMIT"
+        damped = f", damping rate ≈ {self.damping:.4g} 1/s" if self.damping > 0 else ""
+        return (f"ω_max ≈ {self.omega_max:.4g} rad/s{damped}, {self.integrator} limit "
+                f"{limit}, dt = {self.dt:.4g} s: {verdict}")
+
+
+def vertex_arrays(gmap: GMap) -> tuple[np.ndarray, np.ndarray]:
+    """(mass (N,), fixed (N,)) with mass 1 where no ``mass`` embedding exists."""
+    n = gmap.count_cells("vertex")
+    mass = np.asarray(gmap.values("mass"), dtype=np.float64) if "mass" in gmap.embeddings \
+        else np.ones(n)
+    fixed = np.asarray(gmap.values(FIXED), dtype=bool) if FIXED in gmap.embeddings \
+        else np.zeros(n, dtype=bool)
+    return mass, fixed
+
+
+def inverse_masses(gmap: GMap) -> np.ndarray:
+    """1/m per vertex, (N,) 1/kg: 0 for fixed vertices and where m ≤ 0 (no acceleration)."""
+    mass, fixed = vertex_arrays(gmap)
+    return np.where((mass > 0) & ~fixed, 1.0 / np.where(mass > 0, mass, 1.0), 0.0)
+
+
+def estimate_stability(plan: Plan, gmap: GMap, params: dict[str, float], dt: float,
+                       run_item: Callable[[PlanItem], None], step: int = 0) -> Stability:
+    """Estimate ω_max and the damping rate of the force items at the current state, and the
+    integrator's limit.
+
+    Both come from power iterations on finite-difference products of the force items (so
+    they hold for user-written forces): ω_max² = λ_max(M⁻¹ K) with K = −∂f/∂x, and the
+    damping rate c = λ_max(M⁻¹ C) with C = −∂f/∂v (Voigt damping, viscosity).  The state is
+    restored exactly afterwards (every embedding the force items write, ``pos`` and ``vel``).
+
+    Args:
+        plan: the plan (its force items and integrator).
+        gmap: the G-map.
+        params: parameter values.
+        dt: the time step in use, s.
+        run_item: runs one force item (the runner's, so times are counted).
+        step: the step number, for the report.
+    """
+    name = plan.integrator
+    if name is None:
+        note = "the step has no built-in integrator"
+        return Stability(None, None, None, dt, step, note)
+    items = plan.force_items
+    inv_mass = inverse_masses(gmap)
+    if not items or not np.any(inv_mass > 0):
+        return Stability(name, 0.0, critical_dt(0.0, name), dt, step)
+    state = set().union(*(i.writes for i in items)) | {"pos", "vel"}
+    saved = {n: gmap.values(n).copy() for n in state if n in gmap.embeddings}
+
+    def force_of(which: str) -> Callable[[np.ndarray], np.ndarray]:
+        def force_fn(u: np.ndarray) -> np.ndarray:
+            gmap.set_values(which, u)
+            for item in items:
+                run_item(item)
+            return np.asarray(gmap.values("force"), dtype=np.float64).copy()
+        return force_fn
+
+    def estimate(which: str) -> float:
+        matvec = fd_matvec(force_of(which), saved[which].astype(np.float64))
+        return omega_max_power_iteration(matvec, inv_mass, inv_mass.size)
+
+    try:
+        with np.errstate(all="ignore"):
+            omega = estimate("pos")
+            rate = estimate("vel") ** 2 if "vel" in saved else 0.0
+    finally:
+        for n, values in saved.items():
+            gmap.embedding(n).values = values
+    if not (math.isfinite(omega) and math.isfinite(rate)):
+        return Stability(name, None, None, dt, step, "the force items gave non-finite values")
+    return Stability(name, omega, critical_dt(omega, name, rate), dt, step, damping=rate)
+
+
+def choose_dt(want: float | str | None, plan: Plan, gmap: GMap, params: dict[str, float],
+              probe: Callable[[PlanItem], None]) -> float:
+    """The run's time step (s), also stored as ``params["dt"]``.
+
+    Args:
+        want: ``--dt``: seconds, ``"auto"`` (:data:`AUTO_DT_FRACTION` of the estimated
+            limit) or None (``param dt``).
+        plan, gmap, params, probe: as for :func:`estimate_stability`.
+
+    Raises:
+        SceneError: no time step for a scene that integrates, a time step that is not a
+            positive number, or ``"auto"`` without an estimate.
+    """
+    if isinstance(want, int | float) and not isinstance(want, bool):
+        params["dt"] = float(want)
+    if want == "auto":
+        est = estimate_stability(plan, gmap, params, params.get("dt", 0.0), probe)
+        if est.dt_limit is None or est.dt_limit == 0.0 or not math.isfinite(est.dt_limit):
+            raise SceneError(f"--dt auto cannot pick a time step: {est.describe()}")
+        params["dt"] = AUTO_DT_FRACTION * est.dt_limit
+    if "dt" not in params:
+        if plan.integrator is not None:
+            raise SceneError("the scene needs a time step: declare 'param dt = ...' or "
+                             "give --dt")
+        params["dt"] = 0.0
+    dt = float(params["dt"])
+    if plan.integrator is not None and not (math.isfinite(dt) and dt > 0):
+        raise SceneError(f"dt must be a positive number of seconds, got {dt}")
+    return dt
