@@ -161,3 +161,13 @@ def test_numba_kernels_report_the_nan_they_write(rule: str) -> None:
     with np.errstate(invalid="ignore"):  # the numpy back end leaves the scan to the runner
         assert build_kernel(lower_attribute(s.attributes[rule], s), "numpy").run(
             g, {"c": 0.5}).nonfinite is None
+
+
+def test_a_rule_that_writes_nothing_compiles() -> None:
+    """Its row loop has no statement: the generated body is ``pass``."""
+    from gmrules.engine.mesh.generators import grid
+
+    s = collect([parse("gmap 2\nembedding pos : vec3 on vertex\n"
+                       "attribute r(v: vertex) { let x = v.pos }")])
+    g = grid(2, 2)
+    assert build_kernel(lower_attribute(s.attributes["r"], s), "numba").run(g).rows == 9

@@ -348,7 +348,7 @@ class _Codegen:
         """Close the body: the finiteness check at the depth of the last stores."""
         if self.checks:
             self.line(f"{self.counter} += 0 if {' + '.join(self.checks)} == 0.0 else 1")
-        if self.lines and self.lines[-1].endswith(":"):
+        if not self.lines or self.lines[-1].endswith(":"):
             self.line("pass")
         return Phase(kind, tuple(domain), bound, tuple(self.lines),
                      self.counter if self.checks else None, dict(access))
