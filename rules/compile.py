@@ -1,6 +1,8 @@
 """Lowering: checked AST → IR (:mod:`gmrules.rules.ir`), and invariant hoisting.
 
-- :func:`lower_attribute` turns an attribute rule into a :class:`~gmrules.rules.ir.KernelIR`;
+- :func:`lower_attribute` turns an attribute rule into a :class:`~gmrules.rules.ir.KernelIR`
+  (statements in order: a read of the row's own cell after an ``=`` into it becomes a let of
+  the written value, see :mod:`gmrules.rules.own_cells`);
 - :func:`lower_whole_assign` turns a scene's ``force = vec3(0,-9.81,0) * mass`` into the same
   form: a rule over ``force``'s own orbit in which bare embedding names read the row's cell;
 - :func:`lower_expression` lowers a guard, a node assignment or a ``fix`` expression over

@@ -82,7 +82,9 @@ class ParamRef:
 @dataclass(frozen=True)
 class Read:
     """The embedding ``emb`` of the cell that contains the dart of path ``path`` (an index
-    into the IR's ``paths``)."""
+    into the IR's ``paths``), as it was before the rule.  A read of a cell the row wrote
+    with ``=`` in an earlier statement is instead a :class:`LetRef` to the written value
+    (see :mod:`gmrules.rules.own_cells`)."""
 
     type: str
     path: int
@@ -103,7 +105,8 @@ class Reduce:
 
 @dataclass(frozen=True)
 class LetRef:
-    """The value of ``let`` number ``index`` of the kernel."""
+    """The value of ``let`` number ``index`` of the kernel (a user's ``let``, or the value
+    an earlier ``=`` wrote into the row's own cell)."""
 
     type: str
     index: int
@@ -253,7 +256,8 @@ class KernelIR:
         orbit: the row orbit type (sorted alphas).
         dim: the G-map dimension.
         paths: dart paths from the row dart; ``paths[0]`` is the row dart itself.
-        lets: let values, in order (a let may use earlier lets).
+        lets: let values, in order (a let may use earlier lets); they include the values
+            of ``=`` writes that later statements read back from the row's own cell.
         guard: a bool expression selecting rows, or None.
         stores: the writes, in statement order.
         params: parameter names (``ParamRef.index`` indexes this).

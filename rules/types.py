@@ -26,7 +26,13 @@ Diagnostic codes:
 ``E-mixed-writes``         one embedding written by ``=`` twice, or with different kinds
 ``E-duplicate-let``        a let that reuses a variable's or an earlier let's name
 ``E-ambiguous-read``       a bare embedding in a whole assignment whose cell is not unique
+``W-read-after-reduction`` a read of an embedding an earlier statement reduces into (``+=``):
+                           reductions land after the rule, so it reads the value before it
 =========================  =================================================================
+
+Statements run in order for each row: a read of a cell that an earlier ``=`` of the rule
+wrote (the row's own cell) reads the new value; every other read sees the state before the
+rule (see :mod:`gmrules.rules.own_cells` for what counts as the same cell).
 
 Typing: see :mod:`gmrules.rules.builtins` for the operators and the matrix product.
 """
@@ -40,6 +46,7 @@ from dataclasses import dataclass
 
 from gmrules.rules import ast, ir
 from gmrules.rules.builtins import BUILTINS, CONSTANTS, REDUCTIONS, match_signature
+from gmrules.rules.own_cells import OwnCells
 from gmrules.rules.symbols import Symbols
 
 __all__ = [
@@ -165,6 +172,9 @@ class _Reporter:
         self.count += 1
         self.symbols.error(span, code, message, hint=hint, rule=self.rule)
 
+    def warning(self, span: ast.Span, code: str, message: str, hint: str | None = None) -> None:
+        self.symbols.warning(span, code, message, hint=hint, rule=self.rule)
+
 
 class Elaborator:
     """Resolves, types and lowers the expressions of one rule (or one expression).
@@ -181,6 +191,7 @@ class Elaborator:
         params: parameter names in first-use order.
         embeddings: name -> (type, orbit) of the embeddings used.
         lets: the let values so far.
+        own: the own-cell writes and reduction targets of the statements so far.
     """
 
     def __init__(self, symbols: Symbols, scope: dict[str, VarInfo], rule: str | None = None,
@@ -194,6 +205,7 @@ class Elaborator:
         self.params: list[str] = []
         self.embeddings: dict[str, tuple[str, tuple[int, ...]]] = {}
         self.lets: list[ir.Node] = []
+        self.own = OwnCells()
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -348,13 +360,18 @@ class Elaborator:
                     return None
                 return _Dart(ir.Path(base.path.root, (*base.path.alphas, a)))
             if e.name in self.symbols.embeddings:
-                t, _ = self._use_emb(e.name)
+                t, orbit = self._use_emb(e.name)
+                self._read_after_reduction(e)
+                own = self.own.read(base.path, e.name, orbit, t, self.lets)
+                if own is not None:  # the row's own cell, written earlier in the rule
+                    return own
                 return ir.Read(t, self.path_index(base.path), e.name)
             self._unknown_embedding(e)
             return None
         if isinstance(base, _Orbit):
             if e.name in self.symbols.embeddings:
                 self._use_emb(e.name)
+                self._read_after_reduction(e)
                 return _OrbitRead(base.path, base.orbit, e.name)
             if self._alpha(e.name) is not None:
                 self.report(e.span, "E-type", "an orbit is not a dart: it has no alphas",
@@ -367,6 +384,16 @@ class Elaborator:
                         hint=f"write sum(...).{e.name}")
             return None
         return self._component(e, base)
+
+    def _read_after_reduction(self, e: ast.Attr) -> None:
+        line = self.own.reduced.get(e.name)
+        if line is not None:
+            self.report.warning(
+                e.span, "W-read-after-reduction",
+                f"'{e.name}' is reduced into at line {line}: reductions land after the rule, "
+                "so this reads its value from before the rule",
+                hint="keep the contribution in a let and read that, or read "
+                     f"'{e.name}' in a later rule")
 
     def _unknown_embedding(self, e: ast.Attr) -> None:
         hint = _suggest(e.name, self.symbols.embeddings)
@@ -580,6 +607,10 @@ def elaborate_store(el: Elaborator, stmt: ast.Assign, row_orbit: tuple[int, ...]
         return None
     if value is None or not _store_type_ok(el, stmt, t, value):
         return None
+    if stmt.op == "=":
+        el.own.assigned(path, target.name, orbit, t, value)
+    else:
+        el.own.reduced_into(target.name, stmt.span.line)
     return ir.Write(el.path_index(path), target.name, stmt.op, value, owned)
 
 

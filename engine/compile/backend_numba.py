@@ -13,8 +13,12 @@ The generated function has a row loop and then one loop per write that needs it 
    order, through a CSR (cell → slots) rebuilt only after a topological change;
 3. over rows: the buffered ``=`` writes.
 
-So reads always see the state before the rule, and results are deterministic and independent
-of the thread count.  Every float value written into an embedding is also counted when it is
+Every embedding read of the IR sees the state before the rule: the row loop computes all
+stored values before its first direct write, and only the row itself reads a cell it writes
+directly.  A read of the row's own cell after an ``=`` of the same rule is no embedding read
+in the IR but a let holding the written value (:mod:`gmrules.rules.own_cells`), computed in
+the row loop like any let.  So results are deterministic and independent of the row order
+and the thread count.  Every float value written into an embedding is also counted when it is
 NaN or ±Inf; the function returns that count, so the runner scans for the cells only when it
 is not 0.
 

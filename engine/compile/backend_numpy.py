@@ -344,9 +344,11 @@ def run_numpy(kernel: ir.KernelIR, topo: Topology, values: dict[str, np.ndarray]
               hoisted: Sequence[np.ndarray] | None, rows: np.ndarray | None = None) -> int:
     """Run a kernel with whole-array operations; returns the number of rows that wrote.
 
-    All values are computed from the state before the rule, then the writes land in
-    statement order: ``=`` by fancy assignment (each row owns its target), ``+= -=`` by
-    ``np.add.at``, ``min= max=`` by ``np.minimum.at`` / ``np.maximum.at``.
+    All values are computed from the state before the rule (a later statement's read of
+    the row's own new value is a let of the IR, see :mod:`gmrules.rules.own_cells`), then
+    the writes land in statement order: ``=`` by fancy assignment (each row owns its
+    target), ``+= -=`` by ``np.add.at``, ``min= max=`` by ``np.minimum.at`` /
+    ``np.maximum.at``.
 
     Args:
         rows: if given, only these rows (ascending row indices) run.
