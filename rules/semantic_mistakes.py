@@ -83,6 +83,13 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "attribute spring(e: <a0>) { e.force = e.k * (e.a0.pos - e.pos) }\n",
         "'=' into a cell that several rows share, where a reduction '+=' is needed"),
     SemanticMistake(
+        "W-read-after-reduction",
+        "'force' is reduced into at line 7: reductions land after the rule, so this reads "
+        "its value from before the rule",
+        "attribute drag(v: vertex) {\n  v.force -= 0.1 * v.vel\n"
+        "  v.vel = v.vel + 0.01 * v.force\n}\n",
+        "reading a reduction's target later in the rule, expecting the sum so far"),
+    SemanticMistake(
         "E-hook-underscore", "the label of hook 'n0' contains '_'",
         "rule r(n0: <a0,_>) { left { n0 } right { n0 } }\n",
         "a hook's label with '_'"),
