@@ -78,13 +78,21 @@ attribute features(v: vertex) when v.mass > 0.2 or v.fixed {
     v.deg = v.deg * 2 + 1 - count(v.<a1,a2>.k) + sum(v.<a1,a2>.deg)
     v.fixed = not v.fixed and (v.pos.y < 0.5 or v.deg == 3) and v.pos.x != 0.25
 }
+attribute centred(v: vertex) when v.mass > 0.15 {
+    let before = v.s
+    v.s = v.s * 2 + v.a0.s
+    v.smooth = v.smooth + v.s * v.a1.a0.pos - v.a0.smooth + sum(v.<a0,a1>.s) * v.a2.smooth
+    v.force += v.s * v.vel
+    v.a0.force -= v.smooth * before
+    v.lo = v.s + v.a1.s + v.a0.a1.s + max(v.<a1,a2>.s)
+}
 scene sc {
     step { force = vec3(0, -9.81, 0) * mass  vel -= vel * damp }
 }
 """
 
 NUMBA_RULES = ("spring", "rest_spring", "symplectic_euler", "swap", "extremes", "corner",
-               "faces", "features")
+               "faces", "features", "centred")
 
 
 def symbols() -> Symbols:

@@ -286,6 +286,14 @@ def test_the_design_rule_is_the_builtin_symplectic_euler(tmp_path: Path, backend
     np.testing.assert_allclose(rule, builtin, rtol=0, atol=1e-12 * np.abs(builtin).max())
 
 
+def test_the_design_rule_fused_equals_unfused_bit_for_bit(tmp_path: Path) -> None:
+    fused, runner = _trajectory(tmp_path, "my_symplectic_euler", "numba", True)
+    plain, _ = _trajectory(tmp_path, "my_symplectic_euler", "numba", False)
+    assert runner.fusion.segments and any(isinstance(s, FusedRun)
+                                          for s in runner.fusion.segments)
+    np.testing.assert_array_equal(fused, plain)
+
+
 OSCILLATOR = """gmap 1
 param k = 100, m = 1, l0 = 1, dt = 0.01
 embedding pos   : vec3  on vertex
