@@ -76,12 +76,11 @@ ref = _reference()
 
 
 RULE_INTEGRATOR = """
-# Symplectic Euler as a compiled attribute rule (reads see the state before the rule, so
-# the new velocity is spelled out in the position update).
+# Symplectic Euler as a compiled attribute rule, as DESIGN.md 3.2 writes it: the position
+# update reads the velocity the rule has just written (the row's own cell).
 attribute se_rule(v: vertex) when not v.fixed {
-    let v1 = v.vel + dt * v.force / v.mass
-    v.vel = v1
-    v.pos = v.pos + dt * v1
+    v.vel = v.vel + dt * v.force / v.mass
+    v.pos = v.pos + dt * v.vel
 }
 """
 

@@ -1,7 +1,9 @@
 """Print an AST back as `.rules` text, with minimal but correct parentheses.
 
 ``parse(format_file(f)) == f`` for every AST that :func:`gmrules.rules.parser.parse` can
-produce (spans aside, which do not take part in equality).
+produce (spans aside, which do not take part in equality).  The statements of an attribute
+rule are printed in their order, which is part of their meaning: a later statement reads
+what an earlier ``=`` wrote into the row's own cell (:mod:`gmrules.rules.own_cells`).
 
 >>> from gmrules.rules.parser import parse
 >>> format_expr(parse("param a = (1 + 2) * -(x ^ 2)").decls[0].params[0].value)

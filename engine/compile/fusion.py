@@ -15,6 +15,9 @@ them:
 
 Both preserve every dependency of the original order, and each body computes exactly what
 it did, so a fused step gives bit for bit the results of the loops run one after the other.
+A row reading back what it wrote earlier in its rule (``v.vel = ...`` then ``v.vel``) is no
+resource access: the IR holds that value in a let of the body
+(:mod:`gmrules.rules.own_cells`), so it adds no dependency.
 A typical mass-spring step (``force = ...``, several spring rules summing into ``force``,
 viscosity, the integrator) becomes one loop per spring rule's rows and one loop over the
 vertices doing everything else, which is the shape of a hand-written two-pass kernel.

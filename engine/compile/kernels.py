@@ -348,7 +348,8 @@ class Kernel:
 
     def run(self, gmap: GMap, params: Mapping[str, float] | None = None,
             rows: np.ndarray | None = None) -> KernelStats:
-        """Run the rule once on every row (synchronously: reads see the state before).
+        """Run the rule once on every row (synchronously: a row's reads of its own cells
+        after an ``=`` see the written value, every other read the state before the rule).
 
         Args:
             gmap: the G-map; its embeddings are updated in place.
