@@ -8,11 +8,13 @@ import numpy as np
 from gmrules.rules.errors import GmrulesError
 
 __all__ = [
+    "CheckpointError",
     "DivergenceError",
     "GmrulesError",
     "InvalidGMapError",
     "MatchError",
     "MeshError",
+    "OutputError",
     "SceneError",
     "SewError",
 ]
@@ -68,6 +70,34 @@ class MatchError(GmrulesError):
 
 class SceneError(GmrulesError):
     """A scene cannot be set up or run (bad mesh source, unknown rule, bad parameter)."""
+
+
+class OutputError(GmrulesError):
+    """A file a run or a command would write cannot be written there (an unknown format,
+    a device or a folder in the way, a file gmrules did not write, a series another run
+    holds).
+
+    Attributes:
+        path: the path concerned.
+    """
+
+    def __init__(self, message: str, path: str = "") -> None:
+        self.path = path
+        super().__init__(message)
+
+
+class CheckpointError(SceneError):
+    """A checkpoint cannot be read (corrupt, edited, of another format) or written.
+
+    The message starts with ``checkpoint PATH:``.
+
+    Attributes:
+        path: the checkpoint file.
+    """
+
+    def __init__(self, path: str, problem: str) -> None:
+        self.path = path
+        super().__init__(f"checkpoint {path}: {problem}")
 
 
 class DivergenceError(GmrulesError):

@@ -9,7 +9,8 @@ generator spec such as ``grid:4x4:tri``), and the result is written to OUT with 
     ...
     out.vtu: #Darts=162, #0-cells=81, #1-cells=81, #2-cells=27, #ccs=27
 
-``gmrules info --json OUT`` then describes the result.
+``gmrules info --json OUT`` then describes the result.  OUT is checked before any work (its
+format, and that it is missing or a file gmrules wrote, unless ``--overwrite``).
 """
 
 from __future__ import annotations
@@ -34,16 +35,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="apply the rule this many times, each in one batch (default 1)")
     parser.add_argument("-o", "--output", required=True, metavar="OUT",
                         help="the mesh file to write (format from the extension)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace OUT even if it is not a file gmrules wrote")
 
 
 def run(args: argparse.Namespace) -> int:
     """Load, apply ``rounds`` times, write, print one line per round and a summary."""
     from gmrules.engine.mesh import load_mesh
+    from gmrules.engine.mesh.files import check_target
+    from gmrules.engine.mesh.formats import check_output_path
     from gmrules.engine.mesh.write import write_mesh
     from gmrules.engine.rewrite.apply import apply_rule, load_rules
 
     if args.rounds < 0:
         raise SceneError(f"-n takes a count of rounds >= 0, not {args.rounds}")
+    out = check_output_path(args.output, "-o", series=False)  # before any work
+    check_target(out, "-o", args.overwrite)
     symbols = load_rules(args.rules)
     if args.rule not in symbols.rules:
         known = ", ".join(sorted(symbols.rules)) or "none"
@@ -57,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     for k in range(1, args.rounds + 1):
         report = apply_rule(gmap, rule, symbols)
         print(f"round {k}: {report.summary()}")
-    write_mesh(gmap, args.output)
+    write_mesh(gmap, out, overwrite=args.overwrite)
     cells = ", ".join(f"#{i}-cells={c}" for i, c in gmap.n_cells().items())
     print(f"{args.output}: #Darts={gmap.n_darts}, {cells}, #ccs={gmap.n_components()}")
     return 0

@@ -4,7 +4,7 @@
 
     gmrules run SCENE.rules [--scene NAME] [--steps N] [--dt DT|auto] [-p k=v]...
                 [--backend numba|numpy] [--out DIR] [--checkpoint P [--checkpoint-every K]]
-                [--resume P] [--report] [--json]
+                [--resume P] [--overwrite] [--report] [--json]
     gmrules explain SCENE.rules [--scene NAME] [--dt DT|auto] [-p k=v]... [--backend ...]
 
 ``run`` shows a progress bar on stderr when stderr is a terminal, prints warnings (a dt above
@@ -90,6 +90,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="steps between checkpoints (default: the output's every K, "
                              "else 100)")
     parser.add_argument("--resume", metavar="PATH", help="continue a run from a checkpoint")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace output and checkpoint files that gmrules did not write, "
+                             "and take over the lock of a series another run seems to hold")
     parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -137,10 +140,11 @@ def run(args: argparse.Namespace) -> int:
     """Run the scene and print the summary, the report or the JSON object."""
     setup = setup_scene(args.scene_file, args.scene, overrides_of(args))
     progress = ProgressBar(sys.stderr) if sys.stderr.isatty() else None
-    options = RunOptions(steps=args.steps, dt="auto" if args.dt == "auto" else None,
+    options = RunOptions(steps=args.steps, dt=args.dt,
                          backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,
                          checkpoint_every=args.checkpoint_every, resume=args.resume,
-                         progress=progress, on_warning=_warn, fuse=fuse_option(args))
+                         progress=progress, on_warning=_warn, fuse=fuse_option(args),
+                         overwrite=args.overwrite, overrides=parse_overrides(args.params))
     report = Runner(setup, options).run()
     if args.json:
         print(json.dumps(report.as_json()))

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import tempfile
+import shutil
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -36,11 +36,12 @@ from xml.sax.saxutils import quoteattr
 import meshio
 import meshio.xdmf
 import numpy as np
-from gmrules.engine.errors import MeshError
+from gmrules.engine.errors import MeshError, OutputError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.build import signed_volume
+from gmrules.engine.mesh.files import MARK, atomic_write, describe_os_error
 
-__all__ = ["TimeSeriesWriter", "to_meshio", "write_mesh"]
+__all__ = ["TimeSeriesWriter", "link_or_copy", "to_meshio", "write_mesh"]
 
 #: volume type by (darts in triangles, darts in quads), and the face size its walk starts on
 _VOLUME_TYPES = {(24, 0): ("tetra", 3), (24, 8): ("pyramid", 4), (12, 24): ("wedge", 3),
@@ -206,37 +207,26 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
 # ------------------------------------------------------------------------ files
 
 
-def _atomic(path: str, write: Callable[[str], None]) -> None:
-    """Call ``write(tmp)`` on a hidden file next to ``path``, then move it onto ``path``."""
-    folder, base = os.path.split(os.path.abspath(path))
-    stem, ext = os.path.splitext(base)
-    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _is_xdmf(path: str) -> bool:
     return path.lower().endswith((".xdmf", ".xmf"))
 
 
 def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | None = None,
-               cell_data: Sequence[str] | None = None) -> str:
+               cell_data: Sequence[str] | None = None, overwrite: bool = False) -> str:
     """Write a G-map to one mesh file (format from the extension), atomically.
 
     XDMF files are written with inline XML data, but meshio's single-file XDMF writer imports
     h5py all the same, so a single ``.xdmf`` file needs the ``xdmf`` extra
     (``pip install 'gmrules[xdmf]'``); :class:`TimeSeriesWriter` does not.
 
+    An existing file at ``path`` is replaced only if gmrules wrote it, or with
+    ``overwrite`` (:func:`~gmrules.engine.mesh.files.check_target`).
+
     Returns:
         the path written.
 
     Raises:
+        OutputError: a folder, a device or a foreign file at ``path``.
         MeshError: ``"io"`` if the file cannot be written, ``"unsupported"`` for a single
             ``.xdmf`` file without h5py; see :func:`to_meshio`.
     """
@@ -252,20 +242,23 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
         file_format = "xdmf" if _is_xdmf(path) else None
         meshio.write(tmp, mesh, file_format=file_format, **kwargs)
 
-    _guarded(path, write)
+    _guarded(path, write, overwrite)
     return path
 
 
-def _guarded(path: str, write: Callable[[str], None]) -> None:
+def _guarded(path: str, write: Callable[[str], None], overwrite: bool) -> None:
     try:
-        _atomic(path, write)
+        atomic_write(path, write, "output", overwrite)
     except OSError as e:
-        raise MeshError(f"cannot write {path!r}: {e}", reason="io") from e
+        if e.filename is None:
+            e.filename = path
+        raise MeshError(f"cannot write {describe_os_error(e, 'check that folder')}",
+                        reason="io") from e
     except meshio.WriteError as e:
         raise MeshError(f"cannot write {path!r}: {e}", reason="unsupported") from e
 
 
-_XDMF_HEAD = ('<?xml version="1.0"?>\n<Xdmf Version="3.0" '
+_XDMF_HEAD = (f'<?xml version="1.0"?>\n<!-- {MARK} -->\n<Xdmf Version="3.0" '
               'xmlns:xi="http://www.w3.org/2001/XInclude">\n<Domain>\n'
               '<Grid Name="TimeSeries" GridType="Collection" CollectionType="Temporal">\n')
 _XDMF_TAIL = "</Grid>\n</Domain>\n</Xdmf>\n"
@@ -286,8 +279,9 @@ class TimeSeriesWriter:
         paths: every file written so far (frames, then the index), without duplicates.
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike, overwrite: bool = False) -> None:
         self.path = os.fspath(path)
+        self.overwrite = overwrite
         lower = self.path.lower()
         if not lower.endswith((".pvd", ".xdmf", ".xmf")):
             raise MeshError(f"time series {self.path!r}: use a .pvd or .xdmf file",
@@ -331,21 +325,24 @@ class TimeSeriesWriter:
                          cd: Sequence[str] | None) -> str:
         stem = os.path.splitext(self.path)[0]
         frame = f"{stem}_{len(self._frames):06d}.vtu"
-        write_mesh(g, frame, pd, cd)
+        write_mesh(g, frame, pd, cd, self.overwrite)
         self._note(frame)
         entries = [*self._frames, _pvd_entry(t, os.path.basename(frame))]
-        text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" '
-                'byte_order="LittleEndian">\n<Collection>\n' + "".join(entries)
+        self._write_index(entries)
+        self._frames = entries
+        self._note(self.path)
+        return frame
+
+    def _write_index(self, entries: Sequence[str]) -> None:
+        text = (f'<?xml version="1.0"?>\n<!-- {MARK} -->\n<VTKFile type="Collection" '
+                'version="0.1" byte_order="LittleEndian">\n<Collection>\n' + "".join(entries)
                 + "</Collection>\n</VTKFile>\n")
 
         def write(tmp: str) -> None:
             with open(tmp, "w", encoding="utf-8") as f:
                 f.write(text)
 
-        _guarded(self.path, write)
-        self._frames = entries
-        self._note(self.path)
-        return frame
+        _guarded(self.path, write, self.overwrite)
 
     # ------------------------------------------------------------------- XDMF
 
@@ -372,7 +369,7 @@ class TimeSeriesWriter:
                 out.write(body)
                 out.write(_XDMF_TAIL.encode())
 
-        _guarded(self.path, write)
+        _guarded(self.path, write, self.overwrite)
         self._body_end = (keep or len(_XDMF_HEAD.encode())) + len(body)
         self._note(self.path)
         return self.path
@@ -393,6 +390,68 @@ class TimeSeriesWriter:
         self.paths = list(state["paths"])
         if state.get("body_end") is not None:
             self._body_end = int(state["body_end"])
+
+
+    def adopt(self, earlier: str) -> list[str]:
+        """Bring the frames of :meth:`restore`'s state from the series ``earlier`` (another
+        folder) into this one, so that this series is complete: a ``.pvd``'s frame files
+        are hard-linked (copied where links fail), an ``.xdmf`` file's frames copied; the
+        index is written at once.  Returns the files it wrote.
+
+        Raises:
+            OutputError: an earlier frame is missing.
+            MeshError: ``"io"`` if a file cannot be written.
+        """
+        src_dir, dst_dir = os.path.dirname(earlier), os.path.dirname(self.path)
+        if self.format == "xdmf":
+            _need(earlier)
+
+            def write(tmp: str) -> None:
+                with open(earlier, "rb") as old, open(tmp, "wb") as out:
+                    _copy_prefix(old, out, self._body_end)
+                    out.write(_XDMF_TAIL.encode())
+
+            _guarded(self.path, write, self.overwrite)
+            self.paths = [self.path]
+            return [self.path]
+        files = [os.path.join(dst_dir, _pvd_file(e)) for e in self._frames]
+        for dst in files:
+            link_or_copy(os.path.join(src_dir, os.path.basename(dst)), dst, self.overwrite)
+        self._write_index(self._frames)
+        self.paths = list(dict.fromkeys([*files, self.path]))
+        return self.paths
+
+
+def _need(path: str) -> None:
+    if not os.path.isfile(path):
+        raise OutputError(f"the earlier frames of this resumed series are missing: {path}; "
+                          "resume into the folder that holds them, or restore them", path)
+
+
+def link_or_copy(src: str, dst: str, overwrite: bool = False) -> None:
+    """Hard-link ``src`` to ``dst`` (atomically), or copy it where links fail.
+
+    Raises:
+        OutputError: ``src`` is missing, or ``dst`` may not be replaced.
+        MeshError: ``"io"`` if ``dst`` cannot be written.
+    """
+    _need(src)
+    if os.path.abspath(src) == os.path.abspath(dst):
+        return
+
+    def write(tmp: str) -> None:
+        try:
+            os.unlink(tmp)
+            os.link(src, tmp)
+        except OSError:
+            shutil.copyfile(src, tmp)
+
+    _guarded(dst, write, overwrite)
+
+
+def _pvd_file(entry: str) -> str:
+    """The ``file`` attribute of one ``<DataSet .../>`` entry of a PVD index."""
+    return ET.fromstring(entry).get("file", "")
 
 
 def _pvd_entry(t: float, file: str) -> str:

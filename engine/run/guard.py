@@ -4,10 +4,14 @@ After every item, the float embeddings it wrote are checked for NaN/Inf (a numba
 checks the values it writes as it writes them, so only a failed check costs a scan with
 :func:`nonfinite`).  After every step the kinetic energy ``K = ½ Σ m |v|²`` (free vertices)
 is compared with its running scale ``S = max(max of K up to ENERGY_WINDOW steps ago,
-K_floor)``, where ``K_floor = ½ M (L / T)²`` (M total mass, L the diagonal of the initial
-bounding box, T the planned simulated time).  ``K > ENERGY_FACTOR · S`` (10⁶) is an energy
-blow-up: a stable scheme's energy stays bounded or grows polynomially, while an unstable
-one multiplies it by a constant factor per step, so a lag of 10 steps separates them.
+K_floor)``: the growth of K over a window of steps.  ``K_floor = K0 + L Σ |F|`` is the
+energy the start of the run can supply whatever its length: the initial kinetic energy K0
+(initial velocities) plus the work the forces of the first step (springs, gravity, any
+``force``) can do over L, the diagonal of the initial bounding box (free vertices).
+``K > ENERGY_FACTOR · S`` (10⁶) is an energy blow-up: a stable scheme's energy stays
+bounded or grows polynomially, while an unstable one multiplies it by a constant factor per
+step, so a lag of 10 steps separates them.  Neither the window nor the floor depends on the
+number of steps planned.
 Either stops the run with :class:`~gmrules.engine.errors.DivergenceError` (step, rule,
 embedding, cells; see :func:`divergence_error`).
 """
@@ -22,8 +26,8 @@ from gmrules.engine.gmap import GMap
 from gmrules.engine.run.stability import Stability, vertex_arrays
 from gmrules.physics.fused import kinetic_energy
 
-__all__ = ["ENERGY_FACTOR", "ENERGY_WINDOW", "MAX_CELLS", "EnergyGuard", "divergence_error",
-           "energy_floor", "kinetic", "kinetic_total", "nonfinite"]
+__all__ = ["ENERGY_FACTOR", "ENERGY_STATE_VERSION", "ENERGY_WINDOW", "MAX_CELLS", "EnergyGuard",
+           "divergence_error", "energy_floor", "kinetic", "kinetic_total", "nonfinite"]
 
 ENERGY_FACTOR = 1e6
 """Kinetic energy above this many times its running scale is a blow-up."""
@@ -88,17 +92,30 @@ def kinetic_total(gmap: GMap) -> float | None:
     return float(kinetic_energy(v, mass, fixed))
 
 
-def energy_floor(gmap: GMap, dt: float, total_steps: int) -> float:
-    """``K_floor = ½ M (L / T)²`` (J): the scale below which energy is never a blow-up."""
-    mass, fixed = vertex_arrays(gmap)
+def energy_floor(gmap: GMap, k0: float) -> float:
+    """``K_floor = K0 + L Σ |F|`` (J): ``k0`` (J) plus the work (J) the current per-vertex
+    ``force`` (N, vec3, free vertices; none without one) can do over the diagonal L (m) of
+    the bounding box of ``pos``; independent of the run's length."""
+    _, fixed = vertex_arrays(gmap)
     pos = np.asarray(gmap.values("pos"), dtype=np.float64)
-    length = float(np.linalg.norm(pos.max(axis=0) - pos.min(axis=0))) if pos.size else 1.0
-    duration = max(total_steps, 1) * dt if dt > 0 else 1.0
-    return 0.5 * float(mass[~fixed].sum()) * (max(length, 1e-12) / duration) ** 2
+    length = float(np.linalg.norm(pos.max(axis=0) - pos.min(axis=0))) if pos.size else 0.0
+    emb = gmap.embeddings.get("force")
+    work = 0.0
+    if emb is not None and emb.type == "vec3" and emb.orbit == gmap.orbit_type("vertex"):
+        force = np.asarray(gmap.values("force"), dtype=np.float64)
+        if force.shape[0] == fixed.shape[0]:
+            work = length * float(np.linalg.norm(force[~fixed], axis=1).sum())
+    return float(k0) + (work if np.isfinite(work) else 0.0)
+
+
+ENERGY_STATE_VERSION = 2
+"""Version of :attr:`EnergyGuard.state` (1: a floor from the planned run length)."""
 
 
 class EnergyGuard:
-    """The running scale of the kinetic energy (its :attr:`state` goes into checkpoints).
+    """The running scale of the kinetic energy (its :attr:`state` goes into checkpoints:
+    ``version``, ``window`` (J, the last energies), ``lagged_max`` (J), ``k0`` (J, the
+    kinetic energy at the start) and ``floor`` (J, None until the first step sets it)).
 
     Args:
         factor: see :data:`ENERGY_FACTOR`.
@@ -108,12 +125,29 @@ class EnergyGuard:
     def __init__(self, factor: float = ENERGY_FACTOR, window: int = ENERGY_WINDOW) -> None:
         self.factor = factor
         self.window = window
-        self.state: dict[str, Any] = {"window": [], "lagged_max": 0.0, "floor": 0.0}
+        self.state: dict[str, Any] = {"version": ENERGY_STATE_VERSION, "window": [],
+                                      "lagged_max": 0.0, "k0": 0.0, "floor": None}
+
+    def start(self, k0: float | None) -> None:
+        """Record the kinetic energy ``k0`` (J) at the start of the run."""
+        self.state["k0"] = float(k0 or 0.0)
+
+    def restore(self, state: dict[str, Any], k_now: float | None) -> None:
+        """Continue from a checkpoint's state; a version 1 state (whose floor shrank with
+        the run's length) gets its floor again from the energy ``k_now`` (J) at resume."""
+        self.state = dict(state)
+        if self.state.get("version") != ENERGY_STATE_VERSION:
+            self.state.update(version=ENERGY_STATE_VERSION, floor=None, k0=float(k_now or 0.0))
+
+    @property
+    def needs_floor(self) -> bool:
+        """Whether the floor is still to be set (:func:`energy_floor` after the first step)."""
+        return self.state.get("floor") is None
 
     def check(self, k: float) -> float | None:
         """Record this step's energy ``k`` (J); the running scale (J) if ``k`` is a blow-up."""
         e = self.state
-        scale = max(e["lagged_max"], e["floor"])
+        scale = max(e["lagged_max"], e["floor"] or 0.0)
         if scale > 0 and k > self.factor * scale:
             return scale
         e["window"].append(k)

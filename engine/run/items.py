@@ -55,6 +55,7 @@ class StepItems:
     def __init__(self, setup: SceneSetup, options: RunOptions | None = None) -> None:
         self.setup = setup
         self.opt = options or RunOptions()
+        self.outputs = Outputs(setup, self.opt)  # checks the paths before any work
         self.gmap = setup.gmap
         self.params = dict(setup.params)
         self.plan = build_plan(setup, self.opt.backend)
@@ -66,7 +67,7 @@ class StepItems:
         self.t = 0.0
         self.dt = 0.0
         self.guard = EnergyGuard(self.opt.energy_factor, self.opt.energy_window)
-        self.outputs = Outputs(setup, self.opt, self.report)
+        self.outputs.report = self.report
         self.fusion = Fusion()
         self._force_fresh = False
         self._ke: float | None = None  # kinetic energy from a fused integrator, this step

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from gmrules.engine.run.guard import ENERGY_FACTOR, ENERGY_WINDOW
 from gmrules.engine.run.stability import AUTO_DT_FRACTION
@@ -40,6 +40,10 @@ class RunOptions:
             (compiled before the first fused step), False, or None: when the run has at
             least :data:`FUSE_MIN_STEPS` steps, with a function not compiled before
             compiled by a worker process while the run goes on item by item.
+        overwrite: replace output and checkpoint files that gmrules did not write, and take
+            over a series lock held by a run that seems alive (``--overwrite``).
+        overrides: the ``-p`` values given (a resumed run refuses those that differ from
+            its checkpoint).
     """
 
     steps: int | None = None
@@ -54,3 +58,5 @@ class RunOptions:
     energy_factor: float = ENERGY_FACTOR
     energy_window: int = ENERGY_WINDOW
     fuse: bool | None = None
+    overwrite: bool = False
+    overrides: dict[str, float] = field(default_factory=dict)

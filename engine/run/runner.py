@@ -50,6 +50,8 @@ class Runner(StepItems):
             k = kinetic_total(self.gmap)
             if k is None:
                 return
+        if self.guard.needs_floor:
+            self.guard.state["floor"] = energy_floor(self.gmap, self.guard.state["k0"])
         scale = self.guard.check(k)
         if scale is None:
             return
@@ -72,18 +74,19 @@ class Runner(StepItems):
 
     def _start(self, total: int) -> None:
         if self.opt.resume is not None:
-            ckpt = resume(self.opt.resume, self.setup, self.warn)
+            ckpt = resume(self.opt.resume, self.setup, self.opt, total, self.warn)
             self.gmap = self.setup.gmap = ckpt.gmap
             self.params = dict(ckpt.params)
             self.step, self.t, self.dt = ckpt.step, ckpt.t, ckpt.dt
-            self.guard.state = ckpt.state.get("energy", self.guard.state)
+            self.guard.restore(ckpt.state.get("energy", self.guard.state),
+                               kinetic_total(self.gmap))
             self.outputs.open(self.gmap, ckpt.state.get("output"))
             self.stability_check(self.step)
             return
         self.run_init()
         self.choose_dt()
         self.stability_check(0)
-        self.guard.state["floor"] = energy_floor(self.gmap, self.dt, total)
+        self.guard.start(kinetic_total(self.gmap))
         self.outputs.open(self.gmap)
         self.outputs.write_frame(self.t, self.gmap)
 
@@ -157,10 +160,11 @@ class Runner(StepItems):
         total = self.opt.steps if self.opt.steps is not None else (run.steps if run else 0)
         every = run.every if run is not None and run.every else 1
         ck_every = self.opt.checkpoint_every or (run.every if run and run.every else 100)
-        self._start(total)
-        self.report.start_step = self.step
-        self._fuse(total)
+        self.outputs.lock(self.warn)
         try:
+            self._start(total)
+            self.report.start_step = self.step
+            self._fuse(total)
             while self.step < total:
                 t0 = time.perf_counter()
                 self._one_step()
@@ -173,6 +177,7 @@ class Runner(StepItems):
                     self.opt.progress(self.step, total)
             self._checkpoint()
         finally:
+            self.outputs.close()
             self.fusion.release()
             self.fusion.count(self._stats)
             r = self.report
@@ -197,4 +202,7 @@ def run_scene(path: str | os.PathLike, scene: str | None = None,
         the run's report.
     """
     setup = setup_scene(path, scene, overrides)
+    options = options or RunOptions()
+    if overrides and not options.overrides:
+        options.overrides = dict(overrides)
     return Runner(setup, options).run()
