@@ -43,18 +43,20 @@ def check_output_path(path: str | os.PathLike, what: str, series: bool) -> str:
     """
     text = no_nul(path, what)
     name = os.path.basename(text)
+    writable = mesh_suffixes()
+    formats = (f"use {'.pvd or .xdmf (time series) or ' if series else ''}one of the formats "
+               f"meshio writes: {', '.join(writable)}")
     if text == "" or name in ("", ".", "..") or text.endswith(("/", os.sep)):
         raise OutputError(f"{what} {text!r} has no file name; give a file such as "
-                          "out/frames.pvd (the format comes from the suffix)", text)
+                          f"out/frames{'.pvd' if series else '.vtu'} (the format comes from "
+                          f"the suffix: {formats})", text)
     suffix = _suffix(name)
-    writable = mesh_suffixes()
     if suffix in SERIES_SUFFIXES and series:
         return text
     if suffix not in writable and suffix != ".pvd":
         got = f"suffix {suffix!r}" if suffix else "no suffix"
         raise OutputError(f"{what} {text!r} has {got}, which is not a format gmrules "
-                          f"writes; use .pvd or .xdmf (time series) or one of meshio's: "
-                          f"{', '.join(writable)}", text)
+                          f"writes; {formats}", text)
     if suffix == ".pvd":
         raise OutputError(f"{what} {text!r}: a .pvd file is a time series, which only "
                           "'gmrules run' writes; write a single .vtu file here", text)

@@ -69,14 +69,14 @@ class Outputs:
         run = self.setup.run
         if run is None or run.path is None:
             return None
-        what = f'run ... -> "{run.path}":'
+        what = "run ... ->"
         rel = Path(check_output_path(run.path, what, series=True))
         path = Path(os.path.normpath(os.path.abspath(rel if rel.is_absolute()
                                                      else self.folder / rel)))
         if self.opt.out_dir is not None:
             out = os.path.normpath(os.path.abspath(self.opt.out_dir))
             if os.path.commonpath([out, str(path)]) != out:
-                raise OutputError(f"{what} {path} is outside --out {out}; when --out is "
+                raise OutputError(f"{what} {run.path!r} ({path}) is outside --out {out}; when --out is "
                                   "given, outputs stay inside it: use a path relative to it "
                                   "without '..'", str(path))
         check_target(str(path), "output", self.opt.overwrite)
