@@ -130,13 +130,16 @@ def atomic_write(path: str, write: Callable[[str], None], what: str = "output",
         raise
 
 
-def stale_temporaries(path: str) -> list[str]:
-    """The temporary files :func:`atomic_write` left for the series ``path`` (its index,
-    its numbered frames ``STEM_NNNNNN``), e.g. after ``kill -9``; call it only while holding
-    the series' lock, when no other run writes them.  Returns their paths."""
+def stale_temporaries(path: str, frames: bool = True) -> list[str]:
+    """The temporary files :func:`atomic_write` left for ``path`` (and, with ``frames``, for
+    its numbered frames ``STEM_NNNNNN.*``), e.g. after ``kill -9``; call it only while
+    holding the lock of ``path``, when no other run writes them.  Returns their paths."""
     folder, base = os.path.split(os.path.abspath(path))
-    stem = os.path.splitext(base)[0]
-    pattern = re.compile(rf"\.{re.escape(stem)}(?:_\d{{6}})?\.[0-9a-z_]{{8}}\.tmp(?:\.\w+)?")
+    stem, ext = os.path.splitext(base)
+    token = r"\.[0-9a-z_]{8}\.tmp"
+    own = rf"\.{re.escape(stem)}{token}{re.escape(ext)}"
+    numbered = rf"\.{re.escape(stem)}_\d{{6}}{token}(?:\.\w+)?"
+    pattern = re.compile(f"{own}|{numbered}" if frames else own)
     try:
         names = os.listdir(folder)
     except OSError:

@@ -76,11 +76,16 @@ class Outputs:
         if self.opt.out_dir is not None:
             out = os.path.normpath(os.path.abspath(self.opt.out_dir))
             if os.path.commonpath([out, str(path)]) != out:
-                raise OutputError(f"{what} {run.path!r} ({path}) is outside --out {out}; when --out is "
-                                  "given, outputs stay inside it: use a path relative to it "
-                                  "without '..'", str(path))
+                raise OutputError(f"{what} {run.path!r} ({path}) is outside --out {out}; "
+                                  "when --out is given, outputs stay inside it: use a path "
+                                  "relative to it without '..'", str(path))
         check_target(str(path), "output", self.opt.overwrite)
         return path
+
+    def _series(self) -> Path | None:
+        """The output's path, None when the scene's run writes none (now)."""
+        run = self.setup.run
+        return None if run is None or run.path is None else self.path
 
     def lock(self, warn: Callable[[str], None]) -> None:
         """Take the locks of the series and the checkpoint, and remove the temporary files
@@ -89,7 +94,7 @@ class Outputs:
         Raises:
             OutputError: another run holds one of them.
         """
-        for path in (self.path, self.checkpoint_path):
+        for path in (self._series(), self.checkpoint_path):
             if path is None or any(lk.file == SeriesLock(str(path)).file for lk in self._locks):
                 continue
             os.makedirs(os.path.dirname(str(path)), exist_ok=True)
@@ -98,7 +103,7 @@ class Outputs:
             self._locks.append(lk)
             if lk.taken_over:
                 warn(f"took over the lock {lk.file} of {lk.taken_over}, which no longer runs")
-            stale = stale_temporaries(str(path))
+            stale = stale_temporaries(str(path), frames=path == self.path)
             for tmp in stale:
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(tmp)
@@ -116,10 +121,10 @@ class Outputs:
         """Open the scene's output series (``run ... -> "path"``); ``state`` continues the
         series a checkpoint describes (its earlier frames brought here if it was written
         elsewhere)."""
-        if self.path is None:
-            return
         run = self.setup.run
-        assert run is not None
+        if self._series() is None or run is None:
+            return
+        assert self.path is not None
         self.frames = FrameOutput(self.path, tuple(run.write), gmap, self.opt.overwrite)
         if state:
             self.frames.restore(state)
