@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import stat
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import meshio
@@ -237,3 +239,39 @@ def test_the_lock_is_released_when_a_run_fails(scene, cli, tmp_path: Path) -> No
     code, _, err = cli("run", scene(), "--steps", "200", "--dt", "0.05", "-p", "k=1e4")
     assert code == 1 and "diverged" in err
     assert [p.name for p in (tmp_path / "out").glob(".*")] == []
+
+
+def test_a_killed_run_leaves_nothing_in_the_way(scene, cli, tmp_path: Path) -> None:
+    path = scene()
+    lock = tmp_path / "out" / ".osc.pvd.lock"
+    run = subprocess.Popen([sys.executable, "-m", "gmrules.engine", "run", str(path),
+                            "--steps", "100000000", "--backend", "numpy", "--fuse", "off"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(600):  # until it holds the lock and has written a frame
+            if run.poll() is not None or (lock.exists() and
+                                          (tmp_path / "out" / "osc_000001.vtu").exists()):
+                break
+            time.sleep(0.05)
+        assert lock.read_text().split()[0] == str(run.pid)
+        code, _, err = cli("run", path, "--steps", "5")
+        assert code == 1 and f"(pid {run.pid}, lock file {lock})" in err
+    finally:
+        run.send_signal(signal.SIGKILL)
+        run.wait()
+    (tmp_path / "out" / ".osc_000009.abcd1234.tmp.vtu").write_bytes(b"half a frame")
+    code, _, err = cli("run", path, "--steps", "5")
+    assert code == 0 and "took over the lock" in err and "removed 1 temporary" in err
+    assert sorted(p.name for p in (tmp_path / "out").glob(".*")) == []
+
+
+def test_a_checkpoint_lock_leaves_the_series_temporaries_alone(tmp_path: Path) -> None:
+    from gmrules.engine.mesh.files import stale_temporaries
+
+    names = [".osc.0a1b2c3d.tmp.npz", ".osc.0a1b2c3d.tmp.pvd", ".osc_000001.0a1b2c3d.tmp.vtu"]
+    for name in names:
+        (tmp_path / name).write_bytes(b"")
+    own = stale_temporaries(str(tmp_path / "osc.npz"), frames=False)
+    assert [os.path.basename(p) for p in own] == names[:1]
+    series = stale_temporaries(str(tmp_path / "osc.pvd"))
+    assert [os.path.basename(p) for p in series] == names[1:]
