@@ -169,6 +169,35 @@ def test_at_rejects_dead_darts(std2):
         apply_rule(g, "split_edge", std2, "at", at=[g.size + 3])
 
 
+def _with_a_removed_face(std2):
+    """A 2x1 grid of right triangles whose first face (darts 0..5) was removed: darts 0..5
+    are dead but inside the G-map's range."""
+    g = grid(2, 1, tri="right")
+    apply_rule(g, "unsew_faces", std2)
+    apply_rule(g, "remove_face", std2, "at", at=[0])
+    assert not g.alive[:6].any() and g.size > 6
+    return g
+
+
+@pytest.mark.parametrize("anchor", ["hook", "match"])
+def test_at_rejects_in_range_dead_darts(std2, anchor):
+    """A dead dart below the high-water mark is refused, and the G-map is left as it was
+    (without the alive check, ``anchor="hook"`` selects candidate -1: the last edge)."""
+    g = _with_a_removed_face(std2)
+    before = g.copy()
+    with pytest.raises(MatchError, match=r"not alive darts \[2\]"):
+        apply_rule(g, "split_edge", std2, "at", at=[2], anchor=anchor)
+    np.testing.assert_array_equal(g.alphas, before.alphas)
+    assert g.n_darts == before.n_darts
+
+
+def test_two_hooks_reject_in_range_dead_darts(std2):
+    g = _with_a_removed_face(std2)
+    rule, symbols = rule_of(SEW)
+    with pytest.raises(MatchError, match="not alive"):
+        apply_rule(g, rule, symbols, "at", at=[[2, 8]])
+
+
 def _reference_greedy(m, chosen):
     taken, owned = [], set()
     rows_of = {}
