@@ -1,5 +1,6 @@
 """Every shipped example scene runs (few steps, through the CLI) and writes finite frames;
-the tearing cloth tears within its default run and conserves mass (slow)."""
+the tearing cloth tears within its first 300 steps and conserves mass (its whole default
+run: slow)."""
 
 from __future__ import annotations
 
@@ -63,12 +64,17 @@ def test_example_runs(scene: Path, tmp_path: Path, capsys: pytest.CaptureFixture
     assert "vel" in meshio.read(frames[-1]).point_data
 
 
-@pytest.mark.slow
-def test_tearing_cloth_tears(tmp_path: Path) -> None:
-    """The tearing cloth's default run tears (edges unsewn, vertices split) and conserves
-    the total mass to 1e-12 relative."""
+#: a shortened run of the shipped tearing cloth that already tears: the first rips open
+#: near step 250 (2 edges), 6 edges are torn and 6 vertices split by step 300
+EARLY_TEAR_STEPS = 300
+
+
+def _check_tearing_cloth(tmp_path: Path, steps: int | None) -> None:
+    """Run ``examples/tearing_cloth.rules`` (unchanged, its defaults but ``steps``) and check
+    that it tears (edges unsewn, vertices split) and conserves the total mass to 1e-12
+    relative at every step."""
     setup = setup_scene(EXAMPLES / "tearing_cloth.rules")
-    runner = Runner(setup, RunOptions(out_dir=tmp_path))
+    runner = Runner(setup, RunOptions(out_dir=tmp_path, steps=steps))
     g0 = runner.gmap
     vertices0 = g0.count_cells("vertex")
     boundary0 = int(np.sum(np.asarray(g0.alphas)[2][g0.darts()] == g0.darts()))
@@ -77,7 +83,8 @@ def test_tearing_cloth_tears(tmp_path: Path) -> None:
         float(np.asarray(runner.gmap.values("mass")).sum()))
     report = runner.run()
     g = runner.gmap
-    assert report.steps == setup.run.steps
+    assert report.steps == (setup.run.steps if steps is None else steps)
+    assert len(masses) == report.steps
     assert report.rules["unsew_faces"].applied > 0
     assert g.count_cells("vertex") > vertices0
     assert int(np.sum(np.asarray(g.alphas)[2][g.darts()] == g.darts())) > boundary0
@@ -86,3 +93,14 @@ def test_tearing_cloth_tears(tmp_path: Path) -> None:
     assert np.max(np.abs(np.array(masses) - total)) <= 1e-12 * total
     assert np.all(np.isfinite(np.asarray(g.values("pos"))))
     assert (tmp_path / "out" / "tearing_cloth.pvd").exists()
+
+
+def test_tearing_cloth_tears_early(tmp_path: Path) -> None:
+    """The shipped tearing cloth, cut to its first 300 steps, tears and conserves mass."""
+    _check_tearing_cloth(tmp_path, EARLY_TEAR_STEPS)
+
+
+@pytest.mark.slow
+def test_tearing_cloth_tears(tmp_path: Path) -> None:
+    """The tearing cloth's whole default run (2000 steps) tears and conserves mass."""
+    _check_tearing_cloth(tmp_path, None)
