@@ -10,9 +10,12 @@ from gmrules.rules.errors import GmrulesError
 __all__ = [
     "DivergenceError",
     "GmrulesError",
+    "GmrulesWarning",
     "InvalidGMapError",
     "MatchError",
+    "MemoryBudgetError",
     "MeshError",
+    "MeshWarning",
     "SceneError",
     "SewError",
 ]
@@ -50,7 +53,8 @@ class MeshError(GmrulesError):
 
     Attributes:
         reason: a short stable code: ``"non-manifold"``, ``"degenerate"``, ``"nan"``,
-            ``"unsupported"``, ``"empty"``, ``"io"``, ``"spec"``.
+            ``"overflow"`` (a length, area or volume beyond float64), ``"unsupported"``,
+            ``"empty"``, ``"io"``, ``"spec"``.
         cells: indices of the offending cells (or points for ``"nan"``), if any.
     """
 
@@ -59,6 +63,44 @@ class MeshError(GmrulesError):
     ) -> None:
         self.reason = reason
         self.cells = None if cells is None else np.asarray(cells, dtype=np.int64)
+        super().__init__(message)
+
+
+class MemoryBudgetError(GmrulesError):
+    """A mesh or a rewrite round would need more memory than is allowed or available.
+
+    Raised *before* anything is allocated.
+
+    Attributes:
+        what: what was to be built (``"grid:100000x100000"``, ``"round 12 of split_edge"``).
+        darts: the estimated number of darts.
+        needed: the estimated bytes.
+        budget: the bytes allowed (``--max-memory``, else the available memory).
+    """
+
+    def __init__(self, message: str, what: str, darts: int, needed: int, budget: int) -> None:
+        self.what, self.darts, self.needed, self.budget = what, darts, needed, budget
+        super().__init__(message)
+
+
+class GmrulesWarning(UserWarning):
+    """Root of the warnings gmrules issues through :mod:`warnings` (the CLI prints them as
+    ``gmrules: warning: ...``)."""
+
+
+class MeshWarning(GmrulesWarning):
+    """A mesh was accepted but changed on the way into a G-map.
+
+    Attributes:
+        reason: ``"non-manifold-vertex"`` (a point split into several vertices) or
+            ``"dropped"`` (lower-dimensional cells ignored).
+        items: the mesh points (``"non-manifold-vertex"``) or global cell indices
+            (``"dropped"``) concerned, int64 array.
+    """
+
+    def __init__(self, message: str, reason: str, items: Sequence[int] | np.ndarray) -> None:
+        self.reason = reason
+        self.items = np.asarray(items, dtype=np.int64)
         super().__init__(message)
 
 

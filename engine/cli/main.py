@@ -21,6 +21,9 @@ then imports it below and adds one line to :data:`SUBCOMMANDS`.  ``run`` raises
 :class:`~gmrules.rules.errors.GmrulesError` (or a subclass) for every user error; ``main``
 prints it as ``gmrules: error: <message>`` on stderr and exits 1.
 
+Warnings of gmrules (:class:`~gmrules.engine.errors.GmrulesWarning`, e.g. a mesh whose
+non-manifold vertex was split) are printed as ``gmrules: warning: <message>`` on stderr.
+
 Exit codes: 0 success, 1 user error (bad file, bad mesh, bad spec: any ``GmrulesError``, or
 an ``OSError`` on a path the user gave), 2 usage error (argparse), 130 interrupted.  Any other
 exception is a bug in gmrules and is allowed to show its traceback.
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from importlib import metadata
 from types import ModuleType
 
@@ -38,6 +42,7 @@ from gmrules.engine.cli import check as cli_check
 from gmrules.engine.cli import explain as cli_explain
 from gmrules.engine.cli import info as cli_info
 from gmrules.engine.cli import run as cli_run
+from gmrules.engine.errors import GmrulesWarning
 from gmrules.rules.errors import GmrulesError
 
 __all__ = ["SUBCOMMANDS", "build_parser", "main", "version"]
@@ -103,13 +108,27 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: a command is required (see {PROG} --help)", file=sys.stderr)
         return 2
     try:
-        return int(args.run(args))
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", GmrulesWarning)
+            warnings.showwarning = _show_warning
+            return int(args.run(args))
     except (GmrulesError, OSError) as exc:
         print(f"{PROG}: error: {_describe(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+
+
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: object = None, line: str | None = None) -> None:
+    """``warnings.showwarning`` while a command runs: gmrules' own warnings as
+    ``gmrules: warning: ...`` on stderr, others as Python prints them."""
+    if issubclass(category, GmrulesWarning):
+        print(f"{PROG}: warning: {message}", file=sys.stderr)
+    else:
+        print(warnings.formatwarning(message, category, filename, lineno, line),
+              file=sys.stderr, end="")
 
 
 def _describe(exc: BaseException) -> str:

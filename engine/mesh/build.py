@@ -34,6 +34,7 @@ import meshio
 import numpy as np
 from gmrules.engine.errors import MeshError
 from gmrules.engine.gmap import GMap
+from gmrules.engine.mesh.notices import warn_dropped, warn_split_vertices
 from meshio._mesh import topological_dimension as meshio_dims
 
 __all__ = [
@@ -199,8 +200,10 @@ def _normalize_blocks(cells: CellsLike) -> list[tuple[str, np.ndarray]]:
     return [(str(t), np.asarray(d)) for t, d in items]
 
 
-def _select_blocks(items: list[tuple[str, np.ndarray]]) -> tuple[int, list[_Block]]:
-    """The blocks of the highest dimension, checked; returns (dim, blocks)."""
+def _select_blocks(items: list[tuple[str, np.ndarray]]
+                   ) -> tuple[int, list[_Block], list[tuple[str, np.ndarray]]]:
+    """The blocks of the highest dimension, checked; returns (dim, blocks, dropped), dropped
+    being (type, global cell indices) of each lower-dimensional block."""
     dims = []
     offset = 0
     annotated = []
@@ -219,9 +222,10 @@ def _select_blocks(items: list[tuple[str, np.ndarray]]) -> tuple[int, list[_Bloc
         found = sorted({t for t, d in items if d.size})
         raise MeshError(f"the mesh has no lines, faces or volumes (cell types: {found or 'none'})",
                         reason="empty")
-    blocks = []
+    blocks, dropped = [], []
     for t, data, off, dim in annotated:
         if dim != top:
+            dropped.append((t, np.arange(off, off + data.shape[0], dtype=np.int64)))
             continue
         if t not in CELL_DIM:
             raise MeshError(f"cell type {t!r} is not supported: the {top}D cells must be one of "
@@ -233,7 +237,7 @@ def _select_blocks(items: list[tuple[str, np.ndarray]]) -> tuple[int, list[_Bloc
             raise MeshError(f"{t} cells have {cells.shape[1:]} vertices each", reason="unsupported",
                             cells=np.arange(off, off + data.shape[0]))
         blocks.append(_Block(t, cells, off))
-    return top, blocks
+    return top, blocks, dropped
 
 
 def _check_points(points: np.ndarray, blocks: list[_Block]) -> np.ndarray:
@@ -267,21 +271,41 @@ def _check_cells(pts: np.ndarray, b: _Block) -> np.ndarray:
                         f"{b.offset + rows[0]}: {b.cells[rows[0]].tolist()}",
                         reason="degenerate", cells=b.offset + rows)
     p = pts[b.cells]  # (C, k, 3)
-    scale = np.ptp(p, axis=1).max(axis=1)  # (C,) largest extent
     dim = CELL_DIM[b.type]
-    if dim == 1:
-        measure = np.linalg.norm(p[:, 1] - p[:, 0], axis=1)
-    elif dim == 2:
-        measure = 0.5 * np.linalg.norm(np.cross(p, np.roll(p, -1, axis=1)).sum(axis=1), axis=1)
-    else:
-        measure = signed_volume(pts, b.cells, b.type)
-    rows = np.flatnonzero(np.abs(measure) <= _ZERO_TOL * scale**dim)
+    what = {1: "length", 2: "area", 3: "volume"}[dim]
+    with np.errstate(over="ignore", invalid="ignore"):
+        scale = np.ptp(p, axis=1).max(axis=1)  # (C,) largest extent
+        unit = _measure(_unit_cells(p, scale), b.type, dim)  # (C,) measure at extent 1
+        measure = unit * scale**dim
+    rows = np.flatnonzero(~np.isfinite(measure) | ~np.isfinite(scale))
     if rows.size:
-        what = {1: "length", 2: "area", 3: "volume"}[dim]
+        big = float(np.abs(p[rows[0]]).max())
+        raise MeshError(f"{rows.size} {b.type} cell(s) have a {what} that overflows float64 "
+                        f"(coordinates up to {big:.3g}), e.g. cell {b.offset + rows[0]}: "
+                        f"{b.cells[rows[0]].tolist()}; rescale the mesh (e.g. to metres)",
+                        reason="overflow", cells=b.offset + rows)
+    rows = np.flatnonzero(np.abs(unit) <= _ZERO_TOL)
+    if rows.size:
         raise MeshError(f"{rows.size} {b.type} cell(s) have zero {what}, e.g. cell "
                         f"{b.offset + rows[0]}: {b.cells[rows[0]].tolist()}",
                         reason="degenerate", cells=b.offset + rows)
     return np.flatnonzero(measure < 0) if dim == 3 else np.zeros(0, np.int64)
+
+
+def _unit_cells(p: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Cell corners (C, k, 3) moved to their first corner and scaled to a largest extent of
+    1, so that measures neither overflow (coordinates of 1e308) nor underflow (1e-150)."""
+    return (p - p[:, :1]) / np.where(scale > 0, scale, 1.0)[:, None, None]
+
+
+def _measure(p: np.ndarray, cell_type: str, dim: int) -> np.ndarray:
+    """Length, area or signed volume (C,) of cells given by their corners (C, k, 3)."""
+    if dim == 1:
+        return np.linalg.norm(p[:, 1] - p[:, 0], axis=1)
+    if dim == 2:
+        return 0.5 * np.linalg.norm(np.cross(p, np.roll(p, -1, axis=1)).sum(axis=1), axis=1)
+    c, k = p.shape[:2]
+    return signed_volume(p.reshape(c * k, 3), np.arange(c * k).reshape(c, k), cell_type)
 
 
 def signed_volume(points: np.ndarray, cells: np.ndarray, cell_type: str) -> np.ndarray:
@@ -439,7 +463,9 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
     """Build the G-map of a mesh given as points and cell blocks.
 
     The dimension is the highest dimension of the cells present; lower-dimensional cells
-    (boundary lines or triangles, vertices) are ignored, and so are points no cell uses.
+    (boundary lines or triangles, vertices) are dropped with a :class:`MeshWarning` that
+    lists them, and points no cell uses are ignored.  A non-manifold vertex (a bowtie) is
+    split into one vertex per fan of cells, with a :class:`MeshWarning` naming the point.
 
     Args:
         points: float (N, 2) or (N, 3); 2D points get z = 0.
@@ -453,10 +479,12 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
     Raises:
         MeshError: ``"empty"`` (no line, face or volume), ``"unsupported"`` (e.g.
             ``triangle6``), ``"nan"`` (non-finite coordinates, naming the points),
-            ``"degenerate"`` (a repeated vertex, zero length/area/volume), ``"non-manifold"``
+            ``"degenerate"`` (a repeated vertex, zero length/area/volume), ``"overflow"``
+            (a length/area/volume too large for float64), ``"non-manifold"``
             (an edge in 3+ faces, a face in 3+ volumes, a point in 3+ segments).
     """
-    dim, blocks = _select_blocks(_normalize_blocks(cells))
+    dim, blocks, dropped = _select_blocks(_normalize_blocks(cells))
+    warn_dropped(dropped, dim)
     pts = _check_points(points, blocks)
     inverted = [b.offset + _check_cells(pts, b) for b in blocks]
     n = 0
@@ -472,6 +500,7 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
     g = _gmap_from_alphas(alpha)
     reps = g.cell_index("vertex").reps
     vertex_point = dart_point[reps]
+    warn_split_vertices(vertex_point, pts.shape[0], dim)
     g.add_embedding("pos", "vec3", "vertex", values=pts[vertex_point])
     cell_dart = np.concatenate([b.base + np.arange(b.cells.shape[0], dtype=np.int64)
                                 * b.tpl.n_darts for b in blocks if b.tpl is not None])
@@ -560,6 +589,9 @@ def read_mesh(path: str | os.PathLike) -> GMap:
             :func:`build_gmap` otherwise.
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise MeshError(f"mesh file {path!r} is a directory: give a mesh file in it "
+                        "(e.g. a .vtu or .msh)", reason="io")
     if not os.path.isfile(path):
         raise MeshError(f"mesh file {path!r} does not exist", reason="io")
     return from_meshio(_meshio_read(path))
@@ -579,5 +611,14 @@ def _meshio_read(path: str) -> meshio.Mesh:
         try:
             return reader_map[fmt](path)
         except Exception as e:  # meshio readers raise ReadError, ValueError, KeyError...
-            errors.append(f"as {fmt}: {type(e).__name__}: {e}")
+            errors.append(f"as {fmt}: {_reason(e)}")
     raise MeshError(f"cannot read mesh file {path!r} ({'; '.join(errors)})", reason="io")
+
+
+def _reason(exc: BaseException) -> str:
+    """What a meshio reader's exception says, or that the file is truncated or malformed when
+    it says nothing (meshio's XML readers raise a bare ``ReadError()``)."""
+    text = str(exc).strip()
+    if text:
+        return f"{type(exc).__name__}: {text}"
+    return "the file is truncated or malformed (the reader stopped without a reason)"
