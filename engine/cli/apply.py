@@ -10,13 +10,19 @@ generator spec such as ``grid:4x4:tri``), and the result is written to OUT with 
     out.vtu: #Darts=162, #0-cells=81, #1-cells=81, #2-cells=27, #ccs=27
 
 ``gmrules info --json OUT`` then describes the result.
+
+Before each round, the memory the round needs is estimated from the darts it would create
+(``--max-memory SIZE``, else the available memory, is the limit).  A round that would not
+fit is not started: OUT gets the mesh of the last round that did, and the command exits 1
+with the estimate and the number of rounds done.
 """
 
 from __future__ import annotations
 
 import argparse
 
-from gmrules.engine.errors import SceneError
+from gmrules.engine.cli.memory import add_memory_argument, budget_of
+from gmrules.engine.errors import MemoryBudgetError, SceneError
 
 __all__ = ["HELP", "configure", "run"]
 
@@ -34,6 +40,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="apply the rule this many times, each in one batch (default 1)")
     parser.add_argument("-o", "--output", required=True, metavar="OUT",
                         help="the mesh file to write (format from the extension)")
+    add_memory_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,15 +56,26 @@ def run(args: argparse.Namespace) -> int:
         known = ", ".join(sorted(symbols.rules)) or "none"
         raise SceneError(f"{args.rules} has no topological rule '{args.rule}' "
                          f"(rules: {known})")
-    gmap = load_mesh(args.mesh)
+    budget = budget_of(args)
+    gmap = load_mesh(args.mesh, budget)
     if gmap.dim != symbols.dim:
         raise SceneError(f"{args.rules} is for {symbols.dim}-G-maps but {args.mesh} is a "
                          f"{gmap.dim}-G-map")
     rule = symbols.rules[args.rule]
+    refused = None
     for k in range(1, args.rounds + 1):
-        report = apply_rule(gmap, rule, symbols)
+        try:
+            report = apply_rule(gmap, rule, symbols, budget=budget)
+        except MemoryBudgetError as exc:
+            refused = (k, exc)
+            break
         print(f"round {k}: {report.summary()}")
     write_mesh(gmap, args.output)
     cells = ", ".join(f"#{i}-cells={c}" for i, c in gmap.n_cells().items())
     print(f"{args.output}: #Darts={gmap.n_darts}, {cells}, #ccs={gmap.n_components()}")
+    if refused is not None:
+        k, exc = refused
+        raise MemoryBudgetError(f"round {k} of {args.rounds} not started: {exc}; "
+                                f"{args.output} holds the mesh after round {k - 1}",
+                                exc.what, exc.darts, exc.needed, exc.budget)
     return 0

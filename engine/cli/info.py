@@ -13,6 +13,9 @@ MESH is a mesh file meshio reads or a generator spec (``grid:30x30``, ``grid:30x
 ``--json`` prints one object with exactly the keys ``dimension``, ``darts``, ``cells``
 (``"0"``..``"n"`` -> count), ``components``, ``free_darts`` (alpha index -> count),
 ``euler`` and ``valid``.
+
+A mesh whose G-map would not fit in memory (``--max-memory SIZE``, else the available
+memory) is refused before it is built, with the estimate in the message.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import argparse
 import json
 from typing import Any
 
+from gmrules.engine.cli.memory import add_memory_argument, budget_of
 from gmrules.engine.errors import InvalidGMapError
 from gmrules.engine.gmap import CELL_ORBITS, GMap
 
@@ -37,6 +41,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
              "grid:30x30:tri, box:10x4x4:tet, line:10",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_memory_argument(parser)
 
 
 def summarize(gmap: GMap) -> dict[str, Any]:
@@ -90,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     """Load MESH and print its characteristics."""
     from gmrules.engine.mesh import load_mesh  # heavy (meshio): only when the command runs
 
-    gmap = load_mesh(args.mesh)
+    gmap = load_mesh(args.mesh, budget_of(args))
     if args.json:
         print(json.dumps(summarize(gmap), indent=2))
     else:

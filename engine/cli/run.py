@@ -28,6 +28,7 @@ import sys
 import time
 from typing import TextIO
 
+from gmrules.engine.cli.memory import add_memory_argument, budget_of
 from gmrules.engine.run import Runner, RunOptions
 from gmrules.engine.run.scene import parse_overrides, setup_scene
 
@@ -92,6 +93,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", metavar="PATH", help="continue a run from a checkpoint")
     parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_memory_argument(parser)
 
 
 class ProgressBar:
@@ -135,7 +137,7 @@ def _warn(message: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the scene and print the summary, the report or the JSON object."""
-    setup = setup_scene(args.scene_file, args.scene, overrides_of(args))
+    setup = setup_scene(args.scene_file, args.scene, overrides_of(args), budget_of(args))
     progress = ProgressBar(sys.stderr) if sys.stderr.isatty() else None
     options = RunOptions(steps=args.steps, dt="auto" if args.dt == "auto" else None,
                          backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,

@@ -10,10 +10,12 @@ Example:
     True
 """
 
+from gmrules.engine.gmap.budget import MemoryBudget
 from gmrules.engine.gmap.embedding import TYPE_SHAPES, Embedding, coerce_default
 from gmrules.engine.gmap.gmap import CELL_ORBITS, GMap
 from gmrules.engine.gmap.orbits import CellIndex, compute_cell_index, normalize_orbit
 from gmrules.engine.gmap.validity import first_violation
 
-__all__ = ["CELL_ORBITS", "TYPE_SHAPES", "CellIndex", "Embedding", "GMap", "coerce_default",
+__all__ = ["CELL_ORBITS", "TYPE_SHAPES", "CellIndex", "Embedding", "GMap", "MemoryBudget",
+           "coerce_default",
            "compute_cell_index", "first_violation", "normalize_orbit"]

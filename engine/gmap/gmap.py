@@ -25,6 +25,7 @@ from collections.abc import Iterable
 
 import numpy as np
 from gmrules.engine.errors import InvalidGMapError, SewError
+from gmrules.engine.gmap.budget import MemoryBudget
 from gmrules.engine.gmap.embedding import Embedding, coerce_default
 from gmrules.engine.gmap.orbits import CellIndex, compute_cell_index, normalize_orbit
 from gmrules.engine.gmap.validity import first_violation
@@ -66,6 +67,9 @@ class GMap:
         self.version = 0
         self._indexes: dict[tuple[int, ...], CellIndex] = {}
         self.embeddings: dict[str, Embedding] = {}
+        #: the memory limit of rewrites on this G-map (set by the mesh loaders from
+        #: ``--max-memory``; the default is the available memory)
+        self.memory_budget = MemoryBudget()
 
     # ------------------------------------------------------------------ construction
 
@@ -87,6 +91,7 @@ class GMap:
         g._size = self._size
         g.version = self.version
         g._indexes = dict(self._indexes)
+        g.memory_budget = self.memory_budget
         g.embeddings = {
             k: Embedding(e.name, e.type, e.orbit, e.default, e.values.copy(), e.labels, e.version)
             for k, e in self.embeddings.items()
@@ -98,6 +103,13 @@ class GMap:
     @property
     def capacity(self) -> int:
         return int(self._alive.shape[0])
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the alphas, the alive mask, the cell indexes and the embeddings."""
+        held = self._alpha.nbytes + self._alive.nbytes
+        held += sum(i.labels.nbytes + i.reps.nbytes for i in self._indexes.values())
+        return held + sum(e.values.nbytes for e in self.embeddings.values())
 
     @property
     def size(self) -> int:

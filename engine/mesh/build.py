@@ -33,7 +33,8 @@ from functools import cache
 import meshio
 import numpy as np
 from gmrules.engine.errors import MeshError
-from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap import GMap, MemoryBudget
+from gmrules.engine.gmap.budget import mesh_bytes_per_dart
 from gmrules.engine.mesh.notices import warn_dropped, warn_split_vertices
 from meshio._mesh import topological_dimension as meshio_dims
 
@@ -42,6 +43,7 @@ __all__ = [
     "MeshBuild",
     "Template",
     "build_gmap",
+    "check_mesh_size",
     "from_cells",
     "from_meshio",
     "read_mesh",
@@ -459,7 +461,24 @@ def _glue_lines(alpha: np.ndarray, dart_point: np.ndarray, block_offsets: np.nda
 # ------------------------------------------------------------------------ entry points
 
 
-def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
+def check_mesh_size(dim: int, darts: int, what: str, budget: MemoryBudget | None) -> None:
+    """Refuse, before allocating, a mesh whose G-map would not fit (see
+    :mod:`gmrules.engine.gmap.budget`).
+
+    Args:
+        dim: the G-map's dimension.
+        darts: its darts.
+        what: the mesh, for the message (a spec, a path, "the mesh").
+        budget: the limit (``None``: the available memory).
+
+    Raises:
+        MemoryBudgetError: with the estimate.
+    """
+    (budget or MemoryBudget()).check(what, darts, darts * mesh_bytes_per_dart(dim))
+
+
+def build_gmap(points: np.ndarray, cells: CellsLike, budget: MemoryBudget | None = None,
+               what: str = "the mesh") -> MeshBuild:
     """Build the G-map of a mesh given as points and cell blocks.
 
     The dimension is the highest dimension of the cells present; lower-dimensional cells
@@ -472,6 +491,10 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
         cells: ``{type: int array (C, k)}``, a list of ``(type, array)`` pairs or meshio
             cell blocks.  Types: ``line``; ``triangle``, ``quad``, ``polygon``; ``tetra``,
             ``hexahedron``, ``wedge``, ``pyramid``.
+        budget: the memory limit (``None``: the available memory), checked on the dart
+            count before the G-map is allocated, and kept as the G-map's
+            ``memory_budget`` for later rewrites.
+        what: the mesh's name in a refusal.
 
     Returns:
         the G-map (with ``pos : vec3 on vertex``) and the maps back to the mesh.
@@ -482,15 +505,17 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
             ``"degenerate"`` (a repeated vertex, zero length/area/volume), ``"overflow"``
             (a length/area/volume too large for float64), ``"non-manifold"``
             (an edge in 3+ faces, a face in 3+ volumes, a point in 3+ segments).
+        MemoryBudgetError: the G-map would not fit (nothing was allocated).
     """
     dim, blocks, dropped = _select_blocks(_normalize_blocks(cells))
-    warn_dropped(dropped, dim)
-    pts = _check_points(points, blocks)
-    inverted = [b.offset + _check_cells(pts, b) for b in blocks]
     n = 0
     for b in blocks:
         b.tpl, b.base = _template_of(b), n
         n += b.cells.shape[0] * b.tpl.n_darts
+    check_mesh_size(dim, n, what, budget)
+    warn_dropped(dropped, dim)
+    pts = _check_points(points, blocks)
+    inverted = [b.offset + _check_cells(pts, b) for b in blocks]
     alpha, dart_point = _local_alphas(blocks, dim, n)
     if dim == 1:
         offsets = np.concatenate([b.offset + np.arange(b.cells.shape[0]) for b in blocks])
@@ -498,6 +523,8 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
     else:
         _glue_facets(alpha, blocks, dim, pts.shape[0])
     g = _gmap_from_alphas(alpha)
+    if budget is not None:
+        g.memory_budget = budget
     reps = g.cell_index("vertex").reps
     vertex_point = dart_point[reps]
     warn_split_vertices(vertex_point, pts.shape[0], dim)
@@ -521,7 +548,8 @@ def _gmap_from_alphas(alpha: np.ndarray) -> GMap:
     return g
 
 
-def from_cells(points: np.ndarray, cells: CellsLike) -> GMap:
+def from_cells(points: np.ndarray, cells: CellsLike, budget: MemoryBudget | None = None,
+               what: str = "the mesh") -> GMap:
     """The G-map of a mesh given as arrays (see :func:`build_gmap`).
 
     Example:
@@ -530,7 +558,7 @@ def from_cells(points: np.ndarray, cells: CellsLike) -> GMap:
         >>> g.n_cells()
         {0: 3, 1: 3, 2: 1}
     """
-    return build_gmap(points, cells).gmap
+    return build_gmap(points, cells, budget, what).gmap
 
 
 def _real_data(arr: np.ndarray, n: int) -> tuple[str, np.ndarray] | None:
@@ -545,14 +573,15 @@ def _real_data(arr: np.ndarray, n: int) -> tuple[str, np.ndarray] | None:
     return None
 
 
-def from_meshio(mesh: meshio.Mesh) -> GMap:
+def from_meshio(mesh: meshio.Mesh, budget: MemoryBudget | None = None,
+                what: str = "the mesh") -> GMap:
     """The G-map of a meshio mesh, with its point and cell data as embeddings.
 
     Point data of shape (N,) or (N, 3) become ``float`` / ``vec3`` vertex embeddings; cell
     data of the top-dimension cells become embeddings on the top cell (edge, face or volume);
     other data (integer tags of other shapes, names clashing with ``pos``) are skipped.
     """
-    build = build_gmap(mesh.points, mesh.cells)
+    build = build_gmap(mesh.points, mesh.cells, budget, what)
     g = build.gmap
     for name, arr in mesh.point_data.items():
         got = _real_data(arr, mesh.points.shape[0])
@@ -581,7 +610,7 @@ def _add_cell_data(g: GMap, mesh: meshio.Mesh, build: MeshBuild) -> None:
             g.add_embedding(name, got[0], top, values=values)
 
 
-def read_mesh(path: str | os.PathLike) -> GMap:
+def read_mesh(path: str | os.PathLike, budget: MemoryBudget | None = None) -> GMap:
     """Read a mesh file with meshio and build its G-map (see :func:`from_meshio`).
 
     Raises:
@@ -594,7 +623,7 @@ def read_mesh(path: str | os.PathLike) -> GMap:
                         "(e.g. a .vtu or .msh)", reason="io")
     if not os.path.isfile(path):
         raise MeshError(f"mesh file {path!r} does not exist", reason="io")
-    return from_meshio(_meshio_read(path))
+    return from_meshio(_meshio_read(path), budget, f"mesh file {path!r}")
 
 
 def _meshio_read(path: str) -> meshio.Mesh:

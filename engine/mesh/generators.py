@@ -24,8 +24,8 @@ import re
 
 import numpy as np
 from gmrules.engine.errors import MeshError
-from gmrules.engine.gmap import GMap
-from gmrules.engine.mesh.build import from_cells
+from gmrules.engine.gmap import GMap, MemoryBudget
+from gmrules.engine.mesh.build import check_mesh_size, from_cells
 
 __all__ = ["SPEC_FORMS", "box", "box_cells", "from_spec", "grid", "grid_cells", "is_spec",
            "polyline"]
@@ -84,9 +84,24 @@ def grid_cells(w: int, h: int, size: tuple[float, float] = (1.0, 1.0),
     return points, {"triangle": tris.reshape(-1, 3)}
 
 
-def grid(w: int, h: int, size: tuple[float, float] = (1.0, 1.0), tri: str | None = None) -> GMap:
-    """2-G-map of a w×h grid of quads (or triangles, see :func:`grid_cells`)."""
-    return from_cells(*grid_cells(w, h, size, tri))
+#: darts per grid square: 4 quad edges × 2; 2 triangles × 6; 4 triangles × 6 (cross)
+GRID_DARTS = {None: 8, "right": 12, "left": 12, "alternate": 12, "cross": 24}
+#: darts per box hexahedron: 6 faces × 8; 6 or 5 tets × 24
+BOX_DARTS = {("hex", 6): 48, ("hex", 5): 48, ("tet", 6): 144, ("tet", 5): 120}
+
+
+def grid(w: int, h: int, size: tuple[float, float] = (1.0, 1.0), tri: str | None = None,
+         budget: MemoryBudget | None = None) -> GMap:
+    """2-G-map of a w×h grid of quads (or triangles, see :func:`grid_cells`).
+
+    Raises:
+        MemoryBudgetError: before allocating, when it would not fit ``budget`` (default:
+            the available memory).
+    """
+    _positive("grid", w, h)
+    what = f"grid({w}, {h}" + (f", tri={tri!r})" if tri else ")")
+    check_mesh_size(2, GRID_DARTS.get(tri, 8) * w * h, what, budget)
+    return from_cells(*grid_cells(w, h, size, tri), budget, what)
 
 
 def _bits_to_hex() -> list[int]:
@@ -166,22 +181,36 @@ def box_cells(nx: int, ny: int, nz: int, size: tuple[float, float, float] = (1.0
 
 
 def box(nx: int, ny: int, nz: int, size: tuple[float, float, float] = (1.0, 1.0, 1.0),
-        kind: str = "hex", tets_per_hex: int = 6) -> GMap:
-    """3-G-map of an nx×ny×nz box of hexahedra or tetrahedra (see :func:`box_cells`)."""
-    return from_cells(*box_cells(nx, ny, nz, size, kind, tets_per_hex))
+        kind: str = "hex", tets_per_hex: int = 6, budget: MemoryBudget | None = None) -> GMap:
+    """3-G-map of an nx×ny×nz box of hexahedra or tetrahedra (see :func:`box_cells`).
+
+    Raises:
+        MemoryBudgetError: before allocating, when it would not fit ``budget``.
+    """
+    _positive("box", nx, ny, nz)
+    what = f"box({nx}, {ny}, {nz}" + (f", kind={kind!r})" if kind != "hex" else ")")
+    check_mesh_size(3, BOX_DARTS.get((kind, tets_per_hex), 144) * nx * ny * nz, what, budget)
+    return from_cells(*box_cells(nx, ny, nz, size, kind, tets_per_hex), budget, what)
 
 
 def polyline(n: int, length: float = 1.0,
-             direction: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> GMap:
-    """1-G-map of n segments from the origin, ``length`` long along ``direction``."""
+             direction: tuple[float, float, float] = (1.0, 0.0, 0.0),
+             budget: MemoryBudget | None = None) -> GMap:
+    """1-G-map of n segments from the origin, ``length`` long along ``direction``.
+
+    Raises:
+        MemoryBudgetError: before allocating, when it would not fit ``budget``.
+    """
     _positive("polyline", n)
+    check_mesh_size(1, 2 * n, f"polyline({n})", budget)
     u = np.asarray(direction, dtype=np.float64)
     norm = np.linalg.norm(u)
     if not norm > 0:
         raise ValueError("polyline: direction must be a non-zero vector")
     points = np.linspace(0.0, length, n + 1)[:, None] * (u / norm)[None, :]
     seg = np.arange(n, dtype=np.int64)
-    return from_cells(points, {"line": np.stack([seg, seg + 1], axis=1)})
+    return from_cells(points, {"line": np.stack([seg, seg + 1], axis=1)}, budget,
+                      f"polyline({n})")
 
 
 _SPEC = re.compile(
@@ -195,12 +224,13 @@ def is_spec(source: str) -> bool:
     return bool(re.match(r"^(grid|box|line):", source.strip()))
 
 
-def from_spec(spec: str) -> GMap:
+def from_spec(spec: str, budget: MemoryBudget | None = None) -> GMap:
     """Build the G-map a generator spec names (forms in :data:`SPEC_FORMS`).
 
     Raises:
         MeshError: ``reason="spec"`` for a malformed spec or zero counts, with the valid
             forms as a hint.
+        MemoryBudgetError: the G-map would not fit ``budget`` (checked before allocating).
     """
     m = _SPEC.match(spec.strip())
     counts = [int(v) for k, v in (m.groupdict().items() if m else ())
@@ -212,11 +242,11 @@ def from_spec(spec: str) -> GMap:
     if m["grid"]:
         kind = m["gk"] or "quad"
         tri = None if kind == "quad" else ("alternate" if kind == "tri" else kind)
-        return grid(int(m["w"]), int(m["h"]), tri=tri)
+        return grid(int(m["w"]), int(m["h"]), tri=tri, budget=budget)
     if m["box"]:
         kind = m["bk"] or "hex"
         dims = int(m["nx"]), int(m["ny"]), int(m["nz"])
         if kind == "hex":
-            return box(*dims)
-        return box(*dims, kind="tet", tets_per_hex=5 if kind == "tet5" else 6)
-    return polyline(int(m["n"]))
+            return box(*dims, budget=budget)
+        return box(*dims, kind="tet", tets_per_hex=5 if kind == "tet5" else 6, budget=budget)
+    return polyline(int(m["n"]), budget=budget)

@@ -4,21 +4,27 @@ from __future__ import annotations
 
 import os
 
-from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.mesh.build import read_mesh
 from gmrules.engine.mesh.generators import from_spec, is_spec
 
 __all__ = ["load_mesh"]
 
 
-def load_mesh(source: str | os.PathLike) -> GMap:
+def load_mesh(source: str | os.PathLike, budget: MemoryBudget | None = None) -> GMap:
     """A G-map from a generator spec (``"box:10x4x4:tet"``) or a mesh file.
+
+    Args:
+        source: the spec or the path.
+        budget: the memory limit of the mesh and of later rewrites on it (``None``: the
+            available memory; see :mod:`gmrules.engine.gmap.budget`).
 
     Raises:
         MeshError: ``"spec"`` for a malformed spec, ``"io"`` for a missing or unreadable
             file, or the errors of :func:`build_gmap`.
+        MemoryBudgetError: the G-map would not fit (checked before allocating it).
     """
     text = os.fspath(source)
     if is_spec(text) and not os.path.exists(text):
-        return from_spec(text)
-    return read_mesh(text)
+        return from_spec(text, budget)
+    return read_mesh(text, budget)

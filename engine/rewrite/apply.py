@@ -42,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 from gmrules.engine.errors import MatchError
-from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap import GMap, MemoryBudget
+from gmrules.engine.gmap.budget import round_bytes
 from gmrules.engine.rewrite import rule_eval
 from gmrules.engine.rewrite.matcher import Matching, greedy, match_all, match_tuples, taken_rows
 from gmrules.engine.rewrite.plan import RulePlan, cached_plan
@@ -231,6 +232,7 @@ def apply_rule(
     strict: bool = False,
     anchor: str = "match",
     orbits: Iterable[Iterable[int]] = (),
+    budget: MemoryBudget | None = None,
 ) -> ApplyReport:
     """Apply a topological rule in batch (see the module docstring).
 
@@ -245,6 +247,7 @@ def apply_rule(
         strict: raise :class:`MatchError` for ``at`` darts in no applied match.
         anchor: ``"match"`` or ``"hook"``: how ``at`` darts select matches (one hook).
         orbits: more orbit types to report touched cells for.
+        budget: the memory limit of the rewrite (default: ``gmap.memory_budget``).
 
     Returns:
         the :class:`ApplyReport`.
@@ -253,6 +256,8 @@ def apply_rule(
         MatchError: an unknown rule name, dead ``at`` darts, a strict miss, or a rule with
             several hooks applied without tuples.
         CheckError: a rule shape the engine cannot execute.
+        MemoryBudgetError: the rewrite would not fit in memory; raised before the G-map is
+            changed (embeddings the rule declares may have been added).
     """
     if mode not in MODES:
         raise ValueError(f"mode is one of {MODES}, not {mode!r}")
@@ -292,6 +297,7 @@ def apply_rule(
         report.touched = {o: np.zeros(0, dtype=np.int64) for o in orbit_list}
         return report
     rows = taken_rows(m, taken)
+    _check_round(gmap, plan, taken.size, len(plan.new) * rows.rows, budget)
     bindings = {n: rows.darts[n] for n in plan.left}
     assigned = [(node, name, rule_eval.evaluate(expr, gmap, symbols, values, bindings,
                                                 rows.rows, _orbit(plan)))
@@ -308,6 +314,17 @@ def apply_rule(
                     if plan.multi_hook else rows.darts[plan.hooks[0]][first].astype(np.int64))
     report.apply_ms = (time.perf_counter() - t1) * 1e3
     return report
+
+
+def _check_round(gmap: GMap, plan: RulePlan, matches: int, created: int,
+                 budget: MemoryBudget | None) -> None:
+    """Refuse a rewrite whose new darts would not fit (see :mod:`gmrules.engine.gmap.budget`)."""
+    if not created:
+        return
+    after = gmap.size + created
+    (budget or gmap.memory_budget).check(
+        f"applying {plan.name} ({matches:,} matches, +{created:,} darts)", after,
+        round_bytes(after, len(gmap._indexes)), held=gmap.nbytes)
 
 
 # ------------------------------------------------------------------- rules from files

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 from gmrules.engine.errors import MeshError, SceneError
-from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.run import bridge
 from gmrules.rules import ast
 from gmrules.rules.symbols import Symbols
@@ -195,8 +195,11 @@ def _describe_call(call: ast.Call, args: list[Any], kwargs: dict[str, Any]) -> s
 
 
 def build_mesh(item: ast.MeshFile | ast.MeshGen, folder: Path, params: Mapping[str, float],
-               symbols: Symbols) -> tuple[GMap, str]:
+               symbols: Symbols, budget: MemoryBudget | None = None) -> tuple[GMap, str]:
     """The G-map of a ``mesh`` item and a description of its source.
+
+    ``budget`` limits the mesh and the run's rewrites on it (``None``: the available
+    memory); a mesh that would not fit raises ``MemoryBudgetError`` before it is built.
 
     Raises:
         SceneError: unknown generator, bad arguments; MeshError from the mesh reader.
@@ -206,7 +209,7 @@ def build_mesh(item: ast.MeshFile | ast.MeshGen, folder: Path, params: Mapping[s
 
     if isinstance(item, ast.MeshFile):
         source = item.path if is_spec(item.path) else str(folder / item.path)
-        return load_mesh(source), item.path
+        return load_mesh(source, budget), item.path
     call = item.call
     if call.func not in GENERATORS:
         raise SceneError(f"unknown mesh generator '{call.func}' (generators: "
@@ -217,7 +220,7 @@ def build_mesh(item: ast.MeshFile | ast.MeshGen, folder: Path, params: Mapping[s
             for i, a in enumerate(args)]
     desc = _describe_call(call, args, kwargs)
     try:
-        return _generator(call.func)(*args, **kwargs), desc
+        return _generator(call.func)(*args, **kwargs, budget=budget), desc
     except (TypeError, ValueError) as exc:
         raise SceneError(f"mesh {desc}: {exc}") from None
 
@@ -297,13 +300,16 @@ def _hash(files: Sequence[ast.File]) -> str:
 
 
 def setup_scene(path: str | Path, scene: str | None = None,
-                overrides: Mapping[str, float] | None = None) -> SceneSetup:
+                overrides: Mapping[str, float] | None = None,
+                budget: MemoryBudget | None = None) -> SceneSetup:
     """Load ``path``, pick the scene, build the mesh, create embeddings, mark fixed vertices.
 
     Args:
         path: the `.rules` file.
         scene: the scene's name (needed when the file has several).
         overrides: parameter values replacing the declared ones (``-p``, ``--dt``).
+        budget: the memory limit of the mesh and of the run's rewrites (``--max-memory``;
+            ``None``: the available memory).
 
     Raises:
         GmrulesError: any problem of the program, the mesh or the parameters.
@@ -313,7 +319,7 @@ def setup_scene(path: str | Path, scene: str | None = None,
     chosen = select_scene(symbols, scene)
     parts = _parts(chosen)
     params = resolve_params(symbols, overrides)
-    gmap, desc = build_mesh(parts["mesh"][0], path.parent, params, symbols)
+    gmap, desc = build_mesh(parts["mesh"][0], path.parent, params, symbols, budget)
     if gmap.dim != symbols.dim:
         raise SceneError(f"the mesh {desc} is a {gmap.dim}-G-map, but the program is "
                          f"'gmap {symbols.dim}'")
