@@ -1,0 +1,104 @@
+"""The vectorised rewriter against a slow plain-Python reference (tests/reference_rewriter.py):
+every topological rule of the standard library, 2D and 3D, on random G-maps, compared on
+the live darts, every alpha and every embedding value per dart."""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gmrules.engine.rewrite.apply import apply_rule, load_rules, prepare_embeddings
+from gmrules.testing import gmaps
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from tests.reference_rewriter import Dicts, apply_reference, dicts_of
+
+STD = Path(__file__).resolve().parents[1] / "rules" / "std"
+#: examples per rule: 12 rules × this stays well under a minute on a busy 2-core machine
+EXAMPLES = 30
+
+
+@cache
+def _symbols(stem: str):
+    return load_rules(f"std/{stem}")
+
+
+def _std_rules() -> list[tuple[str, str]]:
+    """(file stem, rule) for every topological rule of rules/std, each (dim, name) once."""
+    out, seen = [], set()
+    for path in sorted(STD.glob("*.rules")):
+        symbols = _symbols(path.stem)
+        for name in sorted(symbols.rules):
+            if (symbols.dim, name) not in seen:
+                seen.add((symbols.dim, name))
+                out.append((path.stem, name))
+    return out
+
+
+RULES = _std_rules()
+
+
+def test_every_std_topological_rule_is_compared() -> None:
+    names = {f"{stem}.{rule}" for stem, rule in RULES}
+    assert {"topology2d.split_edge", "topology2d.unsew_faces", "topology2d.remove_face",
+            "topology2d.triangle_1to3", "topology2d.sierpinski", "flip2d.edge_flip",
+            "sqrt3.sqrt3_split", "sqrt3.sqrt3_flip", "topology3d.unsew_volumes",
+            "topology3d.remove_volume", "topology3d.split_edge", "topology3d.tet_1to4"} <= names
+
+
+def _randomize(g, rng: np.random.Generator) -> None:
+    """Distinct random values where the strategy leaves constants (mat3 ``stress`` is the
+    identity, declared embeddings their default), so that every moved value shows."""
+    for name in g.embeddings:
+        emb = g.embedding(name)
+        n = g.count_cells(emb.orbit)
+        if emb.type == "bool":
+            g.set_values(name, rng.random(n) < 0.4)
+        elif emb.type == "mat3":
+            g.set_values(name, rng.uniform(-1, 1, (n, 3, 3)))
+        elif emb.type == "float" and name != "weight":
+            g.set_values(name, rng.uniform(-1, 1, n))
+
+
+def _same_value(a: object, b: object) -> bool:
+    if isinstance(a, tuple):
+        return isinstance(b, tuple) and len(a) == len(b) and all(
+            _same_value(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and not isinstance(b, bool):
+        # expressions (midpoints, means) may sum in another order: a few ulps at most
+        return math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-12)
+    return a == b
+
+
+def _assert_same(got: Dicts, want: Dicts) -> None:
+    assert len(got.alive) == len(want.alive), "dart high-water marks differ"
+    assert got.alive == want.alive, "live darts differ"
+    live = [d for d, a in enumerate(want.alive) if a]
+    for i in range(want.dim + 1):
+        bad = [d for d in live if got.alpha[i][d] != want.alpha[i][d]]
+        assert not bad, f"alpha{i} differs at darts {bad[:8]}"
+    assert sorted(got.values) == sorted(want.values), "embeddings differ"
+    for name, values in want.values.items():
+        bad = [d for d in live if not _same_value(got.values[name][d], values[d])]
+        assert not bad, (f"{name} differs at darts {bad[:8]}: engine "
+                         f"{[got.values[name][d] for d in bad[:3]]}, reference "
+                         f"{[values[d] for d in bad[:3]]}")
+
+
+@pytest.mark.parametrize("stem, rule", RULES, ids=[f"{s}.{r}" for s, r in RULES])
+@settings(max_examples=EXAMPLES, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_batch_rewrite_equals_the_reference(stem: str, rule: str, data) -> None:
+    symbols = _symbols(stem)
+    g = data.draw(gmaps(dim=symbols.dim, max_cells=10), label="gmap")
+    prepare_embeddings(g, rule, symbols)
+    _randomize(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule])
+    report = apply_rule(g, rule, symbols)
+    assert report.applied == applied
+    _assert_same(dicts_of(g), want)
