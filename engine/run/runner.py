@@ -73,6 +73,7 @@ class Runner(StepItems):
     def _start(self, total: int) -> None:
         if self.opt.resume is not None:
             ckpt = resume(self.opt.resume, self.setup, self.warn)
+            ckpt.gmap.memory_budget = self.setup.gmap.memory_budget  # --max-memory
             self.gmap = self.setup.gmap = ckpt.gmap
             self.params = dict(ckpt.params)
             self.step, self.t, self.dt = ckpt.step, ckpt.t, ckpt.dt

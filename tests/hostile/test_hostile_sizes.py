@@ -192,3 +192,36 @@ def test_round_estimate_is_within_the_stated_factor(spec: str, rules: str, rule:
     estimate = round_bytes(g.size, len(g._indexes))
     assert report.created > 0
     assert measured <= estimate <= ROUND_FACTOR * measured, (estimate, measured)
+
+
+GROW = """gmap 2
+use "std/topology2d"
+
+scene grow {
+    mesh grid(2, 2, size=(1, 1), tri="alternate")
+    step {
+        apply triangle_1to3
+    }
+    run 9 steps
+}
+"""
+
+
+@pytest.mark.parametrize("resumed", [False, True], ids=["fresh", "resumed"])
+def test_cli_run_refuses_a_step_whose_rewrite_would_not_fit(tmp_path: Path, capsys,
+                                                            resumed: bool) -> None:
+    """Every step triples the darts (96 · 3^k); with 5 MiB, step 6 (104,976 darts) is
+    refused, in a fresh run and in one resumed from a checkpoint of step 2 (whose G-map
+    comes from the checkpoint, not from the scene's mesh)."""
+    scene = tmp_path / "grow.rules"
+    scene.write_text(GROW)
+    args = ["run", str(scene), "--max-memory", "5M"]
+    if resumed:
+        ckpt = tmp_path / "c.npz"
+        assert main(["run", str(scene), "--steps", "2", "--checkpoint", str(ckpt)]) == 0
+        args += ["--resume", str(ckpt)]
+    capsys.readouterr()
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert ("gmrules: error: applying triangle_1to3 (5,832 matches, +69,984 darts) would "
+            "need 104,976 darts") in err and "5.0 MiB of --max-memory" in err
