@@ -33,7 +33,9 @@ from functools import cache
 import meshio
 import numpy as np
 from gmrules.engine.errors import MeshError
-from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap import GMap, MemoryBudget
+from gmrules.engine.gmap.budget import mesh_bytes_per_dart
+from gmrules.engine.mesh.notices import warn_dropped, warn_split_vertices
 from meshio._mesh import topological_dimension as meshio_dims
 
 __all__ = [
@@ -41,6 +43,7 @@ __all__ = [
     "MeshBuild",
     "Template",
     "build_gmap",
+    "check_mesh_size",
     "from_cells",
     "from_meshio",
     "read_mesh",
@@ -199,8 +202,10 @@ def _normalize_blocks(cells: CellsLike) -> list[tuple[str, np.ndarray]]:
     return [(str(t), np.asarray(d)) for t, d in items]
 
 
-def _select_blocks(items: list[tuple[str, np.ndarray]]) -> tuple[int, list[_Block]]:
-    """The blocks of the highest dimension, checked; returns (dim, blocks)."""
+def _select_blocks(items: list[tuple[str, np.ndarray]]
+                   ) -> tuple[int, list[_Block], list[tuple[str, np.ndarray]]]:
+    """The blocks of the highest dimension, checked; returns (dim, blocks, dropped), dropped
+    being (type, global cell indices) of each lower-dimensional block."""
     dims = []
     offset = 0
     annotated = []
@@ -219,9 +224,10 @@ def _select_blocks(items: list[tuple[str, np.ndarray]]) -> tuple[int, list[_Bloc
         found = sorted({t for t, d in items if d.size})
         raise MeshError(f"the mesh has no lines, faces or volumes (cell types: {found or 'none'})",
                         reason="empty")
-    blocks = []
+    blocks, dropped = [], []
     for t, data, off, dim in annotated:
         if dim != top:
+            dropped.append((t, np.arange(off, off + data.shape[0], dtype=np.int64)))
             continue
         if t not in CELL_DIM:
             raise MeshError(f"cell type {t!r} is not supported: the {top}D cells must be one of "
@@ -233,7 +239,7 @@ def _select_blocks(items: list[tuple[str, np.ndarray]]) -> tuple[int, list[_Bloc
             raise MeshError(f"{t} cells have {cells.shape[1:]} vertices each", reason="unsupported",
                             cells=np.arange(off, off + data.shape[0]))
         blocks.append(_Block(t, cells, off))
-    return top, blocks
+    return top, blocks, dropped
 
 
 def _check_points(points: np.ndarray, blocks: list[_Block]) -> np.ndarray:
@@ -267,21 +273,41 @@ def _check_cells(pts: np.ndarray, b: _Block) -> np.ndarray:
                         f"{b.offset + rows[0]}: {b.cells[rows[0]].tolist()}",
                         reason="degenerate", cells=b.offset + rows)
     p = pts[b.cells]  # (C, k, 3)
-    scale = np.ptp(p, axis=1).max(axis=1)  # (C,) largest extent
     dim = CELL_DIM[b.type]
-    if dim == 1:
-        measure = np.linalg.norm(p[:, 1] - p[:, 0], axis=1)
-    elif dim == 2:
-        measure = 0.5 * np.linalg.norm(np.cross(p, np.roll(p, -1, axis=1)).sum(axis=1), axis=1)
-    else:
-        measure = signed_volume(pts, b.cells, b.type)
-    rows = np.flatnonzero(np.abs(measure) <= _ZERO_TOL * scale**dim)
+    what = {1: "length", 2: "area", 3: "volume"}[dim]
+    with np.errstate(over="ignore", invalid="ignore"):
+        scale = np.ptp(p, axis=1).max(axis=1)  # (C,) largest extent
+        unit = _measure(_unit_cells(p, scale), b.type, dim)  # (C,) measure at extent 1
+        measure = unit * scale**dim
+    rows = np.flatnonzero(~np.isfinite(measure) | ~np.isfinite(scale))
     if rows.size:
-        what = {1: "length", 2: "area", 3: "volume"}[dim]
+        big = float(np.abs(p[rows[0]]).max())
+        raise MeshError(f"{rows.size} {b.type} cell(s) have a {what} that overflows float64 "
+                        f"(coordinates up to {big:.3g}), e.g. cell {b.offset + rows[0]}: "
+                        f"{b.cells[rows[0]].tolist()}; rescale the mesh (e.g. to metres)",
+                        reason="overflow", cells=b.offset + rows)
+    rows = np.flatnonzero(np.abs(unit) <= _ZERO_TOL)
+    if rows.size:
         raise MeshError(f"{rows.size} {b.type} cell(s) have zero {what}, e.g. cell "
                         f"{b.offset + rows[0]}: {b.cells[rows[0]].tolist()}",
                         reason="degenerate", cells=b.offset + rows)
     return np.flatnonzero(measure < 0) if dim == 3 else np.zeros(0, np.int64)
+
+
+def _unit_cells(p: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Cell corners (C, k, 3) moved to their first corner and scaled to a largest extent of
+    1, so that measures neither overflow (coordinates of 1e308) nor underflow (1e-150)."""
+    return (p - p[:, :1]) / np.where(scale > 0, scale, 1.0)[:, None, None]
+
+
+def _measure(p: np.ndarray, cell_type: str, dim: int) -> np.ndarray:
+    """Length, area or signed volume (C,) of cells given by their corners (C, k, 3)."""
+    if dim == 1:
+        return np.linalg.norm(p[:, 1] - p[:, 0], axis=1)
+    if dim == 2:
+        return 0.5 * np.linalg.norm(np.cross(p, np.roll(p, -1, axis=1)).sum(axis=1), axis=1)
+    c, k = p.shape[:2]
+    return signed_volume(p.reshape(c * k, 3), np.arange(c * k).reshape(c, k), cell_type)
 
 
 def signed_volume(points: np.ndarray, cells: np.ndarray, cell_type: str) -> np.ndarray:
@@ -435,17 +461,40 @@ def _glue_lines(alpha: np.ndarray, dart_point: np.ndarray, block_offsets: np.nda
 # ------------------------------------------------------------------------ entry points
 
 
-def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
+def check_mesh_size(dim: int, darts: int, what: str, budget: MemoryBudget | None) -> None:
+    """Refuse, before allocating, a mesh whose G-map would not fit (see
+    :mod:`gmrules.engine.gmap.budget`).
+
+    Args:
+        dim: the G-map's dimension.
+        darts: its darts.
+        what: the mesh, for the message (a spec, a path, "the mesh").
+        budget: the limit (``None``: the available memory).
+
+    Raises:
+        MemoryBudgetError: with the estimate.
+    """
+    (budget or MemoryBudget()).check(what, darts, darts * mesh_bytes_per_dart(dim))
+
+
+def build_gmap(points: np.ndarray, cells: CellsLike, budget: MemoryBudget | None = None,
+               what: str = "the mesh") -> MeshBuild:
     """Build the G-map of a mesh given as points and cell blocks.
 
     The dimension is the highest dimension of the cells present; lower-dimensional cells
-    (boundary lines or triangles, vertices) are ignored, and so are points no cell uses.
+    (boundary lines or triangles, vertices) are dropped with a :class:`MeshWarning` that
+    lists them, and points no cell uses are ignored.  A non-manifold vertex (a bowtie) is
+    split into one vertex per fan of cells, with a :class:`MeshWarning` naming the point.
 
     Args:
         points: float (N, 2) or (N, 3); 2D points get z = 0.
         cells: ``{type: int array (C, k)}``, a list of ``(type, array)`` pairs or meshio
             cell blocks.  Types: ``line``; ``triangle``, ``quad``, ``polygon``; ``tetra``,
             ``hexahedron``, ``wedge``, ``pyramid``.
+        budget: the memory limit (``None``: the available memory), checked on the dart
+            count before the G-map is allocated, and kept as the G-map's
+            ``memory_budget`` for later rewrites.
+        what: the mesh's name in a refusal.
 
     Returns:
         the G-map (with ``pos : vec3 on vertex``) and the maps back to the mesh.
@@ -453,16 +502,20 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
     Raises:
         MeshError: ``"empty"`` (no line, face or volume), ``"unsupported"`` (e.g.
             ``triangle6``), ``"nan"`` (non-finite coordinates, naming the points),
-            ``"degenerate"`` (a repeated vertex, zero length/area/volume), ``"non-manifold"``
+            ``"degenerate"`` (a repeated vertex, zero length/area/volume), ``"overflow"``
+            (a length/area/volume too large for float64), ``"non-manifold"``
             (an edge in 3+ faces, a face in 3+ volumes, a point in 3+ segments).
+        MemoryBudgetError: the G-map would not fit (nothing was allocated).
     """
-    dim, blocks = _select_blocks(_normalize_blocks(cells))
-    pts = _check_points(points, blocks)
-    inverted = [b.offset + _check_cells(pts, b) for b in blocks]
+    dim, blocks, dropped = _select_blocks(_normalize_blocks(cells))
     n = 0
     for b in blocks:
         b.tpl, b.base = _template_of(b), n
         n += b.cells.shape[0] * b.tpl.n_darts
+    check_mesh_size(dim, n, what, budget)
+    warn_dropped(dropped, dim)
+    pts = _check_points(points, blocks)
+    inverted = [b.offset + _check_cells(pts, b) for b in blocks]
     alpha, dart_point = _local_alphas(blocks, dim, n)
     if dim == 1:
         offsets = np.concatenate([b.offset + np.arange(b.cells.shape[0]) for b in blocks])
@@ -470,8 +523,11 @@ def build_gmap(points: np.ndarray, cells: CellsLike) -> MeshBuild:
     else:
         _glue_facets(alpha, blocks, dim, pts.shape[0])
     g = _gmap_from_alphas(alpha)
+    if budget is not None:
+        g.memory_budget = budget
     reps = g.cell_index("vertex").reps
     vertex_point = dart_point[reps]
+    warn_split_vertices(vertex_point, pts.shape[0], dim)
     g.add_embedding("pos", "vec3", "vertex", values=pts[vertex_point])
     cell_dart = np.concatenate([b.base + np.arange(b.cells.shape[0], dtype=np.int64)
                                 * b.tpl.n_darts for b in blocks if b.tpl is not None])
@@ -492,7 +548,8 @@ def _gmap_from_alphas(alpha: np.ndarray) -> GMap:
     return g
 
 
-def from_cells(points: np.ndarray, cells: CellsLike) -> GMap:
+def from_cells(points: np.ndarray, cells: CellsLike, budget: MemoryBudget | None = None,
+               what: str = "the mesh") -> GMap:
     """The G-map of a mesh given as arrays (see :func:`build_gmap`).
 
     Example:
@@ -501,7 +558,7 @@ def from_cells(points: np.ndarray, cells: CellsLike) -> GMap:
         >>> g.n_cells()
         {0: 3, 1: 3, 2: 1}
     """
-    return build_gmap(points, cells).gmap
+    return build_gmap(points, cells, budget, what).gmap
 
 
 def _real_data(arr: np.ndarray, n: int) -> tuple[str, np.ndarray] | None:
@@ -516,14 +573,15 @@ def _real_data(arr: np.ndarray, n: int) -> tuple[str, np.ndarray] | None:
     return None
 
 
-def from_meshio(mesh: meshio.Mesh) -> GMap:
+def from_meshio(mesh: meshio.Mesh, budget: MemoryBudget | None = None,
+                what: str = "the mesh") -> GMap:
     """The G-map of a meshio mesh, with its point and cell data as embeddings.
 
     Point data of shape (N,) or (N, 3) become ``float`` / ``vec3`` vertex embeddings; cell
     data of the top-dimension cells become embeddings on the top cell (edge, face or volume);
     other data (integer tags of other shapes, names clashing with ``pos``) are skipped.
     """
-    build = build_gmap(mesh.points, mesh.cells)
+    build = build_gmap(mesh.points, mesh.cells, budget, what)
     g = build.gmap
     for name, arr in mesh.point_data.items():
         got = _real_data(arr, mesh.points.shape[0])
@@ -552,7 +610,7 @@ def _add_cell_data(g: GMap, mesh: meshio.Mesh, build: MeshBuild) -> None:
             g.add_embedding(name, got[0], top, values=values)
 
 
-def read_mesh(path: str | os.PathLike) -> GMap:
+def read_mesh(path: str | os.PathLike, budget: MemoryBudget | None = None) -> GMap:
     """Read a mesh file with meshio and build its G-map (see :func:`from_meshio`).
 
     Raises:
@@ -560,9 +618,12 @@ def read_mesh(path: str | os.PathLike) -> GMap:
             :func:`build_gmap` otherwise.
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise MeshError(f"mesh file {path!r} is a directory: give a mesh file in it "
+                        "(e.g. a .vtu or .msh)", reason="io")
     if not os.path.isfile(path):
         raise MeshError(f"mesh file {path!r} does not exist", reason="io")
-    return from_meshio(_meshio_read(path))
+    return from_meshio(_meshio_read(path), budget, f"mesh file {path!r}")
 
 
 def _meshio_read(path: str) -> meshio.Mesh:
@@ -579,5 +640,14 @@ def _meshio_read(path: str) -> meshio.Mesh:
         try:
             return reader_map[fmt](path)
         except Exception as e:  # meshio readers raise ReadError, ValueError, KeyError...
-            errors.append(f"as {fmt}: {type(e).__name__}: {e}")
+            errors.append(f"as {fmt}: {_reason(e)}")
     raise MeshError(f"cannot read mesh file {path!r} ({'; '.join(errors)})", reason="io")
+
+
+def _reason(exc: BaseException) -> str:
+    """What a meshio reader's exception says, or that the file is truncated or malformed when
+    it says nothing (meshio's XML readers raise a bare ``ReadError()``)."""
+    text = str(exc).strip()
+    if text:
+        return f"{type(exc).__name__}: {text}"
+    return "the file is truncated or malformed (the reader stopped without a reason)"
