@@ -61,7 +61,9 @@ def check_meta(meta: Any, fmt: int) -> None:
                          f"{'finite number' if kind is float else kind.__name__}")
     _need(meta["step"] >= 0, f"step {meta['step']} is negative")
     _need(meta["t"] >= 0, f"time t = {meta['t']!r} s is negative")
-    _need(meta["dt"] > 0, f"time step dt = {meta['dt']!r} s is not > 0")
+    # dt = 0 is what a scene without an integrator runs at; the runner refuses it for one
+    # that integrates
+    _need(meta["dt"] >= 0, f"time step dt = {meta['dt']!r} s is negative")
     _need(1 <= meta["dim"] <= MAX_DIM, f"dimension {meta['dim']} is not 1, 2 or 3")
     _need(meta["topology_version"] >= 0, "its topology version is negative")
     for name, value in meta["params"].items():

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 
 import numpy as np
 from gmrules.engine.compile.fused_step import FusedRun
-from gmrules.engine.errors import DivergenceError
+from gmrules.engine.errors import CheckpointError, DivergenceError
 from gmrules.engine.run.guard import MAX_CELLS, energy_floor, kinetic, kinetic_total
 from gmrules.engine.run.items import StepItems
 from gmrules.engine.run.options import TIMED_EVERY, RunOptions
@@ -76,6 +76,9 @@ class Runner(StepItems):
         if self.opt.resume is not None:
             ckpt = resume(self.opt.resume, self.setup, self.opt, total, self.warn)
             ckpt.gmap.memory_budget = self.setup.gmap.memory_budget  # --max-memory
+            if self.plan.integrator is not None and not ckpt.dt > 0:
+                raise CheckpointError(str(self.opt.resume), f"time step dt = {ckpt.dt!r} s "
+                                      "is not > 0, and the scene integrates")
             self.gmap = self.setup.gmap = ckpt.gmap
             self.params = dict(ckpt.params)
             self.step, self.t, self.dt = ckpt.step, ckpt.t, ckpt.dt

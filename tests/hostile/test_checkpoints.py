@@ -68,7 +68,6 @@ EDITS: dict[str, Callable[[dict[str, np.ndarray]], None]] = {
     "meta not JSON": lambda a: _set(a, "meta", np.array("{not json")),
     "meta a list": lambda a: _set(a, "meta", np.array("[1, 2]")),
     "meta numeric": lambda a: _set(a, "meta", np.arange(3)),
-    "dt zero": _edit_meta(lambda m: m.update(dt=0.0)),
     "dt negative": _edit_meta(lambda m: m.update(dt=-1e-3)),
     "dt NaN": _edit_meta(lambda m: m.update(dt=float("nan"))),
     "dt a string": _edit_meta(lambda m: m.update(dt="2e-3")),
@@ -101,6 +100,20 @@ def test_edited_checkpoints_are_refused(good: Path, tmp_path: Path, edit: str) -
     with pytest.raises(CheckpointError) as info:
         load_checkpoint(bad)
     assert str(info.value).startswith(f"checkpoint {bad}: ")
+    assert info.value.path == str(bad)
+
+
+def test_a_zero_time_step_is_refused_for_a_scene_that_integrates(good: Path, scene,
+                                                                   tmp_path: Path) -> None:
+    """dt = 0 is a valid checkpoint of a scene without an integrator (a rewrite-only scene
+    runs at dt = 0), but resuming an integrating scene from it is an error."""
+    arrays = _arrays(good)
+    _edit_meta(lambda m: m.update(dt=0.0))(arrays)
+    bad = _save(tmp_path / "bad.npz", arrays)
+    assert load_checkpoint(bad).dt == 0.0
+    with pytest.raises(CheckpointError, match=r"dt = 0\.0 s is not > 0, and the scene "
+                                              "integrates") as info:
+        run_scene(scene(), options=RunOptions(backend="numpy", steps=20, resume=bad))
     assert info.value.path == str(bad)
 
 
