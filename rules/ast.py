@@ -418,8 +418,9 @@ class Integrate:
 
 @dataclass(frozen=True)
 class Apply:
-    """``apply r``, ``apply r once`` or ``apply r at <expr>``.  ``mode`` is ``"all"``,
-    ``"once"`` or ``"at"``."""
+    """``apply r``, ``apply r once``, ``apply r at <expr>`` or ``apply r once at <expr>``.
+    ``mode`` is ``"all"``, ``"once"`` or ``"at"``; ``at`` is the condition (``"at"``, and
+    ``"once"`` when it has one: the first match where it holds)."""
 
     rule: str
     mode: str = "all"

@@ -8,7 +8,10 @@ files use it; a cycle of uses is an error at the ``use`` that closes it.
 
 from __future__ import annotations
 
+import errno
 import importlib.resources
+import os
+import stat
 from dataclasses import dataclass
 from importlib.resources.abc import Traversable
 from pathlib import Path
@@ -17,10 +20,14 @@ from gmrules.rules import ast
 from gmrules.rules.errors import Diagnostic, SourceError
 from gmrules.rules.parser import parse
 
-__all__ = ["STD_PREFIX", "LoadError", "Program", "load", "load_text", "std_folder"]
+__all__ = ["MAX_BYTES", "STD_PREFIX", "LoadError", "Program", "load", "load_text", "read_source",
+           "std_folder"]
 
 STD_PREFIX = "std/"
 """A ``use`` path starting with this names a file of the standard library."""
+
+MAX_BYTES = 64 * 2**20
+"""The largest `.rules` file read (64 MiB): a bigger one is an error, not an endless read."""
 
 
 class LoadError(SourceError):
@@ -64,6 +71,28 @@ def _error(code: str, message: str, file: ast.File, span: ast.Span | None, hint:
     )
 
 
+def read_source(where: Traversable | Path, limit: int = MAX_BYTES) -> bytes:
+    """The bytes of a `.rules` file: a regular file (symlinks followed) of at most ``limit``
+    bytes.  A FIFO, a device (``/dev/zero``), a folder or a bigger file is never read.
+
+    Raises:
+        OSError: the file cannot be read; ``strerror`` says why.
+        ValueError: the path holds a NUL character.
+    """
+    if isinstance(where, Path):
+        fd = os.open(where, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        with os.fdopen(fd, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise OSError(errno.EINVAL, "it is not a regular file (a folder, FIFO or "
+                                            "device)")
+            data = f.read(limit + 1)
+    else:  # the shipped library as package data (a zip, say)
+        data = where.read_bytes()
+    if len(data) > limit:
+        raise OSError(errno.EFBIG, f"it is larger than {limit // 2**20} MiB")
+    return data
+
+
 class _Loader:
     """One load: the files seen so far and the chain of uses being followed."""
 
@@ -98,6 +127,9 @@ class _Loader:
         self.order.append(file)
 
     def follow(self, use: ast.Use, user: ast.File) -> None:
+        if "\0" in use.path:
+            raise _error("E-use-nul", "the path of 'use' holds a NUL character (\\0)", user,
+                         use.span, "write the path of a .rules file without control characters")
         where = self.resolve(use, user)
         key = self.key(where)
         if key in self.done:
@@ -108,13 +140,18 @@ class _Loader:
             raise _error("E-use-cycle", f"cycle of uses: {names}", user, use.span,
                          "a file cannot use itself, directly or through other files")
         try:
-            data = where.read_bytes()
-        except OSError:
+            data = read_source(where)
+        except FileNotFoundError:
             std = use.path.startswith(STD_PREFIX)
             hint = ("the standard library has no file of that name" if std
                     else f"looked for {where}")
             raise _error("E-use-missing", f"cannot find the file '{use.path}'", user, use.span,
                          hint) from None
+        except OSError as exc:
+            raise _error("E-use-unreadable", f"cannot read the file '{use.path}': "
+                         f"{exc.strerror or exc}", user, use.span,
+                         f"looked at {where}; 'use' reads regular files of at most "
+                         f"{MAX_BYTES // 2**20} MiB") from None
         shown = str(where) if isinstance(where, Path) else use.path
         self.visit(parse(data, shown), key)
 
@@ -147,11 +184,13 @@ def load(path: str | Path, *, std: Traversable | Path | None = None) -> Program:
         LoadError: for a missing file (this one included) or a cycle of uses.
     """
     try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
+        data = read_source(Path(path))
+    except (OSError, ValueError) as exc:
+        why = (exc.strerror or str(exc)) if isinstance(exc, OSError) else \
+            "the path holds a NUL character (\\0)"
         raise LoadError(
-            Diagnostic(file=str(path), line=1, col=1, severity="error", code="E-file-missing",
-                       message=f"cannot read the file: {exc.strerror or exc}")
+            Diagnostic(file=str(path).replace("\0", "\\0"), line=1, col=1, severity="error",
+                       code="E-file-missing", message=f"cannot read the file: {why}")
         ) from None
     loader = _Loader(std if std is not None else std_folder())
     main = parse(data, str(path))

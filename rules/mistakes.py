@@ -18,7 +18,8 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-__all__ = ["MISTAKES", "ErrorInfo", "Mistake", "by_code", "find", "raised_by_parser"]
+__all__ = ["MISTAKES", "ErrorInfo", "Mistake", "by_code", "find", "raised_by_parser",
+           "unclosed_before"]
 
 
 @dataclass(frozen=True)
@@ -131,31 +132,38 @@ def _chars(pattern: str) -> Predicate:
 # ------------------------------------------------------------------------------ details
 
 
+def unclosed_before(text: str, opening: str = "{", closing: str = "}") -> tuple[int, int] | None:
+    """(line, column) of the innermost ``opening`` bracket of ``text`` that is never closed,
+    or None (brackets in comments and strings do not count)."""
+    stack: list[tuple[int, int]] = []
+    line, col = 1, 0
+    in_comment = in_string = False
+    for ch in text:
+        col += 1
+        if ch == "\n":
+            line, col = line + 1, 0
+            in_comment = in_string = False
+        elif in_comment:
+            continue
+        elif in_string:
+            in_string = ch != '"'
+        elif ch == "#":
+            in_comment = True
+        elif ch == '"':
+            in_string = True
+        elif ch == opening:
+            stack.append((line, col))
+        elif ch == closing and stack:
+            stack.pop()
+    return stack[-1] if stack else None
+
+
 def _unclosed(opening: str, closing: str) -> Details:
     """Details naming the innermost bracket that is never closed."""
 
     def details(info: ErrorInfo, text: str) -> dict[str, str]:
-        stack: list[tuple[int, int]] = []
-        line, col = 1, 0
-        in_comment = in_string = False
-        for ch in text:
-            col += 1
-            if ch == "\n":
-                line, col = line + 1, 0
-                in_comment = in_string = False
-            elif in_comment:
-                continue
-            elif in_string:
-                in_string = ch != '"'
-            elif ch == "#":
-                in_comment = True
-            elif ch == '"':
-                in_string = True
-            elif ch == opening:
-                stack.append((line, col))
-            elif ch == closing and stack:
-                stack.pop()
-        where = f"line {stack[-1][0]}, column {stack[-1][1]}" if stack else "an earlier line"
+        found = unclosed_before(text, opening, closing)
+        where = f"line {found[0]}, column {found[1]}" if found else "an earlier line"
         return {"open": where}
 
     return details
@@ -352,6 +360,24 @@ MISTAKES: tuple[Mistake, ...] = (
         "the number '{token}...' has too many digits",
         None,
         ("gmap " + "9" * 5000,),
+        when=raised_by_parser,
+    ),
+    Mistake(
+        "E-number-range",
+        "the number '{token}' is too large",
+        "integers go up to 9223372036854775807 (2^63 - 1) and floats to about 1.8e308",
+        ("param a = 9223372036854775808", "param a = 1e400",
+         "attribute a(v: vertex) { v.k = 99999999999999999999 }"),
+        when=raised_by_parser,
+    ),
+    Mistake(
+        "E-missing-brace",
+        "'{token}' cannot appear here: a '}}' is missing before it",
+        "the '{{' at {open} is never closed",
+        (
+            "scene s {\n  mesh polyline(3)\n  step { spring\n  run 3 steps\n}\n",
+            "attribute a(v: vertex) {\n  v.x = 1\nattribute b(v: vertex) { }\n",
+        ),
         when=raised_by_parser,
     ),
     Mistake(

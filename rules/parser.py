@@ -11,6 +11,7 @@ Any text either parses or raises :class:`RulesSyntaxError` with a positioned
 from __future__ import annotations
 
 import functools
+import math
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -30,7 +31,7 @@ from lark.exceptions import (
 from lark.lexer import PatternStr
 from lark.visitors import Transformer_NonRecursive, v_args
 
-__all__ = ["GRAMMAR_PATH", "KEYWORDS", "MAX_DEPTH", "parse", "parse_file"]
+__all__ = ["GRAMMAR_PATH", "INT_MAX", "KEYWORDS", "MAX_DEPTH", "parse", "parse_file"]
 
 GRAMMAR_PATH = Path(__file__).with_name("grammar.lark")
 """The grammar file (package data)."""
@@ -46,6 +47,9 @@ KEYWORDS = frozenset(
 
 MAX_DEPTH = 200
 """Deepest expression nesting accepted, so that recursive passes over the AST stay safe."""
+
+INT_MAX = 2**63 - 1
+"""The largest integer literal: ints are 64-bit in both back ends."""
 
 # Readable spellings of the named terminals of grammar.lark (string terminals spell
 # themselves).
@@ -84,19 +88,21 @@ class _KeywordAsName(Exception):  # noqa: N818 - internal signal, never escapes 
 
 @functools.cache
 def _lark() -> Lark:
-    """The LALR parser for grammar.lark, built once (and cached on disk when possible)."""
-    options: dict[str, Any] = {
-        "rel_to": __file__,
-        "parser": "lalr",
-        "lexer": "contextual",
-        "propagate_positions": True,
-        "maybe_placeholders": True,
-        "lexer_callbacks": {"NAME": _check_keyword},
-    }
-    try:
-        return Lark.open("grammar.lark", cache=True, **options)
-    except Exception:  # an unwritable or stale cache must never break parsing
-        return Lark.open("grammar.lark", **options)
+    """The LALR parser for grammar.lark, built once per process.
+
+    Never from a disk cache: lark's ``cache=True`` unpickles a file from the shared temporary
+    folder, which any local user can plant.  Building costs about 70 ms of the CLI's start
+    (``gmrules check`` takes about 1.4 s), so no cache is kept at all.
+    """
+    return Lark.open(
+        "grammar.lark",
+        rel_to=__file__,
+        parser="lalr",
+        lexer="contextual",
+        propagate_positions=True,
+        maybe_placeholders=True,
+        lexer_callbacks={"NAME": _check_keyword},
+    )
 
 
 def _raw_parse(text: str) -> Tree:
@@ -337,6 +343,9 @@ class _ToAst(Transformer_NonRecursive):
     def apply_once(self, meta: Any, items: list[Any]) -> ast.Apply:
         return ast.Apply(str(items[0]), "once", span=self._span(meta))
 
+    def apply_once_at(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return ast.Apply(str(items[0]), "once", items[1], span=self._span(meta))
+
     def apply_at(self, meta: Any, items: list[Any]) -> ast.Apply:
         return ast.Apply(str(items[0]), "at", items[1], span=self._span(meta))
 
@@ -388,6 +397,8 @@ class _ToAst(Transformer_NonRecursive):
         tok = items[0]
         text = str(tok.value)
         value: int | float = self._int(tok) if text.isdigit() else float(text)
+        if (value > INT_MAX) if isinstance(value, int) else math.isinf(value):
+            raise self._error(tok, "E-number-range", token=text[:24])
         return ast.Num(value, text, span=self._span(meta))
 
     def string(self, meta: Any, items: list[Any]) -> ast.Str:
@@ -595,6 +606,11 @@ def _signature(example: str) -> _mistakes.ErrorInfo | None:
 def _from_lark(exc: UnexpectedInput, text: str, path: str) -> RulesSyntaxError:
     """Turn a lark error into a RulesSyntaxError, using the mistake table where it matches."""
     info = _info(exc, text)
+    if isinstance(exc, UnexpectedToken) and exc.token.value in KEYWORDS \
+            and "}" in info.expected:
+        missing = _missing_brace(text, path, exc.token)
+        if missing is not None:
+            return missing
     width = max(1, len(info.token_value))
     entry = _mistakes.find(info, _signature, text)
     if entry is not None:
@@ -627,17 +643,20 @@ def _children(node: Any) -> Iterator[Any]:
 
 
 def _check_depth(decls: tuple[Any, ...], text: str, path: str) -> None:
-    """Reject expressions nested deeper than MAX_DEPTH (iteratively: no recursion)."""
-    stack: list[tuple[Any, int]] = [(d, 0) for d in decls]
+    """Reject expressions nested deeper than MAX_DEPTH (iteratively: no recursion).
+
+    The error is shown at the innermost node with a span on the way down (argument tuples
+    and names have none of their own)."""
+    stack: list[tuple[Any, int, ast.Span]] = [(d, 0, d.span) for d in decls]
     while stack:
-        node, depth = stack.pop()
+        node, depth, where = stack.pop()
+        where = getattr(node, "span", where)
         if depth > MAX_DEPTH:
-            span = getattr(node, "span", ast.Span(path))
-            raise _error_from_table(text, path, span.line, span.col, 1, "E-too-deep",
+            raise _error_from_table(text, path, where.line, where.col, 1, "E-too-deep",
                                     limit=str(MAX_DEPTH))
         step = 1 if isinstance(node, (ast.BinOp, ast.UnaryOp, ast.Call, ast.Attr,
                                       ast.OrbitSel, ast.Tuple)) else 0
-        stack.extend((child, depth + step) for child in _children(node))
+        stack.extend((child, depth + step, where) for child in _children(node))
 
 
 # --------------------------------------------------------------------------------- API
@@ -658,15 +677,14 @@ def parse(text: str | bytes, path: str = "<string>") -> ast.File:
     """
     if isinstance(text, bytes):
         text = _decode(text, path)
+    text = normalise_newlines(text)
     try:
         tree = _lark().parse(text)
         decls = _ToAst(path, text).transform(tree)
     except UnexpectedInput as exc:
         raise _from_lark(exc, text, path) from None
     except _KeywordAsName as exc:
-        tok = exc.token
-        raise _error_from_table(text, path, tok.line or 1, tok.column or 1, len(tok.value),
-                                "E-keyword-name", token=str(tok.value)) from None
+        raise _keyword_error(exc.token, text, path) from None
     except VisitError as exc:
         if isinstance(exc.orig_exc, RulesSyntaxError):
             raise exc.orig_exc from None
@@ -679,12 +697,56 @@ def parse(text: str | bytes, path: str = "<string>") -> ast.File:
     return ast.File(decls, path=path, source=text)
 
 
+def normalise_newlines(text: str) -> str:
+    """The text with every line end (``\\r\\n``, or ``\\r`` alone as old Mac editors
+    write) as ``\\n``: lines, comments and positions are then the same for all three."""
+    if "\r" not in text:
+        return text
+    return text.replace("\r\n", "\n").replace("\r", "\n")
+
+
+def _keyword_error(tok: Token, text: str, path: str) -> RulesSyntaxError:
+    """A reserved word where a name is expected: a missing ``}`` when closing the innermost
+    open brace just before it lets the parse go past it, else a keyword used as a name."""
+    line, col, width = tok.line or 1, tok.column or 1, len(tok.value)
+    missing = _missing_brace(text, path, tok)
+    if missing is not None:
+        return missing
+    return _error_from_table(text, path, line, col, width, "E-keyword-name",
+                             token=str(tok.value))
+
+
+def _missing_brace(text: str, path: str, tok: Token) -> RulesSyntaxError | None:
+    """E-missing-brace at a reserved word, naming the innermost unclosed ``{`` before it, if
+    closing that brace just before the word lets the parse go past it; else None."""
+    pos = tok.start_pos or 0
+    brace = _mistakes.unclosed_before(text[:pos])
+    if brace is None or not _parses_past(text[:pos] + "}" + text[pos:], pos + 1):
+        return None
+    return _error_from_table(text, path, tok.line or 1, tok.column or 1, len(tok.value),
+                             "E-missing-brace", token=str(tok.value),
+                             open=f"line {brace[0]}, column {brace[1]}")
+
+
+def _parses_past(text: str, pos: int) -> bool:
+    """Whether lark parses ``text`` without an error at or before offset ``pos``."""
+    try:
+        _raw_parse(text)
+    except _KeywordAsName as exc:
+        return (exc.token.start_pos or 0) > pos
+    except UnexpectedEOF:
+        return True
+    except UnexpectedInput as exc:
+        return exc.pos_in_stream is not None and exc.pos_in_stream > pos
+    return True
+
+
 def _decode(data: bytes, path: str) -> str:
     """UTF-8 text of a file, or a RulesSyntaxError at the first undecodable byte."""
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        good = data[: exc.start].decode("utf-8")
+        good = normalise_newlines(data[: exc.start].decode("utf-8"))
         line = good.count("\n") + 1
         col = len(good) - (good.rfind("\n") + 1) + 1
         text = good + data[exc.start :].decode("utf-8", errors="replace")

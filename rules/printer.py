@@ -168,7 +168,8 @@ def _step_item(item: ast.StepItem) -> str:
         return f"integrate {item.name}"
     if isinstance(item, ast.Apply):
         if item.mode == "once":
-            return f"apply {item.rule} once"
+            at = "" if item.at is None else f" at {format_expr(item.at)}"
+            return f"apply {item.rule} once{at}"
         if item.mode == "at":
             if item.at is None:
                 raise ValueError(f"apply {item.rule} at: no expression")

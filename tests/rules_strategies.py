@@ -27,7 +27,7 @@ def _num(text: str) -> ast.Num:
 
 
 numbers = number_texts.map(_num)
-strings = st.text(st.characters(exclude_characters='"\n'), max_size=8)
+strings = st.text(st.characters(exclude_characters='"\r\n'), max_size=8)
 alphas = st.integers(0, 12)
 orbit_lits = st.lists(st.one_of(alphas, st.none()), max_size=4).map(
     lambda xs: ast.OrbitLit(tuple(xs))
