@@ -107,24 +107,64 @@ def _constant(expr: ast.Expr, what: str, symbols: Symbols) -> str | None:
 
 
 def _param_cycles(symbols: Symbols) -> set[str]:
-    """Check that no parameter depends on itself; the names of those that do."""
+    """Check that no parameter depends on itself; the names of those that do.
+
+    Linear in the number of parameters and references: the strongly connected components
+    of the dependency graph (Tarjan's algorithm, iteratively); a parameter depends on itself
+    when its component has several members or it names itself."""
     deps = {name: [n.id for n in names_in(p.value) if n.id in symbols.params]
             for name, p in symbols.params.items()}
     bad: set[str] = set()
+    for component in _components(deps):
+        if len(component) > 1 or component[0] in deps[component[0]]:
+            bad.update(component)
     for name, p in symbols.params.items():
-        seen, todo = set(), list(deps[name])
-        while todo:
-            n = todo.pop()
-            if n == name:
-                bad.add(name)
-                symbols.error(p.span, "E-param-cycle",
-                              f"parameter '{name}' depends on itself",
-                              hint="give one of the parameters of the cycle a number")
-                break
-            if n not in seen:
-                seen.add(n)
-                todo.extend(deps[n])
+        if name in bad:
+            symbols.error(p.span, "E-param-cycle", f"parameter '{name}' depends on itself",
+                          hint="give one of the parameters of the cycle a number")
     return bad
+
+
+def _components(graph: dict[str, list[str]]) -> list[list[str]]:
+    """The strongly connected components of a graph (node -> successors), without
+    recursion."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on_stack: set[str] = set()
+    stack: list[str] = []
+    out: list[list[str]] = []
+    for root in graph:
+        if root in index:
+            continue
+        work: list[tuple[str, int]] = [(root, 0)]
+        while work:
+            node, i = work.pop()
+            if i == 0:
+                index[node] = low[node] = len(index)
+                stack.append(node)
+                on_stack.add(node)
+            succ = graph[node]
+            if i < len(succ):
+                work.append((node, i + 1))
+                nxt = succ[i]
+                if nxt not in index:
+                    work.append((nxt, 0))
+                elif nxt in on_stack:
+                    low[node] = min(low[node], index[nxt])
+                continue
+            if work:  # back in the caller: pass the low link up
+                parent = work[-1][0]
+                low[parent] = min(low[parent], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.append(member)
+                    if member == node:
+                        break
+                out.append(component)
+    return out
 
 
 def _check_params(files: Sequence[ast.File], symbols: Symbols) -> None:

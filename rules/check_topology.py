@@ -503,31 +503,50 @@ class _Checker:
     # -- embeddings
 
     def embeddings(self) -> None:
-        for name, emb in self.symbols.embeddings.items():
-            self.embedding(name, emb.orbit)
+        """Each orbit type of an embedding once (not each embedding: a program may declare
+        thousands): expressions, new orbits and merges of its embeddings."""
+        assigned: dict[str, list[ast.NodeAssign]] = {}
+        for a in self.rule.assigns:
+            assigned.setdefault(a.embedding, []).append(a)
+        for orbit, names in self.symbols.embeddings_by_orbit().items():
+            self.orbit_embeddings(orbit, names, assigned)
 
-    def embedding(self, emb: str, orbit: tuple[int, ...]) -> None:
+    def orbit_embeddings(self, orbit: tuple[int, ...], names: list[str],
+                         assigned: dict[str, list[ast.NodeAssign]]) -> None:
+        """The embeddings ``names`` of one orbit type, ``assigned`` the rule's node
+        assignments by embedding."""
         left_of = _component_ids(self.g.left.graph(orbit))
-        assigns = [a for a in self.rule.assigns if a.embedding == emb]
+        with_exprs = [n for n in names if n in assigned] if assigned else []
         for comp in nx.connected_components(self.g.right.graph(orbit)):
             nodes = [n for n in self.g.right.nodes if n in comp]
-            exprs = [a for a in assigns if a.node in comp]
-            for extra in exprs[1:]:
-                self.error(extra.span, "E-duplicate-expression",
-                           f"'{emb}' of the {orbit_text(orbit, self.dim)} orbit of "
-                           f"'{extra.node}' is already set by {exprs[0].node}.{emb} at line "
-                           f"{exprs[0].span.line}",
-                           "nodes linked by the alphas of an embedding's orbit share one value: "
-                           "set it once")
-            if exprs:
-                continue
+            set_here = set()
+            for emb in with_exprs:
+                exprs = [a for a in assigned[emb] if a.node in comp]
+                if exprs:
+                    set_here.add(emb)
+                    self.duplicate_expressions(emb, orbit, exprs)
             kept = [n for n in nodes if self.g.kind(n) == "preserved"]
-            if not kept:
-                self.new_orbit(emb, orbit, nodes)
-            elif len({left_of[n] for n in kept}) > 1:
-                first = kept[0]
-                other = next(n for n in kept if left_of[n] != left_of[first])
-                self._merges.setdefault((orbit, first, other), []).append(emb)
+            if kept and len({left_of[n] for n in kept}) <= 1:
+                continue
+            for emb in names:
+                if emb in set_here:
+                    continue
+                if not kept:
+                    self.new_orbit(emb, orbit, nodes)
+                else:
+                    first = kept[0]
+                    other = next(n for n in kept if left_of[n] != left_of[first])
+                    self._merges.setdefault((orbit, first, other), []).append(emb)
+
+    def duplicate_expressions(self, emb: str, orbit: tuple[int, ...],
+                              exprs: list[ast.NodeAssign]) -> None:
+        for extra in exprs[1:]:
+            self.error(extra.span, "E-duplicate-expression",
+                       f"'{emb}' of the {orbit_text(orbit, self.dim)} orbit of "
+                       f"'{extra.node}' is already set by {exprs[0].node}.{emb} at line "
+                       f"{exprs[0].span.line}",
+                       "nodes linked by the alphas of an embedding's orbit share one value: "
+                       "set it once")
 
     def new_orbit(self, emb: str, orbit: tuple[int, ...], nodes: list[str]) -> None:
         info = self.symbols.embeddings[emb]

@@ -80,6 +80,19 @@ class Symbols:
     scenes: dict[str, ast.Scene] = field(default_factory=dict)
     sources: dict[str, str] = field(default_factory=dict)
     diagnostics: list[Diagnostic] = field(default_factory=list)
+    _by_orbit: tuple[int, dict[tuple[int, ...], list[str]]] | None = field(
+        default=None, init=False, repr=False, compare=False)
+
+    def embeddings_by_orbit(self) -> dict[tuple[int, ...], list[str]]:
+        """Embedding names by orbit type: each group in declaration order, the groups in
+        order of first declaration.  Computed once (again only if embeddings are added), so
+        that a check per rule costs the orbits, not the embeddings."""
+        if self._by_orbit is None or self._by_orbit[0] != len(self.embeddings):
+            groups: dict[tuple[int, ...], list[str]] = {}
+            for name, emb in self.embeddings.items():
+                groups.setdefault(tuple(emb.orbit), []).append(name)
+            self._by_orbit = (len(self.embeddings), groups)
+        return self._by_orbit[1]
 
     def error(self, span: ast.Span, code: str, message: str, **kw: object) -> None:
         """Record an error at a span."""

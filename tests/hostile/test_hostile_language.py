@@ -9,6 +9,7 @@ import pickle
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -173,3 +174,44 @@ def test_too_deep_nesting_is_reported_on_its_line(nested: str) -> None:
     assert err.value.code == "E-too-deep"
     assert err.value.line == 3
     assert err.value.col > 1
+
+
+# ------------------------------------------------------------------ huge programs
+
+def test_a_chain_of_many_parameters_is_checked_in_linear_time() -> None:
+    """20,000 parameters, each naming the one before: the cycle check walks the graph once
+    (following every chain from every parameter took minutes)."""
+    from gmrules.rules import ast as rules_ast
+    from gmrules.rules.check import _param_cycles
+    from gmrules.rules.symbols import Symbols
+
+    n = 20_000
+    symbols = Symbols()
+    one = rules_ast.Num(1, "1")
+    for i in range(1, n):
+        before = rules_ast.Name(f"p{i - 1}")
+        symbols.params[f"p{i}"] = rules_ast.Param(f"p{i}", rules_ast.BinOp("+", before, one))
+    # and one cycle through them all
+    symbols.params["p0"] = rules_ast.Param("p0", rules_ast.Name(f"p{n - 1}"))
+    t0 = time.perf_counter()
+    bad = _param_cycles(symbols)
+    assert time.perf_counter() - t0 < 5.0
+    assert len(bad) == n and len(symbols.diagnostics) == n
+
+
+def test_each_rule_looks_at_each_orbit_type_once_not_at_each_embedding(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The embedding checks of a topological rule cost the orbit types in use, not the
+    embeddings declared: a program of N rules and N embeddings was checked in N² time."""
+    from gmrules.rules import check_topology
+
+    calls = []
+    graph = check_topology.Side.graph
+    monkeypatch.setattr(check_topology.Side, "graph",
+                        lambda self, alphas=None: calls.append(1) or graph(self, alphas))
+    embeddings = "".join(f"embedding k{i} : float on <a0> = 1\n" for i in range(200))
+    rule = "rule cut(n0: <a0>) {\n left { n0 -a2- n1:<a0> }\n right { n0 -a2- n0  n1 -a2- n1 }\n}\n"
+    diags = check_text("gmap 2\nembedding pos : vec3 on vertex\n" + embeddings + rule)
+    assert [d for d in diags if d.severity == "error"] == []
+    orbit_types = 2  # vertex, <a0>
+    assert 0 < len(calls) <= 4 * orbit_types
