@@ -29,6 +29,7 @@ from pathlib import Path
 
 from gmrules.rules import ast, types
 from gmrules.rules.check_common import expression_type, names_in, type_accepts
+from gmrules.rules.check_lets import check_let_depth
 from gmrules.rules.check_scene import check_scene
 from gmrules.rules.check_topology import check_rule
 from gmrules.rules.errors import CheckError, Diagnostic, SourceError
@@ -208,6 +209,7 @@ def check_symbols(files: Sequence[ast.File], symbols: Symbols) -> None:
                 check_rule(d, symbols)
             elif isinstance(d, ast.AttributeRule):
                 types.check_attribute(d, symbols)
+                check_let_depth(d, symbols)
             elif isinstance(d, ast.Scene):
                 check_scene(d, symbols)
 

@@ -20,7 +20,7 @@ with paths ``(Path('e', ()), Path('e', (0,)))``.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 __all__ = [
@@ -43,6 +43,7 @@ __all__ = [
     "Unary",
     "Write",
     "children",
+    "lets_needed",
     "walk",
 ]
 
@@ -192,6 +193,21 @@ def walk(node: Node) -> Iterator[Node]:
         n = stack.pop()
         yield n
         stack.extend(reversed(children(n)))
+
+
+def lets_needed(lets: Sequence[Node], index: int, done: Callable[[int], bool]) -> list[int]:
+    """The lets that let ``index`` reads, directly or through other lets, and that are not
+    ``done``, with ``index`` itself: ascending, so that evaluating them in this order never
+    meets an unevaluated let (a let only reads earlier ones).  Without recursion, so that a
+    chain of thousands of lets costs no stack."""
+    seen = {index}
+    todo = [index]
+    while todo:
+        for n in walk(lets[todo.pop()]):
+            if isinstance(n, LetRef) and n.index not in seen and not done(n.index):
+                seen.add(n.index)
+                todo.append(n.index)
+    return sorted(seen)
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,17 @@
 """The language accepts what the engine runs and names what it cannot: ``apply r once at``,
-a missing ``}`` before a reserved word, and keywords used as names (still their own error)."""
+a missing ``}`` before a reserved word, keywords used as names (still their own error), long
+chains of lets."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pytest
+from gmrules.engine.run.options import RunOptions
+from gmrules.engine.run.runner import Runner, setup_scene
 from gmrules.rules import ast
+from gmrules.rules.check import check_files
 from gmrules.rules.errors import RulesSyntaxError
 from gmrules.rules.parser import parse
 from gmrules.rules.printer import format_file
@@ -52,3 +59,34 @@ def test_a_keyword_used_as_a_name_is_still_that_error(text: str) -> None:
     with pytest.raises(RulesSyntaxError) as err:
         parse(text)
     assert err.value.code == "E-keyword-name"
+
+
+def _let_chain_scene(tmp_path: Path, n: int) -> Path:
+    lets = "\n".join(f"    let a{i} = a{i - 1} + 1.0" for i in range(1, n))
+    path = tmp_path / "chain.rules"
+    path.write_text(f"""gmap 1
+embedding pos : vec3 on vertex
+embedding q : float on vertex = 0
+attribute chain(v: vertex) {{
+    let a0 = v.q
+{lets}
+    v.q = a{n - 1}
+}}
+scene s {{
+    mesh polyline(3, length=1)
+    step {{ chain }}
+    run 2 steps -> "out/chain.pvd" write q
+}}
+""")
+    return path
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_chain_of_250_lets_runs(tmp_path: Path, backend: str) -> None:
+    """Each back end resolves the lets a value reads in order, not by recursing through
+    the whole chain (which hit Python's recursion limit near 250 lets)."""
+    path = _let_chain_scene(tmp_path, 250)
+    assert [d for d in check_files([path]) if d.severity == "error"] == []
+    setup = setup_scene(path)
+    Runner(setup, RunOptions(backend=backend, out_dir=tmp_path)).run()
+    assert np.array_equal(setup.gmap.values("q"), np.full(4, 2 * 249.0))

@@ -262,7 +262,9 @@ class _Codegen:
         if isinstance(node, ir.HoistRef):
             h = f"h{int(node.index)}"
             return [self.emit(f"{h}[i{s}]") for s in _suffixes(node.type)]
-        if isinstance(node, ir.LetRef):
+        if isinstance(node, ir.LetRef):  # the lets it needs first, in order: no deep recursion
+            for j in ir.lets_needed(self.k.lets, node.index, lambda j: self.k.lets[j] in self.memo):
+                self.comps(self.k.lets[j])
             return self.comps(self.k.lets[node.index])
         if isinstance(node, ir.Reduce):
             return self._reduce(node)

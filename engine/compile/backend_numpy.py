@@ -316,7 +316,9 @@ class NumpyEvaluator:
             return inp.read(node.path, node.emb, node.type)
         if isinstance(node, ir.Reduce):
             return inp.reduce(node)
-        if isinstance(node, ir.LetRef):
+        if isinstance(node, ir.LetRef):  # the lets it needs first, in order: no deep recursion
+            for j in ir.lets_needed(self.lets, node.index, lambda j: self.lets[j] in self.memo):
+                self.comps(self.lets[j])
             return self.comps(self.lets[node.index])
         if isinstance(node, ir.HoistRef):
             return inp.hoist(node.index, node.type)

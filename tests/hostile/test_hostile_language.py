@@ -215,3 +215,15 @@ def test_each_rule_looks_at_each_orbit_type_once_not_at_each_embedding(
     assert [d for d in diags if d.severity == "error"] == []
     orbit_types = 2  # vertex, <a0>
     assert 0 < len(calls) <= 4 * orbit_types
+
+
+def test_a_let_chain_too_deep_to_compile_is_rejected_where_it_passes_the_limit() -> None:
+    from gmrules.rules.check_lets import MAX_INLINED_DEPTH
+
+    n = MAX_INLINED_DEPTH + 50
+    lets = "".join(f"    let a{i} = a{i - 1} + 1.0\n" for i in range(1, n))
+    text = ("gmap 1\nembedding q : float on vertex\nattribute chain(v: vertex) {\n"
+            f"    let a0 = v.q\n{lets}    v.q = a{n - 1}\n}}\n")
+    diags = check_text(text)
+    # a0 = v.q is one operation deep (line 4), so a400 (line 404) is the first past 400
+    assert [(d.code, d.line) for d in diags] == [("E-too-deep", 4 + MAX_INLINED_DEPTH)]
