@@ -32,6 +32,8 @@ from gmrules.rules.check_common import expression_type, names_in, type_accepts
 from gmrules.rules.check_lets import check_let_depth
 from gmrules.rules.check_scene import check_scene
 from gmrules.rules.check_topology import check_rule
+from gmrules.rules.check_uses import foreign_dimensions
+from gmrules.rules.check_values import check_values
 from gmrules.rules.errors import CheckError, Diagnostic, SourceError
 from gmrules.rules.loader import Program, load, load_text, std_folder
 from gmrules.rules.symbols import Symbols, collect
@@ -205,6 +207,8 @@ def check_symbols(files: Sequence[ast.File], symbols: Symbols) -> None:
     _check_defaults(symbols)
     for f in files:
         for d in f.decls:
+            if not isinstance(d, ast.ParamDecl):  # parameters are computed in float
+                check_values(d, symbols)
             if isinstance(d, ast.Rule):
                 check_rule(d, symbols)
             elif isinstance(d, ast.AttributeRule):
@@ -227,6 +231,7 @@ def _analyse(program: Program) -> tuple[Symbols, list[Diagnostic]]:
     symbols = collect(program.files)
     check_symbols(program.files, symbols)
     diagnostics = [d for d in symbols.diagnostics if not _library_warning(d, program)]
+    diagnostics = foreign_dimensions(diagnostics, program, symbols.dim)
     return symbols, _ordered(diagnostics, [f.path for f in program.files])
 
 

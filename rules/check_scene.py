@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gmrules.rules import ast, types
-from gmrules.rules.check_common import did_you_mean, expression_type
+from gmrules.rules.check_common import did_you_mean, expression_type, orbit_text
 from gmrules.rules.symbols import Symbols
 
 __all__ = ["GENERATORS", "INTEGRATORS", "Generator", "check_scene"]
@@ -89,6 +89,10 @@ class _SceneChecker:
             elif isinstance(item, (ast.Init, ast.Step)):
                 for sub in item.items:
                     self.step_item(sub)
+                if isinstance(item, ast.Init):
+                    self.init_items(item)
+                else:
+                    self.integrated(item)
             elif isinstance(item, ast.Fix):
                 self.fix(item)
             elif isinstance(item, ast.Run):
@@ -186,6 +190,43 @@ class _SceneChecker:
         elif isinstance(item, ast.Apply):
             self.apply(item)
 
+    def init_items(self, init: ast.Init) -> None:
+        """``init`` runs attribute rules and assignments once on the mesh, and again on the
+        cells each topological change of the run touches: it cannot apply or integrate."""
+        for item in init.items:
+            if isinstance(item, ast.Apply):
+                self.error(item.span, "E-init-item",
+                           f"'apply {item.rule}' cannot be in init: init holds attribute rules "
+                           "and assignments, run on the mesh before the first step",
+                           f"to edit the mesh once before the run, apply the rule to the mesh "
+                           f"file: gmrules apply FILE.rules {item.rule} MESH -o cut.vtu, and "
+                           f'use mesh "cut.vtu"')
+            elif isinstance(item, ast.Integrate):
+                self.error(item.span, "E-init-item",
+                           f"'integrate {item.name}' cannot be in init: time steps are in step",
+                           f"move it to the step block: step {{ ...; integrate {item.name} }}")
+
+    def integrated(self, step: ast.Step) -> None:
+        """A step that writes forces but has no ``integrate`` moves nothing."""
+        if any(isinstance(i, ast.Integrate) for i in step.items):
+            return
+        writer = next((i for i in step.items if "force" in self.writes(i)), None)
+        if writer is not None:
+            self.warning(writer.span, "W-no-integrate",
+                         "the step computes 'force' but has no 'integrate': nothing will move",
+                         "end the step with, e.g., integrate symplectic_euler")
+
+    def writes(self, item: ast.StepItem) -> set[str]:
+        """The embeddings a step item writes (attribute rules and assignments)."""
+        if isinstance(item, ast.WholeAssign):
+            return {item.embedding}
+        rule = self.symbols.attributes.get(item.name) \
+            if isinstance(item, ast.CallRule) else None
+        if rule is None:
+            return set()
+        return {s.target.name for s in rule.body
+                if isinstance(s, ast.Assign) and isinstance(s.target, ast.Attr)}
+
     def call_rule(self, item: ast.CallRule) -> None:
         if item.name in self.symbols.attributes:
             return
@@ -249,11 +290,21 @@ class _SceneChecker:
         if item.every is not None and item.every <= 0:
             self.error(item.span, "E-run-every", "'every' must be a positive number of steps",
                        "write, e.g.: every 10")
+        dim = self.symbols.dim
+        top = {1: "edge", 2: "face", 3: "volume"}.get(dim, "face")
+        writable = (ast.cell_orbit("vertex", dim), ast.cell_orbit(top, dim))
         for name in item.write:
-            if name not in self.symbols.embeddings:
+            emb = self.symbols.embeddings.get(name)
+            if emb is None:
                 self.error(item.span, "E-unknown-embedding",
                            f"'write {name}': unknown embedding '{name}'",
                            did_you_mean(name, self.symbols.embeddings, what="embeddings"))
+            elif tuple(sorted(emb.orbit)) not in {tuple(sorted(o)) for o in writable}:
+                self.error(item.span, "E-write-orbit",
+                           f"'write {name}': an output holds vertex and {top} values, and "
+                           f"'{name}' is on {orbit_text(tuple(emb.orbit), dim)}",
+                           f"write a {top} or vertex embedding computed from it, e.g. with "
+                           f"mean(...) in an attribute rule over {top}s")
         if item.write and item.path is None:
             self.warning(item.span, "W-write-without-output",
                          "'write' names embeddings but the run has no output file",

@@ -12,7 +12,7 @@ import errno
 import importlib.resources
 import os
 import stat
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
@@ -42,10 +42,13 @@ class Program:
         files: every file once, in dependency order (a used file before its users); the
             main file is last.
         main: the file that was loaded.
+        loaded_by: a used file's path -> the ``use`` that first loaded it and the path of the
+            file that holds that ``use``.
     """
 
     files: list[ast.File]
     main: ast.File
+    loaded_by: dict[str, tuple[ast.Use, str]] = field(default_factory=dict)
 
 
 def std_folder() -> Traversable:
@@ -101,6 +104,7 @@ class _Loader:
         self.done: dict[str, ast.File] = {}
         self.order: list[ast.File] = []
         self.active: list[str] = []
+        self.loaded_by: dict[str, tuple[ast.Use, str]] = {}
 
     def resolve(self, use: ast.Use, user: ast.File) -> Traversable | Path:
         if use.path.startswith(STD_PREFIX):
@@ -153,6 +157,7 @@ class _Loader:
                          f"looked at {where}; 'use' reads regular files of at most "
                          f"{MAX_BYTES // 2**20} MiB") from None
         shown = str(where) if isinstance(where, Path) else use.path
+        self.loaded_by.setdefault(shown, (use, user.path))
         self.visit(parse(data, shown), key)
 
 
@@ -173,7 +178,7 @@ def load_text(text: str, path: str = "<string>", *, std: Traversable | Path | No
     main = parse(text, path)
     key = _Loader.key(Path(path)) if path != "<string>" else path
     loader.visit(main, key)
-    return Program(files=loader.order, main=main)
+    return Program(files=loader.order, main=main, loaded_by=loader.loaded_by)
 
 
 def load(path: str | Path, *, std: Traversable | Path | None = None) -> Program:
@@ -195,4 +200,4 @@ def load(path: str | Path, *, std: Traversable | Path | None = None) -> Program:
     loader = _Loader(std if std is not None else std_folder())
     main = parse(data, str(path))
     loader.visit(main, _Loader.key(Path(path)))
-    return Program(files=loader.order, main=main)
+    return Program(files=loader.order, main=main, loaded_by=loader.loaded_by)

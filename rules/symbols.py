@@ -118,9 +118,11 @@ class Symbols:
         return None
 
 
-def _dimension(files: Iterable[ast.File], symbols: Symbols) -> None:
+def _dimension(files: list[ast.File], symbols: Symbols) -> None:
+    """The program's dimension: the main file's ``gmap`` (the last file), else the first one
+    found; every other ``gmap`` that differs is an E-dimension-conflict where it is."""
     decl: ast.GmapDecl | None = None
-    for f in files:
+    for f in files[-1:] + files[:-1]:
         for d in f.decls:
             if not isinstance(d, ast.GmapDecl):
                 continue

@@ -11,7 +11,7 @@ import pytest
 from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.runner import Runner, setup_scene
 from gmrules.rules import ast
-from gmrules.rules.check import check_files
+from gmrules.rules.check import check_files, check_text
 from gmrules.rules.errors import RulesSyntaxError
 from gmrules.rules.parser import parse
 from gmrules.rules.printer import format_file
@@ -90,3 +90,134 @@ def test_a_chain_of_250_lets_runs(tmp_path: Path, backend: str) -> None:
     setup = setup_scene(path)
     Runner(setup, RunOptions(backend=backend, out_dir=tmp_path)).run()
     assert np.array_equal(setup.gmap.values("q"), np.full(4, 2 * 249.0))
+
+
+# ------------------------------------------------- check rejects what run rejects
+
+def _codes(text: str, path: str = "<string>") -> list[tuple[int, str]]:
+    return [(d.line, d.code) for d in check_text(text, path)]
+
+
+CLOTH = """gmap 2
+use "std/van_gelder"
+use "std/mass2d"
+use "std/topology2d"
+param young = 4.0e4, thickness = 0.0005, density = 0.3, dt = 0.0005
+embedding strain : float on <a0> = 0
+scene cloth {{
+    mesh grid(4, 4)
+    init {{ {init} }}
+    step {{ {step} }}
+    run 20 steps every 5 -> "out/cloth.pvd" write {write}
+}}
+"""
+GOOD_STEP = "force = vec3(gx, gy, gz) * mass; face_spring; integrate verlet"
+
+
+def cloth(init: str = "rest_state; van_gelder; corner_mass; lump_mass",
+          step: str = GOOD_STEP, write: str = "pos, vel") -> str:
+    return CLOTH.format(init=init, step=step, write=write)
+
+
+def test_the_cloth_scene_is_clean() -> None:
+    assert _codes(cloth()) == []
+
+
+@pytest.mark.parametrize("item", ["apply split_edge", "apply split_edge once",
+                                  "integrate verlet"])
+def test_init_cannot_apply_or_integrate(item: str) -> None:
+    assert _codes(cloth(init=f"rest_state; {item}")) == [(9, "E-init-item")]
+
+
+def test_write_of_an_embedding_no_output_holds() -> None:
+    assert _codes(cloth(write="pos, strain")) == [(11, "E-write-orbit")]
+
+
+def test_forces_without_integrate_warn() -> None:
+    diags = check_text(cloth(step="force = vec3(gx, gy, gz) * mass; face_spring"))
+    assert [(d.line, d.code, d.severity) for d in diags] == [(10, "W-no-integrate",
+                                                               "warning")]
+
+
+def test_a_builtin_numba_cannot_run_warns() -> None:
+    text = ("gmap 2\nembedding m : mat3 on face\n"
+            "attribute b(f: face) { f.m = eigh(f.m) }\n")
+    assert _codes(text) == [(3, "W-numba-unsupported")]
+
+
+@pytest.mark.parametrize(("expr", "bad"), [
+    ("3037000500 * 3037000500", True), ("9223372036854775807 + 1", True),
+    ("-9223372036854775807 - 2", True), ("3037000499 * 3037000499", False),
+    ("3037000500 * 3037000500.0", False)])
+def test_integer_constants_that_wrap_are_errors(expr: str, bad: bool) -> None:
+    text = f"gmap 2\nembedding k : float on vertex\nattribute a(v: vertex) {{ v.k = {expr} }}\n"
+    assert _codes(text) == ([(3, "E-int-overflow")] if bad else [])
+
+
+@pytest.mark.parametrize("lib", ["std/topology3d", "std/mass1d"])
+def test_a_library_of_another_dimension_is_one_error_at_the_use(lib: str) -> None:
+    text = f'gmap 2\nuse "std/van_gelder"\n\nuse "{lib}"\n'
+    diags = check_text(text, "scene.rules")
+    assert [(d.file, d.line, d.code) for d in diags] == [("scene.rules", 4, "E-use-dimension")]
+
+
+def test_a_library_of_another_dimension_without_gmap_in_the_user_file() -> None:
+    diags = check_text('use "std/van_gelder"\nuse "std/topology3d"\n', "scene.rules")
+    assert [(d.file, d.line, d.code) for d in diags] == [("scene.rules", 2, "E-use-dimension")]
+
+
+# ---------------------------------------------------------- run-time warnings
+
+def _run(tmp_path: Path, text: str) -> list[str]:
+    path = tmp_path / "scene.rules"
+    path.write_text(text)
+    warnings: list[str] = []
+    Runner(setup_scene(path), RunOptions(backend="numpy", out_dir=tmp_path,
+                                         on_warning=warnings.append)).run()
+    return warnings
+
+
+def test_apply_once_at_applies_one_match_where_the_condition_holds(tmp_path: Path) -> None:
+    path = tmp_path / "scene.rules"
+    path.write_text(SCENE)
+    setup = setup_scene(path)
+    edges = setup.gmap.count_cells("edge")
+    Runner(setup, RunOptions(backend="numpy", out_dir=tmp_path)).run()
+    assert setup.gmap.count_cells("edge") == edges + 3  # one split per step
+    # every new vertex is the midpoint of an edge with an end at x > 0.5 (so x >= 0.5);
+    # without the condition the first match splits an edge at x = 1/6
+    x = setup.gmap.values("pos")[:, 0]
+    assert x.shape[0] == 16 + 3
+    assert int(np.sum(x < 0.5 - 1e-9)) == 8
+
+
+def test_a_rule_whose_left_graph_never_matches_warns_once_with_the_reason(
+        tmp_path: Path) -> None:
+    warnings = _run(tmp_path, """gmap 2
+use "std/topology2d"
+scene s {
+    mesh grid(3, 3)
+    step { apply remove_face at n0.pos.x > 0.5 }
+    run 3 steps
+}
+""")
+    found = [w for w in warnings if "remove_face matched nothing" in w]
+    assert len(found) == 1 and "a2-free" in found[0]
+
+
+def test_free_vertices_without_mass_warn(tmp_path: Path) -> None:
+    warnings = _run(tmp_path, """gmap 1
+use "std/mass_spring"
+use "std/mass1d"
+param ks = 500.0, kd = 0.05, cv = 0.0001
+param line_density = 0.0
+param dt = 0.0005
+scene rope {
+    mesh polyline(4, length=1)
+    init { rest_state; edge_springs; segment_mass; lump_mass }
+    fix v.pos.x < 0.001
+    step { force = vec3(gx, gy, gz) * mass; spring; integrate symplectic_euler }
+    run 2 steps
+}
+""")
+    assert [w for w in warnings if "mass <= 0" in w and "[1, 2, 3, 4]" in w]

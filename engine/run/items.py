@@ -72,6 +72,7 @@ class StepItems:
         self._ke: float | None = None  # kinetic energy from a fused integrator, this step
         self._last_good = LastGood(self._kept_names(), self.plan.has_apply)
         self._timed = True  # this step runs its items one by one
+        self._no_match_warned: set[int] = set()
 
     def _kept_names(self) -> tuple[str, ...]:
         run = self.setup.run
@@ -161,6 +162,7 @@ class StepItems:
         applied = int(getattr(rep, "applied", 0))
         self._count(item.name, int(getattr(rep, "matches", 0)), t0, applied)
         if not applied:
+            self._warn_no_match(item, rep)
             return
         self._force_fresh = False
         touched = getattr(rep, "touched", {}) or {}
@@ -169,6 +171,22 @@ class StepItems:
             st.rows, st.calls = rows, st.calls + 1
         self._check_finite(item.name, self.gmap.embeddings)
         self.stability_check(self.step)
+
+    def _warn_no_match(self, item: PlanItem, rep: object) -> None:
+        """Warn, once per item, when the left graph of an unguarded rule matches nowhere:
+        the step does nothing, every time, for a reason the rule's shape gives."""
+        rule = item.rule
+        if rule is None or rule.guard is not None or getattr(rep, "matches", 1) != 0 \
+                or id(item) in self._no_match_warned:
+            return
+        self._no_match_warned.add(id(item))
+        loops = sorted({(a.alpha, x.name) for c in rule.left.chains
+                        for a, x, y in zip(c.arcs, c.nodes, c.nodes[1:], strict=False)
+                        if x.name == y.name})
+        why = (f": its left graph needs every dart of {loops[0][1]} a{loops[0][0]}-free "
+               f"({loops[0][1]} -a{loops[0][0]}- {loops[0][1]}) and no candidate is (unsew "
+               "it first)" if loops else ": no cell has the shape of its left graph")
+        self.warn(f"apply {rule.name} matched nothing at step {self.step}{why}")
 
     def run_item(self, item: PlanItem) -> None:
         """Run one kept step item."""

@@ -26,7 +26,7 @@ from gmrules.engine.run.options import TIMED_EVERY, RunOptions
 from gmrules.engine.run.outputs import resume
 from gmrules.engine.run.report import RunReport
 from gmrules.engine.run.scene import setup_scene
-from gmrules.engine.run.stability import choose_dt
+from gmrules.engine.run.stability import choose_dt, vertex_arrays
 
 __all__ = ["Runner", "run_scene"]
 
@@ -81,11 +81,25 @@ class Runner(StepItems):
             self.stability_check(self.step)
             return
         self.run_init()
+        self._warn_massless()
         self.choose_dt()
         self.stability_check(0)
         self.guard.state["floor"] = energy_floor(self.gmap, self.dt, total)
         self.outputs.open(self.gmap)
         self.outputs.write_frame(self.t, self.gmap)
+
+    def _warn_massless(self) -> None:
+        """Warn when an integrator will leave free vertices still: mass ≤ 0 after init."""
+        if not any(i.kind == "integrate" for i in self.plan.step) \
+                or "mass" not in self.gmap.embeddings:
+            return
+        mass, fixed = vertex_arrays(self.gmap)
+        bad = np.flatnonzero((mass <= 0) & ~fixed)
+        if bad.size:
+            more = f" ({bad.size} in all)" if bad.size > MAX_CELLS else ""
+            self.warn(f"vertices {bad[:MAX_CELLS].tolist()}{more} have a mass <= 0 after init "
+                      "and are not fixed: the integrator does not move them; give every "
+                      "vertex a positive mass (or fix it)")
 
     def run_init(self) -> None:
         """Run the init items once, on every row."""
