@@ -243,5 +243,28 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "E-duplicate", "",
         "attribute spring(e: <a0>) { e.force += e.k }\nattribute spring(e: <a0>) { }\n",
         "two declarations of one name"),
+    SemanticMistake(
+        "E-init-item", "'integrate symplectic_euler' cannot be in init: time steps are in step",
+        "scene s { mesh grid(2, 2); init { integrate symplectic_euler } }\n",
+        "an integrator in init"),
+    SemanticMistake(
+        "E-write-orbit", "'write k': an output holds vertex and face values, and 'k' is on "
+        "<a0>",
+        'scene s { mesh grid(2, 2); run 10 steps every 1 -> "out.pvd" write pos, k }\n',
+        "writing an embedding on an orbit the output cannot hold"),
+    SemanticMistake(
+        "W-no-integrate", "the step computes 'force' but has no 'integrate': nothing will move",
+        "scene s { mesh grid(2, 2); step { force = vec3(0, -9.81, 0) } }\n",
+        "forces that nothing integrates"),
+    SemanticMistake(
+        "E-int-overflow", "this integer is 9223372036854775808, outside the 64-bit range: it "
+        "would wrap around",
+        "attribute a(v: vertex) { v.pos = vec3(4611686018427387904 * 2, 0, 0) }\n",
+        "integer constants whose value wraps around"),
+    SemanticMistake(
+        "E-use-dimension", "'std/topology3d' is written for 3-G-maps and this program is a "
+        "2-G-map",
+        'use "std/topology3d"\n',
+        "a library of another dimension"),
 )
 """Every known semantic mistake; an empty message is that of the module that reports it."""
