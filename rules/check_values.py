@@ -10,6 +10,7 @@ default (numba) back end cannot run.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 
 from gmrules.rules import ast
@@ -46,7 +47,9 @@ def _post_order(root: object) -> Iterator[object]:
                      if isinstance(c, tuple) or hasattr(c, "__dataclass_fields__"))
 
 
+@functools.cache
 def _numba_less() -> frozenset[str]:
+    """The built-ins without a numba expansion for any of their signatures."""
     return frozenset(name for name, b in BUILTINS.items()
                      if all(x is None for x in b.expand))
 
