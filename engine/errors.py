@@ -8,6 +8,7 @@ import numpy as np
 from gmrules.rules.errors import GmrulesError
 
 __all__ = [
+    "CacheError",
     "DivergenceError",
     "GmrulesError",
     "InvalidGMapError",
@@ -15,6 +16,7 @@ __all__ = [
     "MeshError",
     "SceneError",
     "SewError",
+    "ThreadsError",
 ]
 
 
@@ -79,6 +81,7 @@ class DivergenceError(GmrulesError):
         embedding: the embedding holding bad values.
         cells: a few offending cell ids.
         last_good: path of the last good state written, if any.
+        t: the simulated time at the start of that step, s (None if unknown).
     """
 
     def __init__(
@@ -89,10 +92,38 @@ class DivergenceError(GmrulesError):
         embedding: str | None = None,
         cells: Sequence[int] | np.ndarray | None = None,
         last_good: str | None = None,
+        t: float | None = None,
     ) -> None:
         self.step = step
+        self.t = t
         self.rule = rule
         self.embedding = embedding
         self.cells = None if cells is None else np.asarray(cells, dtype=np.int64)
         self.last_good = last_good
         super().__init__(message)
+
+
+class CacheError(GmrulesError):
+    """The kernel cache folder (``GMRULES_CACHE``) cannot be used.
+
+    Attributes:
+        path: the folder (or the file in the way).
+    """
+
+    def __init__(self, message: str, path: str) -> None:
+        self.path = path
+        super().__init__(message)
+
+
+class ThreadsError(GmrulesError):
+    """A thread count outside 1..the cores this process may use.
+
+    Attributes:
+        requested: the count asked for.
+        available: the cores available.
+    """
+
+    def __init__(self, requested: int, available: int) -> None:
+        self.requested, self.available = requested, available
+        super().__init__(f"--threads {requested}: expected a count from 1 to {available} "
+                         f"(the cores this process may use)")

@@ -42,8 +42,9 @@ scene osc {
 }
 """
 
-KEYS = {"steps", "dt", "wall_s", "compile_s", "step_ms", "rules", "skipped", "hoisted",
-        "outputs"}
+KEYS = {"scene", "steps", "start_step", "dt", "t", "wall_s", "compile_s", "backend", "threads",
+        "step_ms", "rules", "skipped", "hoisted", "fused", "fused_ms", "fused_calls",
+        "stability", "solver", "warnings", "outputs", "checkpoints", "diverged"}
 
 
 @pytest.fixture
@@ -66,7 +67,8 @@ def test_json_keys(scene: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert data["steps"] == 20 and data["dt"] == 2e-3
     assert set(data["step_ms"]) == {"median", "min", "max"}
     assert data["rules"]["spring"]["calls"] == 20
-    assert set(data["rules"]["spring"]) == {"rows", "calls", "ms"}
+    assert set(data["rules"]["spring"]) == {"rows", "calls", "ms", "ms_measured",
+                                            "ms_estimated", "applied"}
     assert "unused" in data["skipped"] and "unused" not in data["rules"]
     assert len(data["outputs"]) == 5 + 1 and all(Path(p).exists() for p in data["outputs"])
     assert all(Path(p).parent == scene.parent / "out" for p in data["outputs"])

@@ -4,15 +4,17 @@
 
     gmrules run SCENE.rules [--scene NAME] [--steps N] [--dt DT|auto] [-p k=v]...
                 [--backend numba|numpy] [--out DIR] [--checkpoint P [--checkpoint-every K]]
-                [--resume P] [--report] [--json]
+                [--resume P] [--threads N] [--report] [--json]
     gmrules explain SCENE.rules [--scene NAME] [--dt DT|auto] [-p k=v]... [--backend ...]
 
 ``run`` shows a progress bar on stderr when stderr is a terminal, prints warnings (a dt above
 the stability limit) on stderr as ``gmrules: warning: ...``, and ends with a one-line
-summary, the ``--report`` table, or ONE JSON object (``--json``) with the keys ``steps``,
-``dt``, ``wall_s``, ``compile_s``, ``step_ms`` (``median``/``min``/``max``), ``rules``
-(name -> ``rows``/``calls``/``ms``), ``skipped``, ``hoisted`` and ``outputs``.  A diverging
-run exits 1 with the message (step, rule, cells, where the last good state went).
+summary, the ``--report`` table, or ONE JSON object (``--json``,
+:meth:`~gmrules.engine.run.report.RunReport.as_json`: counts, times, warnings, stability
+estimates, fused loops, solver statistics, outputs).  When compiling took more than
+:data:`SHOW_COMPILE_S` seconds, the summary says so.  A diverging run exits 1 with the
+message (step, rule, cells, where the last good state went); with ``--json`` it still
+prints its JSON object, whose ``"diverged"`` holds the same details.
 
 ``explain`` lives in :mod:`gmrules.engine.cli.explain` (one module per sub-command) and
 shares the scene arguments defined here (:func:`add_scene_arguments`).
@@ -28,12 +30,17 @@ import sys
 import time
 from typing import TextIO
 
+from gmrules.engine.errors import DivergenceError
 from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.report import RunReport
 from gmrules.engine.run.scene import parse_overrides, setup_scene
 
 __all__ = ["HELP", "ProgressBar", "add_scene_arguments", "configure", "overrides_of", "run"]
 
 HELP = "run a scene: time steps, outputs, checkpoints, a report"
+
+SHOW_COMPILE_S = 1.0
+"""The summary line names the compile time when it is longer than this, s."""
 
 
 def _dt(text: str) -> float | str:
@@ -90,6 +97,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="steps between checkpoints (default: the output's every K, "
                              "else 100)")
     parser.add_argument("--resume", metavar="PATH", help="continue a run from a checkpoint")
+    parser.add_argument("--threads", type=_positive, metavar="N",
+                        help="threads of the numba loops (1 to the cores available; default:"
+                             " 1 for small meshes, else all)")
     parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -140,18 +150,36 @@ def run(args: argparse.Namespace) -> int:
     options = RunOptions(steps=args.steps, dt="auto" if args.dt == "auto" else None,
                          backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,
                          checkpoint_every=args.checkpoint_every, resume=args.resume,
-                         progress=progress, on_warning=_warn, fuse=fuse_option(args))
-    report = Runner(setup, options).run()
+                         progress=progress, on_warning=_warn, fuse=fuse_option(args),
+                         threads=args.threads)
+    runner = Runner(setup, options)
+    try:
+        report = runner.run()
+    except DivergenceError as exc:
+        if not args.json:
+            raise
+        _diverged_json(runner.report, exc)
+        raise
     if args.json:
         print(json.dumps(report.as_json()))
     elif args.report:
         print(report.format())
     else:
         files = f", {len(report.outputs)} file(s) written" if report.outputs else ""
+        compiled = f" (compiling {report.compile_s:.1f} s)" \
+            if report.compile_s > SHOW_COMPILE_S else ""
         print(f"scene {report.scene}: {report.steps} steps, t = {report.t:.4g} s, "
-              f"dt = {report.dt:.4g} s, {report.wall_s:.2f} s{files}")
+              f"dt = {report.dt:.4g} s, {report.wall_s:.2f} s{compiled}{files}")
         print(_where(report.outputs))
     return 0
+
+
+def _diverged_json(report: RunReport, exc: DivergenceError) -> None:
+    """Print the JSON object of a run that diverged (``main`` then prints the error)."""
+    cells = [] if exc.cells is None else [int(c) for c in exc.cells]
+    report.set_diverged(exc.step, exc.t, exc.rule, exc.embedding, cells, str(exc),
+                        exc.last_good)
+    print(json.dumps(report.as_json()))
 
 
 def _where(outputs: list[str]) -> str:

@@ -47,8 +47,10 @@ from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
+from gmrules.engine.compile.cache import cache_folder, compile_cached, ensure_folder
 from gmrules.engine.compile.fusion import Access, Phase, Resource, touch
 from gmrules.engine.compile.kernels import KernelError
+from gmrules.engine.compile.threads import parallel_loops
 from gmrules.rules import ir
 from gmrules.rules.builtins import BUILTINS
 
@@ -56,7 +58,7 @@ if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel, Topology
 
 __all__ = ["HEADER", "Layout", "NumbaProgram", "UnsupportedError", "WritePlan", "arg_names",
-           "cache_folder", "generate", "kernel_phases", "load_source", "loop_lines",
+           "cache_folder", "generate", "header", "kernel_phases", "load_source", "loop_lines",
            "plan_layout", "source_path", "validate_source"]
 
 _SHAPES = {"bool": (), "int": (), "float": (), "vec3": (3,), "mat3": (3, 3)}
@@ -77,12 +79,6 @@ class UnsupportedError(KernelError):
         self.feature = feature
         super().__init__(f"{feature}() is not supported by the numba back end yet; run this "
                          "rule with the numpy back end", rule, "unsupported")
-
-
-def cache_folder() -> Path:
-    """Where generated kernels live: ``$GMRULES_CACHE`` or ``~/.cache/gmrules/kernels``."""
-    env = os.environ.get("GMRULES_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "gmrules" / "kernels"
 
 
 # ------------------------------------------------------------------------- layout
@@ -522,10 +518,19 @@ HEADER = [
 ]
 
 
-def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = None) -> str:
+def header(parallel: bool = True) -> list[str]:
+    """:data:`HEADER`, with ``parallel=False`` for serial loops (``prange`` is then
+    ``range``; see :mod:`gmrules.engine.compile.threads`)."""
+    if parallel:
+        return list(HEADER)
+    return [*HEADER[:-1], HEADER[-1].replace("parallel=True", "parallel=False")]
+
+
+def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = None,
+             parallel: bool = True) -> str:
     """The Python source of a kernel (validated by :func:`validate_source`): one loop per
-    phase (``phases``: from :func:`kernel_phases` when not given); it returns how many
-    rows wrote a NaN or ±Inf value (0: every value written is finite).
+    phase (``phases``: from :func:`kernel_phases` when not given), parallel or serial; it
+    returns how many rows wrote a NaN or ±Inf value (0: every value written is finite).
 
     Raises:
         UnsupportedError: if the rule uses a built-in numba does not support yet.
@@ -536,7 +541,7 @@ def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = No
     for p in phases:
         body += loop_lines([p], p.bound)
     failed = " + ".join(p.counter for p in phases if p.counter)
-    src = "\n".join([*HEADER, f"def kernel({', '.join(arg_names(layout))}):", *body,
+    src = "\n".join([*header(parallel), f"def kernel({', '.join(arg_names(layout))}):", *body,
                      f"    return {failed or '0'}", ""])
     validate_source(src)
     return src
@@ -577,8 +582,7 @@ def validate_source(src: str) -> None:
 def source_path(src: str) -> Path:
     """Write ``src`` to the cache folder under its hash (once); returns the file."""
     digest = hashlib.sha256(src.encode()).hexdigest()[:32]
-    folder = cache_folder()
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = ensure_folder()
     path = folder / f"gmk_{digest}.py"
     if not path.exists() or path.read_text() != src:
         tmp = folder / f".gmk_{digest}.{os.getpid()}.tmp"
@@ -603,7 +607,12 @@ def load_source(src: str, func: str = "kernel") -> Any:
 
 
 class NumbaProgram:
-    """The generated kernel of one IR, compiled on first run.
+    """The generated kernel of one IR, compiled on first run: with parallel loops when
+    numba runs several threads, serial ones otherwise (see
+    :mod:`gmrules.engine.compile.threads`); each variant is compiled when first needed.
+
+    Attributes:
+        source: the source with parallel loops (:meth:`source_for` gives either).
 
     Raises:
         UnsupportedError: at construction, if the rule uses what numba cannot run yet.
@@ -614,10 +623,14 @@ class NumbaProgram:
         self.layout = plan_layout(k)
         self.phases = kernel_phases(k, self.layout)
         self.source = generate(k, self.layout, self.phases)
-        self.fn: Any = None
+        self._fns: dict[bool, Any] = {}
         self._static_key: object = None
         self._static: tuple[Any, ...] = ()
         self.nonfinite = 0
+
+    def source_for(self, parallel: bool) -> str:
+        """The generated source with parallel or serial loops."""
+        return self.source if parallel else generate(self.ir, self.layout, self.phases, False)
 
     def _static_args(self, topo: Topology) -> tuple[Any, ...]:
         """The arguments that only change with the topology (cached on it)."""
@@ -649,12 +662,15 @@ class NumbaProgram:
         """Run on the gathered topology; updates ``values`` in place; returns the rows."""
         args = (*self._static_args(topo), prm, *(values[e] for e in self.layout.embs),
                 *hoisted)
-        if self.fn is None:
+        parallel = parallel_loops()
+        fn = self._fns.get(parallel)
+        if fn is None:
             t0 = time.perf_counter()
-            fn = load_source(self.source)
-            fn.compile(tuple(numba.typeof(a) for a in args))
-            kernel.compile_s = time.perf_counter() - t0
+            src = self.source_for(parallel)
+            fn = load_source(src)
+            compile_cached(fn, [numba.typeof(a) for a in args], source_path(src), "kernel")
+            kernel.compile_s += time.perf_counter() - t0
             kernel.loaded_from_cache = sum(fn.stats.cache_hits.values()) > 0
-            self.fn = fn
-        self.nonfinite = int(self.fn(*args))
+            self._fns[parallel] = fn
+        self.nonfinite = int(fn(*args))
         return topo.n

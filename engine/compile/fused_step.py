@@ -30,15 +30,17 @@ from typing import Any
 import numba
 import numpy as np
 from gmrules.engine.compile.backend_numba import (
-    HEADER,
     arg_names,
+    header,
     load_source,
     loop_lines,
     source_path,
     validate_source,
 )
+from gmrules.engine.compile.cache import compile_cached
 from gmrules.engine.compile.fusion import Access, Phase, Resource, schedule
 from gmrules.engine.compile.kernels import _GENERATIONS, Kernel, _bump, _param_array
+from gmrules.engine.compile.threads import parallel_loops
 from gmrules.engine.compile.worker import (
     BackgroundCompile,
     compiled_before,
@@ -108,9 +110,12 @@ class FusedStep:
         failed: why the background compile failed, or None.
         groups: the loops, each a list of (kernel index or -1 for the integrator, phase kind).
         domains: the orbit type each loop runs over.
+        parallel: whether its loops are parallel (numba ran several threads when it was
+            built, see :mod:`gmrules.engine.compile.threads`).
         source: the generated source.
         compile_s: seconds spent compiling (or loading from the disk cache).
         calls: number of runs.
+        seconds: measured wall time of those runs, s.
         keeps: whether ``keep`` is honoured.
         kept: name -> the values of ``keep`` embeddings before the last run's update.
     """
@@ -122,6 +127,7 @@ class FusedStep:
         self.kept: dict[str, np.ndarray] = {}
         self.compile_s = 0.0
         self.calls = 0
+        self.seconds = 0.0
         self._embs: list[Resource] = []
         phases: list[Phase] = []
         owners: list[int] = []
@@ -149,6 +155,7 @@ class FusedStep:
             phases[first] = self._keeping(phases[first], name, gmap)
         self.groups = [[(owners[p], phases[p].kind) for p in g] for g in order]
         self.domains = [phases[g[0]].domain for g in order]
+        self.parallel = parallel_loops()
         self.source = self._source(phases, owners, order)
         self._fn: Any = None
         self.job: BackgroundCompile | None = None
@@ -209,12 +216,13 @@ class FusedStep:
                     k = owners[p]
                     body.append(f"    bad[{k}] = bad[{k}] + {phases[p].counter}")
         args = [*self._args, *(f"v{j}" for j in range(len(self._embs))), "dt", "bad"]
-        head = list(HEADER[:5])
+        top = header(self.parallel)
+        head = top[:5]
         if self.integrator is not None:
             row = fused_rows.ROWS[self.integrator]
             head += [f"from gmrules.physics.fused import {row} as integ",
                      f"# integrator rows: {_ROWS_DIGEST}"]
-        src = "\n".join([*head, *HEADER[5:], f"def step({', '.join(args)}):", *body,
+        src = "\n".join([*head, *top[5:], f"def step({', '.join(args)}):", *body,
                          "    return ke", ""])
         validate_source(src)
         return src
@@ -308,7 +316,7 @@ class FusedStep:
                 return False
         t0 = time.perf_counter()
         fn = load_source(self.source, "step")
-        fn.compile(tuple(numba.typeof(a) for a in self._call))
+        compile_cached(fn, [numba.typeof(a) for a in self._call], path, "step")
         self._fn = fn
         self.compile_s = time.perf_counter() - t0
         if types and self.job is None:
@@ -325,6 +333,7 @@ class FusedStep:
         """Run once (compiling here first if needed, see :meth:`prepare`); returns the
         integrator's kinetic energy (J, 0.0 without one).  After the call, :attr:`bad` is
         nonzero for each kernel that wrote a NaN/±Inf value."""
+        t0 = time.perf_counter()
         if not self._valid(gmap, params):
             self._gather(gmap, params)
         if self._fn is None and not self.prepare(gmap, params):
@@ -334,6 +343,7 @@ class FusedStep:
         for a in self._token[5]:
             _bump(a)
         self.calls += 1
+        self.seconds += time.perf_counter() - t0
         return ke
 
 
@@ -348,12 +358,14 @@ class FusedRun:
         integrate: the built-in integrate item run inside, or None.
         program: the fused function.
         counted: calls already added to the run's report.
+        counted_s: seconds of them (:attr:`FusedStep.seconds`).
     """
 
     items: list[Any]
     integrate: Any | None
     program: FusedStep
     counted: int = 0
+    counted_s: float = 0.0
 
     @property
     def all_items(self) -> list[Any]:

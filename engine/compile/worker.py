@@ -140,12 +140,13 @@ class BackgroundCompile:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m gmrules.engine.compile.worker SOURCE FUNC TYPES``."""
     from gmrules.engine.compile.backend_numba import load_source
+    from gmrules.engine.compile.cache import compile_cached
 
     source, func, spec = (argv if argv is not None else sys.argv[1:])
     path = Path(source)
     types = json.loads(spec)
     fn = load_source(path.read_text(), func)
-    fn.compile(tuple(numba.typeof(_example(t)) for t in types))
+    compile_cached(fn, [numba.typeof(_example(t)) for t in types], path, func)
     mark_compiled(path, func, types)
     return 0
 

@@ -4,9 +4,10 @@ Consecutive numba items of the step, with a single-stage integrator right after 
 as one generated function (:mod:`gmrules.engine.compile.fused_step`), bit for bit the same
 as running them one by one.  One step in
 :data:`~gmrules.engine.run.options.TIMED_EVERY` (and the first) still runs them one by one,
-timed, for the report's per-rule times.  Under ``fuse=None`` a function never compiled
-before is compiled by a worker process (:mod:`gmrules.engine.compile.worker`) while the
-steps run item by item.
+timed, for the report's per-rule times; the fused calls are timed as a whole and split
+among their items as an estimate (:meth:`Fusion.count`).  Under ``fuse=None`` a function
+never compiled before is compiled by a worker process
+(:mod:`gmrules.engine.compile.worker`) while the steps run item by item.
 """
 
 from __future__ import annotations
@@ -92,16 +93,24 @@ class Fusion:
             return True, max(j.seconds or 0.0 for j in jobs)
         return ready, None
 
-    def count(self, stats: Callable[[str], RuleStats]) -> None:
-        """Add the fused calls to the report: each at the mean time of the timed ones."""
+    def count(self, stats: Callable[[str], RuleStats]) -> tuple[float, int]:
+        """Add the fused calls to the report: the measured time of each fused run, split
+        among its items in proportion to their timed means (an estimate; equal shares
+        when none was timed).  Returns the measured ms and calls added."""
+        total_ms, total_calls = 0.0, 0
         for seg in self.runs:
             calls = seg.program.calls - seg.counted
-            seg.counted = seg.program.calls
-            for item in seg.all_items:
-                st = stats(item.name)
-                mean = st.ms / st.calls if st.calls else 0.0
+            ms = 1e3 * (seg.program.seconds - seg.counted_s)
+            seg.counted, seg.counted_s = seg.program.calls, seg.program.seconds
+            items = [stats(item.name) for item in seg.all_items]
+            means = [st.mean_ms for st in items]
+            weight = sum(means)
+            for st, mean in zip(items, means, strict=True):
                 st.calls += calls
-                st.ms += calls * mean
+                st.est_calls += calls
+                st.est_ms += ms * (mean / weight if weight > 0 else 1 / len(items))
+            total_ms, total_calls = total_ms + ms, total_calls + calls
+        return total_ms, total_calls
 
     def release(self) -> None:
         """Let the fused functions go (background compiles finish on their own)."""

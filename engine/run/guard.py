@@ -61,7 +61,7 @@ def divergence_error(what: str, rule: str, embedding: str, cells: np.ndarray, st
         hint = f"; {stability.describe()}: try --dt auto"
     msg = (f"the simulation diverged at step {step} (t = {t:.4g} s): {what}; "
            f"cells of {embedding}: {cells.tolist()}{hint}")
-    return DivergenceError(msg, step, rule, embedding, cells)
+    return DivergenceError(msg, step, rule, embedding, cells, t=t)
 
 
 def kinetic(gmap: GMap) -> np.ndarray | None:

@@ -72,6 +72,7 @@ class StepItems:
         self._ke: float | None = None  # kinetic energy from a fused integrator, this step
         self._last_good = LastGood(self._kept_names(), self.plan.has_apply)
         self._timed = True  # this step runs its items one by one
+        self._counted_s = 0.0  # time counted in the report by items, s
 
     def _kept_names(self) -> tuple[str, ...]:
         run = self.setup.run
@@ -92,10 +93,22 @@ class StepItems:
             st = self.report.rules[key] = RuleStats()
         return st
 
-    def _count(self, key: str, rows: int, t0: float, applied: int = 0) -> None:
+    def _inner_s(self) -> float:
+        """Seconds counted so far by items and fused runs."""
+        return self._counted_s + sum(s.program.seconds for s in self.fusion.runs)
+
+    def _count(self, key: str, rows: int, t0: float, applied: int = 0,
+               inner0: float | None = None) -> None:
+        """Count a call that started at ``t0``; with ``inner0`` (:meth:`_inner_s` at
+        ``t0``), the items it ran inside are left out of its time, so that no time is
+        counted twice."""
+        elapsed = time.perf_counter() - t0
+        if inner0 is not None:
+            elapsed -= self._inner_s() - inner0
         st = self._stats(key)
         st.rows, st.calls, st.applied = rows, st.calls + 1, st.applied + applied
-        st.ms += 1e3 * (time.perf_counter() - t0)
+        st.ms += 1e3 * elapsed
+        self._counted_s += elapsed
 
     def _check_finite(self, item_name: str, names: object) -> None:
         found = nonfinite(self.gmap, names)
@@ -140,6 +153,7 @@ class StepItems:
 
     def _integrate(self, item: PlanItem) -> None:
         integ = INTEGRATORS[item.name]
+        inner0 = self._inner_s()
         t0 = time.perf_counter()
         if integ.fused is not None and self._force_fresh and fusable(self.gmap):
             # the forces of this very state: one in-place pass, which gives the energy too
@@ -148,7 +162,7 @@ class StepItems:
             rows = self.gmap.values("pos").shape[0]
         else:
             rows = integrate_arrays(self.gmap, integ, self.t, self.dt, self._accel)
-        self._count(item.name, rows, t0)
+        self._count(item.name, rows, t0, inner0=inner0)
         self._check_finite(item.name, ("pos", "vel"))
 
     def _apply(self, item: PlanItem) -> None:

@@ -40,6 +40,9 @@ class RunOptions:
             (compiled before the first fused step), False, or None: when the run has at
             least :data:`FUSE_MIN_STEPS` steps, with a function not compiled before
             compiled by a worker process while the run goes on item by item.
+        threads: numba's thread count for the run (1 ≤ threads ≤ the available cores);
+            None: one thread on a G-map below
+            :data:`~gmrules.engine.compile.threads.PARALLEL_MIN_DARTS` darts, else all.
     """
 
     steps: int | None = None
@@ -54,3 +57,4 @@ class RunOptions:
     energy_factor: float = ENERGY_FACTOR
     energy_window: int = ENERGY_WINDOW
     fuse: bool | None = None
+    threads: int | None = None

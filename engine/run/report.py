@@ -6,6 +6,7 @@ prints :meth:`RunReport.format` and ``--json`` prints :meth:`RunReport.as_json`.
 
 from __future__ import annotations
 
+import math
 import statistics
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,16 +23,39 @@ class RuleStats:
     Attributes:
         rows: rows of its last call (matches for ``apply``).
         calls: number of calls (integrator stages included).
-        ms: total wall time, ms.  Calls inside a fused step are not timed one by one: each
-            counts as the mean of the item's timed calls (the steps run unfused, one in
-            :data:`~gmrules.engine.run.options.TIMED_EVERY`).
+        ms: measured wall time of the calls timed one by one, ms.
         applied: matches rewritten (``apply`` only).
+        est_calls: of ``calls``, those run inside a fused step, which are not timed one by
+            one (the steps run unfused, one in
+            :data:`~gmrules.engine.run.options.TIMED_EVERY`, are).
+        est_ms: their estimated share of the fused step's measured time, ms: split among
+            its items in proportion to their timed means.
     """
 
     rows: int = 0
     calls: int = 0
     ms: float = 0.0
     applied: int = 0
+    est_calls: int = 0
+    est_ms: float = 0.0
+
+    @property
+    def total_ms(self) -> float:
+        """Measured plus estimated time, ms."""
+        return self.ms + self.est_ms
+
+    @property
+    def mean_ms(self) -> float:
+        """Mean time of the calls timed one by one, ms (0 when none was)."""
+        timed = self.calls - self.est_calls
+        return self.ms / timed if timed > 0 else 0.0
+
+    def as_json(self) -> dict[str, Any]:
+        """``rows``, ``calls``, ``ms`` (measured + estimated), ``ms_measured``,
+        ``ms_estimated`` (whether ``ms`` holds an estimate) and ``applied``."""
+        return {"rows": self.rows, "calls": self.calls, "ms": self.total_ms,
+                "ms_measured": self.ms, "ms_estimated": self.est_calls > 0,
+                "applied": self.applied}
 
 
 @dataclass
@@ -56,6 +80,14 @@ class RunReport:
         warnings: warnings, in order.
         backend: the kernels' back end.
         fused: the fused step's loops, one line each (empty when the step is not fused).
+        threads: numba's thread count during the run.
+        fused_ms: measured wall time inside the fused functions, ms (their items' shares
+            are the estimates of :attr:`RuleStats.est_ms`).
+        fused_calls: calls of the fused functions.
+        solver: the time integrator's statistics: ``integrator``, ``order``, ``stages``
+            (force evaluations per step) and ``force_evaluations`` (in all); empty
+            without a built-in integrator.
+        diverged: what stopped a diverging run (see :meth:`set_diverged`), else None.
     """
 
     scene: str
@@ -75,6 +107,11 @@ class RunReport:
     warnings: list[str] = field(default_factory=list)
     backend: str = "numba"
     fused: list[str] = field(default_factory=list)
+    threads: int = 1
+    fused_ms: float = 0.0
+    fused_calls: int = 0
+    solver: dict[str, Any] = field(default_factory=dict)
+    diverged: dict[str, Any] | None = None
 
     def step_ms_summary(self) -> dict[str, float]:
         """``{"median", "min", "max"}`` of the step times, ms (zeros for no step)."""
@@ -83,19 +120,41 @@ class RunReport:
         return {"median": statistics.median(self.step_ms), "min": min(self.step_ms),
                 "max": max(self.step_ms)}
 
+    def set_diverged(self, step: int, t: float | None, rule: str | None,
+                     embedding: str | None, cells: list[int], message: str,
+                     last_good: str | None) -> None:
+        """Record a divergence (the fields of
+        :class:`~gmrules.engine.errors.DivergenceError`; ``t`` in s)."""
+        self.diverged = {"step": step, "t": t, "rule": rule, "embedding": embedding,
+                         "cells": cells, "message": message, "last_good": last_good}
+
     def as_json(self) -> dict[str, Any]:
-        """The object ``gmrules run --json`` prints."""
+        """The object ``gmrules run --json`` prints: everything :meth:`format` shows
+        (non-finite numbers become null, so that the text is strict JSON)."""
         return {
+            "scene": self.scene,
             "steps": self.steps,
+            "start_step": self.start_step,
             "dt": self.dt,
+            "t": self.t,
             "wall_s": self.wall_s,
             "compile_s": self.compile_s,
+            "backend": self.backend,
+            "threads": self.threads,
             "step_ms": self.step_ms_summary(),
-            "rules": {k: {"rows": v.rows, "calls": v.calls, "ms": v.ms}
-                      for k, v in self.rules.items()},
+            "rules": {k: v.as_json() for k, v in self.rules.items()},
             "skipped": dict(self.skipped),
             "hoisted": list(self.hoisted),
+            "fused": list(self.fused),
+            "fused_ms": self.fused_ms,
+            "fused_calls": self.fused_calls,
+            "stability": [_stability_json(st) for st in self.stability],
+            "solver": {k: _finite(v) for k, v in self.solver.items()},
+            "warnings": list(self.warnings),
             "outputs": list(self.outputs),
+            "checkpoints": list(self.checkpoints),
+            "diverged": None if self.diverged is None else
+            {k: _finite(v) for k, v in self.diverged.items()},
         }
 
     def format(self) -> str:
@@ -107,17 +166,36 @@ class RunReport:
                  f"{s['median']:.3f} (min {s['min']:.3f}, max {s['max']:.3f}), back end "
                  f"{self.backend}"]
         width = max((len(k) for k in self.rules), default=4)
-        lines.append(f"  {'rule':<{width}}  {'rows':>8}  {'calls':>7}  {'ms':>10}")
+        lines.append(f"  {'rule':<{width}}  {'rows':>8}  {'calls':>7}  {'ms':>11}")
         for name, st in self.rules.items():
             extra = f"  applied {st.applied}" if st.applied else ""
-            lines.append(f"  {name:<{width}}  {st.rows:>8}  {st.calls:>7}  {st.ms:>10.3f}{extra}")
+            ms = f"{'~' if st.est_calls else ''}{st.total_ms:.3f}"
+            lines.append(f"  {name:<{width}}  {st.rows:>8}  {st.calls:>7}  {ms:>11}{extra}")
+        if any(st.est_calls for st in self.rules.values()):
+            lines.append(f"  ~ estimated: the fused loops took {self.fused_ms:.3f} ms (measured) "
+                         f"in {self.fused_calls} calls, split among their rules in proportion "
+                         "to the rules' times on the steps run one by one")
         for name, why in self.skipped.items():
             lines.append(f"  skipped {name}: {why}")
         if self.hoisted:
             lines.append(f"  hoisted (invariant): {', '.join(self.hoisted)}")
         lines.extend(f"  fused {line}" for line in self.fused)
+        if self.solver:
+            lines.append("  solver: " + ", ".join(f"{k} {v}" for k, v in self.solver.items()))
         for st in self.stability:
             lines.append(f"  stability at step {st.step}: {st.describe()}")
         lines.extend(f"  output {p}" for p in self.outputs)
         lines.extend(f"  checkpoint {p}" for p in self.checkpoints)
         return "\n".join(lines)
+
+
+def _finite(x: Any) -> Any:
+    """``x``, or None for a float NaN or ±Inf (JSON has no such numbers)."""
+    return None if isinstance(x, float) and not math.isfinite(x) else x
+
+
+def _stability_json(st: Stability) -> dict[str, Any]:
+    """One stability estimate as JSON (what its text line says, and the line)."""
+    return {"step": st.step, "integrator": st.integrator, "omega_max": _finite(st.omega_max),
+            "damping": _finite(st.damping), "dt_limit": _finite(st.dt_limit), "dt": st.dt,
+            "ok": st.ok, "note": st.note, "text": st.describe()}

@@ -18,7 +18,9 @@ import time
 from collections.abc import Mapping
 
 import numpy as np
+from gmrules.engine.compile.cache import take_repairs
 from gmrules.engine.compile.fused_step import FusedRun
+from gmrules.engine.compile.threads import choose_threads, run_threads
 from gmrules.engine.errors import DivergenceError
 from gmrules.engine.run.guard import MAX_CELLS, energy_floor, kinetic, kinetic_total
 from gmrules.engine.run.items import StepItems
@@ -27,6 +29,7 @@ from gmrules.engine.run.outputs import resume
 from gmrules.engine.run.report import RunReport
 from gmrules.engine.run.scene import setup_scene
 from gmrules.engine.run.stability import choose_dt
+from gmrules.physics.integrators import INTEGRATORS
 
 __all__ = ["Runner", "run_scene"]
 
@@ -150,13 +153,42 @@ class Runner(StepItems):
 
         Raises:
             DivergenceError: NaN/Inf or an energy blow-up (the last good frame is written).
+            ThreadsError: ``threads`` outside 1..the available cores.
             GmrulesError: any problem of the scene.
         """
         t_start = time.perf_counter()
+        threads = choose_threads(self.gmap.n_darts, self.opt.threads)
+        with run_threads(threads):
+            self.report.threads = threads
+            return self._run(t_start)
+
+    def _solver(self) -> dict[str, object]:
+        """The report's solver statistics (what the built-in integrator records)."""
+        item = next((i for i in self.plan.active if i.kind == "integrate"
+                     and i.name in INTEGRATORS), None)
+        if item is None:
+            return {}
+        integ = INTEGRATORS[item.name]
+        forces = self.plan.force_items
+        evaluations = self.report.rules[forces[0].name].calls \
+            if forces and forces[0].name in self.report.rules else 0
+        return {"integrator": integ.name, "order": integ.order, "stages": integ.stages,
+                "force_evaluations": evaluations}
+
+    def _cache_repairs(self) -> None:
+        """One warning for the corrupt cache entries deleted since the last call."""
+        repaired = take_repairs()
+        if repaired:
+            self.warn(f"deleted {len(repaired)} corrupt kernel cache entr"
+                      f"{'y' if len(repaired) == 1 else 'ies'} and compiled again: "
+                      f"{'; '.join(repaired)}")
+
+    def _run(self, t_start: float) -> RunReport:
         run = self.setup.run
         total = self.opt.steps if self.opt.steps is not None else (run.steps if run else 0)
         every = run.every if run is not None and run.every else 1
         ck_every = self.opt.checkpoint_every or (run.every if run and run.every else 100)
+        take_repairs()  # a run reports only its own
         self._start(total)
         self.report.start_step = self.step
         self._fuse(total)
@@ -173,9 +205,12 @@ class Runner(StepItems):
                     self.opt.progress(self.step, total)
             self._checkpoint()
         finally:
+            self._cache_repairs()
             self.fusion.release()
-            self.fusion.count(self._stats)
+            fused_ms, fused_calls = self.fusion.count(self._stats)
             r = self.report
+            r.fused_ms, r.fused_calls = r.fused_ms + fused_ms, r.fused_calls + fused_calls
+            r.solver = self._solver()
             r.steps, r.t, r.dt = self.step, self.t, self.dt
             r.compile_s = self.plan.compile_s + self.fusion.compile_s
             r.wall_s = time.perf_counter() - t_start
