@@ -17,8 +17,6 @@ import argparse
 import json
 import sys
 
-from gmrules.rules.check import check_files, errors_of
-
 __all__ = ["HELP", "configure", "run"]
 
 HELP = "check .rules files: report every error and warning, exit 1 if there is an error"
@@ -40,6 +38,8 @@ def _summary(errors: int, warnings: int) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Check the files and print what was found."""
+    from gmrules.rules.check import check_files, errors_of
+
     diagnostics = check_files(args.files)
     errors = len(errors_of(diagnostics))
     if args.json:

@@ -12,8 +12,6 @@ from __future__ import annotations
 import argparse
 
 from gmrules.engine.cli.run import add_scene_arguments, fuse_option, overrides_of
-from gmrules.engine.run import RunOptions, explain
-from gmrules.engine.run.scene import setup_scene
 
 __all__ = ["HELP", "configure", "run"]
 
@@ -28,6 +26,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the plan."""
+    from gmrules.engine.run import RunOptions, explain
+    from gmrules.engine.run.scene import setup_scene
+
     setup = setup_scene(args.scene_file, args.scene, overrides_of(args))
     options = RunOptions(dt="auto" if args.dt == "auto" else None, backend=args.backend,
                          fuse=fuse_option(args))

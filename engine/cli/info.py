@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gmrules.engine.errors import InvalidGMapError
-from gmrules.engine.gmap import CELL_ORBITS, GMap
+
+if TYPE_CHECKING:
+    from gmrules.engine.gmap import GMap
 
 __all__ = ["HELP", "configure", "format_text", "run", "summarize"]
 
@@ -54,6 +56,8 @@ def summarize(gmap: GMap) -> dict[str, Any]:
 
 def _orbit_name(gmap: GMap, orbit: tuple[int, ...]) -> str:
     """``vertex`` for a cell orbit, ``<a0,a1>`` otherwise."""
+    from gmrules.engine.gmap import CELL_ORBITS
+
     for name, cell in CELL_ORBITS[gmap.dim].items():
         if cell == orbit:
             return name

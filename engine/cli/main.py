@@ -35,6 +35,7 @@ from types import ModuleType
 
 from gmrules.engine.cli import apply as cli_apply
 from gmrules.engine.cli import check as cli_check
+from gmrules.engine.cli import compile as cli_compile
 from gmrules.engine.cli import explain as cli_explain
 from gmrules.engine.cli import info as cli_info
 from gmrules.engine.cli import run as cli_run
@@ -50,6 +51,7 @@ SUBCOMMANDS: dict[str, ModuleType] = {
     "check": cli_check,
     "run": cli_run,
     "explain": cli_explain,
+    "compile": cli_compile,
     "apply": cli_apply,
 }
 

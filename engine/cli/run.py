@@ -28,12 +28,12 @@ import os
 import shlex
 import sys
 import time
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from gmrules.engine.errors import DivergenceError
-from gmrules.engine.run import Runner, RunOptions
-from gmrules.engine.run.report import RunReport
-from gmrules.engine.run.scene import parse_overrides, setup_scene
+
+if TYPE_CHECKING:  # the run room is imported when a command runs (gmrules --help is quick)
+    from gmrules.engine.run.report import RunReport
 
 __all__ = ["HELP", "ProgressBar", "add_scene_arguments", "configure", "overrides_of", "run"]
 
@@ -66,8 +66,9 @@ def _positive(text: str) -> int:
     return value
 
 
-def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments ``run`` and ``explain`` share: the file, --scene, --dt, -p, --backend."""
+def add_scene_arguments(parser: argparse.ArgumentParser, fuse: bool = True) -> None:
+    """The arguments ``run``, ``explain`` and ``compile`` share: the file, --scene, --dt, -p,
+    --backend and (with ``fuse``) --fuse."""
     parser.add_argument("scene_file", metavar="SCENE", help="the .rules file holding the scene")
     parser.add_argument("--scene", metavar="NAME", help="the scene to use (when the file has "
                                                         "several)")
@@ -78,6 +79,8 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override a param (repeatable)")
     parser.add_argument("--backend", choices=("numba", "numpy"), default="numba",
                         help="kernel back end (default: numba)")
+    if not fuse:
+        return
     parser.add_argument("--fuse", choices=("auto", "on", "off"), default="auto",
                         help="run consecutive numba items of the step as one fused function: "
                              "on, off, or auto (default: when the run has 100 steps or more)")
@@ -97,11 +100,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="steps between checkpoints (default: the output's every K, "
                              "else 100)")
     parser.add_argument("--resume", metavar="PATH", help="continue a run from a checkpoint")
+    threads_argument(parser)
+    parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def threads_argument(parser: argparse.ArgumentParser) -> None:
+    """``--threads N`` (checked against the available cores when the run starts)."""
     parser.add_argument("--threads", type=_positive, metavar="N",
                         help="threads of the numba loops (1 to the cores available; default:"
                              " 1 for small meshes, else all)")
-    parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
 class ProgressBar:
@@ -128,6 +136,8 @@ class ProgressBar:
 
 def overrides_of(args: argparse.Namespace) -> dict[str, float]:
     """Parameter overrides from ``-p`` and a numeric ``--dt``."""
+    from gmrules.engine.run.scene import parse_overrides
+
     overrides = parse_overrides(args.params)
     if isinstance(args.dt, float):
         overrides["dt"] = args.dt
@@ -145,6 +155,9 @@ def _warn(message: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the scene and print the summary, the report or the JSON object."""
+    from gmrules.engine.run import Runner, RunOptions
+    from gmrules.engine.run.scene import setup_scene
+
     setup = setup_scene(args.scene_file, args.scene, overrides_of(args))
     progress = ProgressBar(sys.stderr) if sys.stderr.isatty() else None
     options = RunOptions(steps=args.steps, dt="auto" if args.dt == "auto" else None,

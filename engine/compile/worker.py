@@ -5,9 +5,15 @@ numba compiles on the thread that asks, holding the GIL for seconds.  A fused st
 gmrules.engine.compile.worker SOURCE FUNC TYPES``: the worker imports the generated file,
 compiles ``FUNC`` for the argument types described by the JSON text ``TYPES`` and lets
 numba's on-disk cache (``cache=True``) keep the machine code; the run loads it from there
-when the worker is done.  A run that ends first leaves the worker to finish, so that the
-next run finds the function compiled.  A marker file beside the source records the types
-compiled, so a later run loads the function at once.
+when the worker is done.  A marker file beside the source records the types compiled, so a
+later run loads the function at once.
+
+The worker runs at the lowest priority (niceness :data:`NICENESS`), so that it takes only
+cycles nobody else wants, and it ends itself after :data:`MAX_SECONDS` (``SIGALRM``, armed
+by :data:`BOOT` before anything is imported) whatever happens.  A run that ends first
+leaves it to finish within that bound, so that the next run finds the function compiled:
+no worker outlives its run by more than :data:`MAX_SECONDS`, and none runs above the
+lowest priority once its run is over.
 
 Argument types are described without pickles: ``["array", dtype, ndim]`` (C-contiguous,
 writeable), ``["int"]``, ``["float"]`` or ``["bool"]``.
@@ -15,7 +21,10 @@ writeable), ``["int"]``, ``["float"]`` or ``["bool"]``.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -26,7 +35,21 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["BackgroundCompile", "compiled_before", "describe", "main", "mark_compiled"]
+__all__ = ["MAX_SECONDS", "NICENESS", "BackgroundCompile", "compiled_before", "describe", "main",
+           "mark_compiled"]
+
+NICENESS = 19
+"""The worker's niceness: the lowest priority."""
+
+MAX_SECONDS = 120
+"""A worker ends itself this long after it started, done or not, s."""
+
+BOOT = ("import runpy, signal, sys\n"
+        "if hasattr(signal, 'alarm'):\n"
+        "    signal.alarm(int(sys.argv[1]))\n"
+        "del sys.argv[1]\n"
+        "runpy.run_module('gmrules.engine.compile.worker', run_name='__main__', alter_sys=True)")
+"""``python -c BOOT MAX_S SOURCE FUNC TYPES``: the alarm first, then :func:`main`."""
 
 
 def describe(args: Sequence[Any]) -> list[list[Any]]:
@@ -67,12 +90,18 @@ def compiled_before(source: Path, func: str, types: list[list[Any]]) -> bool:
         return False
 
 
-def mark_compiled(source: Path, func: str, types: list[list[Any]]) -> None:
-    """Record that ``func`` of ``source`` is compiled for ``types`` (atomic write)."""
+def mark_compiled(source: Path, func: str, types: list[list[Any]]) -> bool:
+    """Record that ``func`` of ``source`` is compiled for ``types`` (atomic write); returns
+    False when the marker cannot be written (the cache folder was deleted meanwhile): the
+    next run then compiles again, nothing worse."""
     marker = _marker(source, func)
-    tmp = marker.with_name(f".{marker.name}.{id(types)}.tmp")
-    tmp.write_text(json.dumps(types))
-    tmp.replace(marker)
+    tmp = marker.with_name(f".{marker.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(types))
+        tmp.replace(marker)
+    except OSError:
+        return False
+    return True
 
 
 class BackgroundCompile:
@@ -82,6 +111,8 @@ class BackgroundCompile:
         source: the generated file (see :func:`gmrules.engine.compile.backend_numba.source_path`).
         func: the function's name in it.
         types: :func:`describe` of its arguments.
+        max_s: the worker ends itself after this many seconds (default
+            :data:`MAX_SECONDS`).
 
     While the worker runs, the caller's parallel loops use one thread fewer (when there
     are several), so that none of their threads waits for a core the worker holds: a
@@ -92,17 +123,25 @@ class BackgroundCompile:
         seconds: how long the worker took, once done.
     """
 
-    def __init__(self, source: Path, func: str, types: list[list[Any]]) -> None:
+    def __init__(self, source: Path, func: str, types: list[list[Any]],
+                 max_s: float | None = None) -> None:
         self.source, self.func, self.types = source, func, types
         self.log = source.with_name(f"{source.stem}.{func}.log")
         self.started = time.perf_counter()
         self.seconds: float | None = None
         with self.log.open("w") as log:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "gmrules.engine.compile.worker", str(source), func,
-                 json.dumps(types)], stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+                [sys.executable, "-c", BOOT, str(max(1, round(max_s or MAX_SECONDS))),
+                 str(source), func, json.dumps(types)],
+                stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        _lower_priority(self._proc.pid)
         self._threads = numba.get_num_threads()
         numba.set_num_threads(max(1, self._threads - 1))
+
+    @property
+    def pid(self) -> int:
+        """The worker's process id."""
+        return self._proc.pid
 
     def done(self) -> bool:
         """Whether the worker has finished (successfully or not)."""
@@ -124,11 +163,21 @@ class BackgroundCompile:
 
     def error(self) -> str:
         """The last line the worker printed (for a warning), or its exit status."""
+        code = self._proc.returncode
+        if code == -signal.SIGALRM:
+            return f"the worker ran out of its time (see {self.log})"
         try:
             lines = [ln for ln in self.log.read_text().splitlines() if ln.strip()]
         except OSError:
             lines = []
-        return lines[-1] if lines else f"exit status {self._proc.returncode}"
+        return lines[-1] if lines else f"exit status {code}"
+
+    def stop(self) -> None:
+        """End the worker now (if it still runs) and give the caller its threads back."""
+        if self._proc.poll() is None:
+            self._proc.kill()
+            self._proc.wait()
+        self.done()
 
     def release(self) -> None:
         """Give the caller its threads back and let a running worker finish on its own: it
@@ -137,15 +186,28 @@ class BackgroundCompile:
             numba.set_num_threads(self._threads)
 
 
+def _lower_priority(pid: int) -> None:
+    """Give process ``pid`` the lowest priority (where the platform lets us)."""
+    with contextlib.suppress(AttributeError, OSError):  # not POSIX, or the process ended
+        os.setpriority(os.PRIO_PROCESS, pid, NICENESS)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m gmrules.engine.compile.worker SOURCE FUNC TYPES``."""
+    """``python -m gmrules.engine.compile.worker SOURCE FUNC TYPES`` (started through
+    :data:`BOOT`, which bounds its time)."""
     from gmrules.engine.compile.backend_numba import load_source
     from gmrules.engine.compile.cache import compile_cached
 
-    source, func, spec = (argv if argv is not None else sys.argv[1:])
+    source, func, spec = argv if argv is not None else sys.argv[1:]
     path = Path(source)
     types = json.loads(spec)
-    fn = load_source(path.read_text(), func)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        print(f"{path}: {exc.strerror} (the kernel cache was removed during the run; the "
+              "next run compiles again)", file=sys.stderr)
+        return 1
+    fn = load_source(text, func)
     compile_cached(fn, [numba.typeof(_example(t)) for t in types], path, func)
     mark_compiled(path, func, types)
     return 0

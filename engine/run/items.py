@@ -94,21 +94,21 @@ class StepItems:
         return st
 
     def _inner_s(self) -> float:
-        """Seconds counted so far by items and fused runs."""
+        """Seconds counted so far by items and fused runs (compile times included)."""
         return self._counted_s + sum(s.program.seconds for s in self.fusion.runs)
 
     def _count(self, key: str, rows: int, t0: float, applied: int = 0,
-               inner0: float | None = None) -> None:
-        """Count a call that started at ``t0``; with ``inner0`` (:meth:`_inner_s` at
-        ``t0``), the items it ran inside are left out of its time, so that no time is
-        counted twice."""
-        elapsed = time.perf_counter() - t0
+               inner0: float | None = None, exclude_s: float = 0.0) -> None:
+        """Count a call that started at ``t0``, less ``exclude_s`` seconds; with ``inner0``
+        (:meth:`_inner_s` at ``t0``), the items it ran inside are left out of its time, so
+        that no time is counted twice."""
+        elapsed = time.perf_counter() - t0 - exclude_s
         if inner0 is not None:
             elapsed -= self._inner_s() - inner0
         st = self._stats(key)
         st.rows, st.calls, st.applied = rows, st.calls + 1, st.applied + applied
         st.ms += 1e3 * elapsed
-        self._counted_s += elapsed
+        self._counted_s += elapsed + exclude_s
 
     def _check_finite(self, item_name: str, names: object) -> None:
         found = nonfinite(self.gmap, names)
@@ -125,11 +125,13 @@ class StepItems:
     # ------------------------------------------------------------------ items
 
     def run_kernel(self, item: PlanItem, key: str | None = None, check: bool = True) -> None:
-        """Run a rule, assignment or integrate-rule item, count it and check its writes."""
+        """Run a rule, assignment or integrate-rule item, count it and check its writes
+        (its compile time, on a first run, is the report's ``compile_s``, not the item's)."""
         assert item.kernel is not None
+        compile0 = item.kernel.compile_s
         t0 = time.perf_counter()
         rows = item.kernel.run(self.gmap, self.params)
-        self._count(key or item.name, rows, t0)
+        self._count(key or item.name, rows, t0, exclude_s=item.kernel.compile_s - compile0)
         if check and item.kernel.nonfinite != 0:
             self._check_finite(item.name, item.writes)
 

@@ -1,0 +1,104 @@
+"""The background compile worker: low priority, bounded in time, never an orphan beyond
+its bound."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from gmrules.engine.compile import worker
+from gmrules.engine.compile.backend_numba import source_path
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.scene import setup_scene
+
+pytestmark = pytest.mark.skipif(not hasattr(signal, "alarm"), reason="POSIX only")
+
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("GMRULES_CACHE", str(tmp_path / "kcache"))
+    return tmp_path / "kcache"
+
+
+def _sleeper() -> Path:
+    """A generated file whose import never ends (a compile that would run forever)."""
+    return source_path("import time\ntime.sleep(600)\n")
+
+
+def test_worker_runs_at_the_lowest_priority_and_ends_itself_after_its_bound() -> None:
+    job = worker.BackgroundCompile(_sleeper(), "step", [], max_s=2)
+    try:
+        assert os.getpriority(os.PRIO_PROCESS, job.pid) == worker.NICENESS
+        t0 = time.monotonic()
+        code = job._proc.wait(timeout=30)
+        assert code == -signal.SIGALRM
+        assert time.monotonic() - t0 < 30
+        assert not job.ok() and "ran out of its time" in job.error()
+    finally:
+        job.stop()
+
+
+def test_stop_ends_a_running_worker() -> None:
+    job = worker.BackgroundCompile(_sleeper(), "step", [], max_s=60)
+    job.stop()
+    assert job._proc.poll() is not None and job.done()
+
+
+def test_no_worker_outlives_its_run_beyond_the_bound(tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(worker, "MAX_SECONDS", 2)
+    scene = tmp_path / "osc.rules"
+    scene.write_text(SCENE_TEXT)
+    runner = Runner(setup_scene(scene), RunOptions(steps=120, fuse=None))
+    sleeper = _sleeper()
+    real = worker.BackgroundCompile
+
+    def slow(source: Path, func: str, types: list, max_s: float | None = None
+             ) -> worker.BackgroundCompile:  # the fused step's compile never finishes
+        return real(sleeper, func, types, max_s)
+
+    monkeypatch.setattr("gmrules.engine.compile.fused_step.BackgroundCompile", slow)
+    runner.run()
+    jobs = [r.program.job for r in runner.fusion.runs if r.program.job is not None]
+    assert jobs, "the run started no worker"
+    for job in jobs:
+        if job._proc.poll() is None:  # still compiling after its run: at the lowest priority
+            assert os.getpriority(os.PRIO_PROCESS, job.pid) == worker.NICENESS
+        try:
+            assert job._proc.wait(timeout=30) == -signal.SIGALRM  # gone within its bound
+        except subprocess.TimeoutExpired:
+            job.stop()
+            raise
+
+
+SCENE_TEXT = """gmap 1
+param k = 100, m = 1, l0 = 1, dt = 2e-3
+embedding pos   : vec3  on vertex
+embedding vel   : vec3  on vertex = 0
+embedding force : vec3  on vertex = 0
+embedding mass  : float on vertex = m
+
+attribute spring(e: edge) {
+    let d = e.a0.pos - e.pos
+    let L = norm(d)
+    let f = k * (L - l0) * d / L
+    e.force += f
+    e.a0.force -= f
+}
+
+scene osc {
+    mesh polyline(3, length=3.3)
+    fix v.pos.x < 0.5
+    step {
+        force = vec3(0, 0, 0)
+        spring
+        integrate symplectic_euler
+    }
+    run 10 steps
+}
+"""
