@@ -44,6 +44,7 @@ from gmrules.engine.compile.threads import parallel_loops
 from gmrules.engine.compile.worker import (
     BackgroundCompile,
     compiled_before,
+    compiling_elsewhere,
     describe,
     mark_compiled,
 )
@@ -286,7 +287,8 @@ class FusedStep:
 
         Without ``background`` it is compiled here (or loaded from the disk cache).  With
         it, a function not compiled before is compiled by a worker process
-        (:mod:`gmrules.engine.compile.worker`) while the caller goes on: this returns
+        (:mod:`gmrules.engine.compile.worker`; none when another run's worker is compiling it
+already) while the caller goes on: this returns
         False until the worker is done, then loads the result.  After a failed worker it
         stays False and :attr:`failed` says why.
         """
@@ -302,6 +304,8 @@ class FusedStep:
         except ValueError:
             background, types = False, []
         if self.job is None and background and not compiled_before(path, "step", types):
+            if compiling_elsewhere(path, "step"):  # another run's worker: wait for it
+                return False
             try:
                 self.job = BackgroundCompile(path, "step", types)
             except OSError as exc:  # no interpreter to start: the step stays unfused

@@ -35,8 +35,8 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["MAX_SECONDS", "NICENESS", "BackgroundCompile", "compiled_before", "describe", "main",
-           "mark_compiled"]
+__all__ = ["BOOT", "MAX_SECONDS", "NICENESS", "BackgroundCompile", "compiled_before",
+           "compiling_elsewhere", "describe", "main", "mark_compiled"]
 
 NICENESS = 19
 """The worker's niceness: the lowest priority."""
@@ -80,6 +80,21 @@ def _example(desc: Sequence[Any]) -> Any:
 
 def _marker(source: Path, func: str) -> Path:
     return source.with_name(f"{source.stem}.{func}.compiled.json")
+
+
+def _pid_file(source: Path, func: str) -> Path:
+    return source.with_name(f"{source.stem}.{func}.pid")
+
+
+def compiling_elsewhere(source: Path, func: str) -> bool:
+    """Whether a live worker (another run's) is compiling ``func`` of ``source``: then a
+    run waits for it instead of starting one more."""
+    try:
+        pid = int(_pid_file(source, func).read_text())
+        os.kill(pid, 0)
+    except (OSError, ValueError):
+        return False
+    return pid != os.getpid()
 
 
 def compiled_before(source: Path, func: str, types: list[list[Any]]) -> bool:
@@ -135,6 +150,8 @@ class BackgroundCompile:
                  str(source), func, json.dumps(types)],
                 stdin=subprocess.DEVNULL, stdout=log, stderr=log)
         _lower_priority(self._proc.pid)
+        with contextlib.suppress(OSError):
+            _pid_file(source, func).write_text(str(self._proc.pid))
         self._threads = numba.get_num_threads()
         numba.set_num_threads(max(1, self._threads - 1))
 
@@ -210,6 +227,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     fn = load_source(text, func)
     compile_cached(fn, [numba.typeof(_example(t)) for t in types], path, func)
     mark_compiled(path, func, types)
+    with contextlib.suppress(OSError):
+        _pid_file(path, func).unlink()
     return 0
 
 

@@ -76,6 +76,29 @@ def test_no_worker_outlives_its_run_beyond_the_bound(tmp_path: Path,
             raise
 
 
+def test_concurrent_runs_share_one_worker(tmp_path: Path) -> None:
+    scene = tmp_path / "osc.rules"
+    scene.write_text(SCENE_TEXT)
+    first = Runner(setup_scene(scene), RunOptions(steps=120, fuse=None))
+    first.run()
+    jobs = [r.program.job for r in first.fusion.runs if r.program.job is not None]
+    assert len(jobs) == 1
+    other = subprocess.Popen(["sleep", "60"])  # stands for the first run's worker, still busy
+    try:
+        pid_file = jobs[0].source.with_name(f"{jobs[0].source.stem}.step.pid")
+        jobs[0].stop()
+        for marker in jobs[0].source.parent.glob("*.compiled.json"):
+            marker.unlink()
+        pid_file.write_text(str(other.pid))
+        second = Runner(setup_scene(scene), RunOptions(steps=120, fuse=None))
+        second.run()
+        assert [r.program.job for r in second.fusion.runs] == [None]  # it started none
+        assert second.step == 120 and not second.report.warnings
+    finally:
+        other.kill()
+        other.wait()
+
+
 SCENE_TEXT = """gmap 1
 param k = 100, m = 1, l0 = 1, dt = 2e-3
 embedding pos   : vec3  on vertex
