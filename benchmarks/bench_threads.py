@@ -6,9 +6,8 @@ problem runs far slower in parallel than serially.  This script runs the Provot 
 sizes, with ``threads=1`` (serial loops) and with every core (parallel loops), interleaved,
 first as the machine is, then with one CPU-bound competing process running (as a compile
 worker would be).  It prints the median step time of each, the darts and springs of each
-size, and the smallest size at which parallel wins in each condition: the value to compare
-with
-:data:`gmrules.engine.compile.threads.PARALLEL_MIN_DARTS`.
+size, the sizes at which parallel wins in each condition and the range of the ratio: what
+:data:`gmrules.engine.compile.threads.PARALLEL_MIN_DARTS` is chosen from.
 
 Run:  python benchmarks/bench_threads.py [--sizes 20,40,70,100,160,250] [--steps 60]
       [--repeats 3] [--quick]
@@ -94,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"{cores} cores; median step ms of {steps} fused steps, median of {repeats} "
           f"interleaved runs; PARALLEL_MIN_DARTS = {PARALLEL_MIN_DARTS}")
-    wins = {}
+    wins: dict[bool, dict[int, dict[str, float | int]]] = {}
     for busy in (False, True):
         label = "with a competing CPU-bound process" if busy else "as the machine is"
         print(f"\n{label}:\n  {'n':>5} {'darts':>9} {'springs':>9} {'serial':>9} "
@@ -103,10 +102,13 @@ def main(argv: list[str] | None = None) -> int:
         for n, r in rows.items():
             print(f"  {n:>5} {r['darts']:>9} {r['springs']:>9} {r['serial']:>9.3f} "
                   f"{r['parallel']:>9.3f} {r['parallel'] / r['serial']:>8.2f}")
-        wins[busy] = next((int(r["darts"]) for r in rows.values()
-                           if r["parallel"] < r["serial"]), None)
-    print(f"\nparallel first wins at {wins[False]} darts as the machine is, at {wins[True]} "
-          "darts when busy (None: not in these sizes)")
+        wins[busy] = rows
+    for busy, rows in wins.items():
+        faster = [int(r["darts"]) for r in rows.values() if r["parallel"] < r["serial"]]
+        worst = max(r["parallel"] / r["serial"] for r in rows.values())
+        best = min(r["parallel"] / r["serial"] for r in rows.values())
+        print(f"{'busy' if busy else 'as is'}: parallel faster at {faster} darts; "
+              f"parallel/serial from {best:.2f} to {worst:.2f}")
     return 0
 
 
