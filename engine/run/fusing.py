@@ -78,8 +78,11 @@ class Fusion:
               ) -> tuple[bool, float | None]:
         """Whether every fused function can run (starting or polling background compiles;
         a failed one is a warning, and the step stays unfused), and the seconds the
-        background compile took when it has just finished."""
+        background compile took when it has just finished.  While a worker runs this
+        costs one system call (the step's arguments are not gathered again)."""
         runs = self.runs
+        if any(s.program.job is not None and not s.program.job.done() for s in runs):
+            return False, None
         states = [s.program.prepare(gmap, params, self.background) for s in runs]
         ready = all(states)
         failed = next((s.program.failed for s in runs if s.program.failed), None)
