@@ -144,6 +144,7 @@ class BackgroundCompile:
         self.log = source.with_name(f"{source.stem}.{func}.log")
         self.started = time.perf_counter()
         self.seconds: float | None = None
+        self.log.parent.mkdir(parents=True, exist_ok=True)  # (the cache may have been removed)
         with self.log.open("w") as log:
             self._proc = subprocess.Popen(
                 [sys.executable, "-c", BOOT, str(max(1, round(max_s or MAX_SECONDS))),
@@ -186,7 +187,8 @@ class BackgroundCompile:
         try:
             lines = [ln for ln in self.log.read_text().splitlines() if ln.strip()]
         except OSError:
-            lines = []
+            return (f"exit status {code}; its log {self.log} is gone (was the kernel cache "
+                    "removed during the run?)")
         return lines[-1] if lines else f"exit status {code}"
 
     def stop(self) -> None:

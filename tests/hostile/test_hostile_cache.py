@@ -131,18 +131,31 @@ def test_cache_folder_deleted_before_the_kernels_compile(cache: Path, scene: Pat
     assert any(cache.glob("gmk_*.py"))
 
 
-def test_cache_folder_deleted_during_a_run(cache: Path, scene: Path) -> None:
-    def remove(done: int, total: int) -> None:
-        if done == 3:
-            shutil.rmtree(cache, ignore_errors=True)
+def test_cache_folder_deleted_during_a_run(cache: Path, scene: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    real = worker.BackgroundCompile
 
+    def removed_first(*args: object, **kwargs: object) -> worker.BackgroundCompile:
+        shutil.rmtree(cache)  # deleted just as the run hands the fused step to a worker
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr("gmrules.engine.compile.fused_step.BackgroundCompile", removed_first)
     _forget_loaded_kernels()
-    runner = _run(scene, steps=150, progress=remove, fuse=None)
-    for job in [r.program.job for r in runner.fusion.runs if r.program.job is not None]:
-        job.stop()  # (a worker may finish after its run; this test leaves none behind)
-    assert runner.step == 150
-    for w in runner.report.warnings:  # the fused step may have lost its source
-        assert "could not be compiled" in w and str(cache) in w, w
+    runner = Runner(setup_scene(scene), RunOptions(steps=150, fuse=None))
+    jobs: list[worker.BackgroundCompile] = []
+
+    def wait(done: int, total: int) -> None:
+        for job in [r.program.job for r in runner.fusion.runs if r.program.job is not None]:
+            job.wait()
+            if job not in jobs:
+                jobs.append(job)
+
+    runner.opt.progress = wait
+    runner.run()
+    assert runner.step == 150 and jobs
+    failed = [w for w in runner.report.warnings if "could not be compiled" in w]
+    assert len(failed) == 1, runner.report.warnings
+    assert str(cache) in failed[0] and "removed during the run" in failed[0]
     _forget_loaded_kernels()
     assert _run(scene).step == 10  # the next run recreates the folder
 
