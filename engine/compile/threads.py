@@ -28,9 +28,10 @@ PARALLEL_MIN_DARTS = 200_000
 """Below this many darts a run is serial.
 
 Chosen from ``benchmarks/bench_threads.py`` (Provot cloth, fused step, 2 cores shared with
-other work): from 6,700 to 155,000 darts two threads were at best 1.2 to 2 times faster
-than one, and whenever the cores were taken (by other processes or one competing process)
-50 to 110 times slower (e.g. 78,000 darts, 19,800 springs: 0.64 ms serial, 70 ms parallel).
+other work, two runs): from 6,700 to 155,000 darts two threads were at best 1.2 to 2 times
+faster than one, and whenever a core was taken (by other processes or one competing
+process) 10 to 110 times slower (e.g. 78,000 darts, 19,800 springs: 0.62-0.67 ms serial,
+48-70 ms parallel).
 So serial loops cost at most a factor 2 below this size, where a step takes about a
 millisecond, and they never collapse."""
 
