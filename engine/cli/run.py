@@ -4,15 +4,17 @@
 
     gmrules run SCENE.rules [--scene NAME] [--steps N] [--dt DT|auto] [-p k=v]...
                 [--backend numba|numpy] [--out DIR] [--checkpoint P [--checkpoint-every K]]
-                [--resume P] [--overwrite] [--report] [--json]
+                [--resume P] [--overwrite] [--threads N] [--report] [--json]
     gmrules explain SCENE.rules [--scene NAME] [--dt DT|auto] [-p k=v]... [--backend ...]
 
 ``run`` shows a progress bar on stderr when stderr is a terminal, prints warnings (a dt above
 the stability limit) on stderr as ``gmrules: warning: ...``, and ends with a one-line
-summary, the ``--report`` table, or ONE JSON object (``--json``) with the keys ``steps``,
-``dt``, ``wall_s``, ``compile_s``, ``step_ms`` (``median``/``min``/``max``), ``rules``
-(name -> ``rows``/``calls``/``ms``), ``skipped``, ``hoisted`` and ``outputs``.  A diverging
-run exits 1 with the message (step, rule, cells, where the last good state went).
+summary, the ``--report`` table, or ONE JSON object (``--json``,
+:meth:`~gmrules.engine.run.report.RunReport.as_json`: counts, times, warnings, stability
+estimates, fused loops, solver statistics, outputs).  When compiling took more than
+:data:`SHOW_COMPILE_S` seconds, the summary says so.  A diverging run exits 1 with the
+message (step, rule, cells, where the last good state went); with ``--json`` it still
+prints its JSON object, whose ``"diverged"`` holds the same details.
 
 ``explain`` lives in :mod:`gmrules.engine.cli.explain` (one module per sub-command) and
 shares the scene arguments defined here (:func:`add_scene_arguments`).
@@ -26,15 +28,20 @@ import os
 import shlex
 import sys
 import time
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from gmrules.engine.cli.memory import add_memory_argument, budget_of
-from gmrules.engine.run import Runner, RunOptions
-from gmrules.engine.run.scene import parse_overrides, setup_scene
+from gmrules.engine.errors import DivergenceError
+
+if TYPE_CHECKING:  # the run room is imported when a command runs (gmrules --help is quick)
+    from gmrules.engine.run.report import RunReport
 
 __all__ = ["HELP", "ProgressBar", "add_scene_arguments", "configure", "overrides_of", "run"]
 
 HELP = "run a scene: time steps, outputs, checkpoints, a report"
+
+SHOW_COMPILE_S = 1.0
+"""The summary line names the compile time when it is longer than this, s."""
 
 
 def _dt(text: str) -> float | str:
@@ -60,8 +67,9 @@ def _positive(text: str) -> int:
     return value
 
 
-def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments ``run`` and ``explain`` share: the file, --scene, --dt, -p, --backend."""
+def add_scene_arguments(parser: argparse.ArgumentParser, fuse: bool = True) -> None:
+    """The arguments ``run``, ``explain`` and ``compile`` share: the file, --scene, --dt, -p,
+    --backend and (with ``fuse``) --fuse."""
     parser.add_argument("scene_file", metavar="SCENE", help="the .rules file holding the scene")
     parser.add_argument("--scene", metavar="NAME", help="the scene to use (when the file has "
                                                         "several)")
@@ -72,6 +80,8 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override a param (repeatable)")
     parser.add_argument("--backend", choices=("numba", "numpy"), default="numba",
                         help="kernel back end (default: numba)")
+    if not fuse:
+        return
     parser.add_argument("--fuse", choices=("auto", "on", "off"), default="auto",
                         help="run consecutive numba items of the step as one fused function: "
                              "on, off, or auto (default: when the run has 100 steps or more)")
@@ -94,9 +104,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="replace output and checkpoint files that gmrules did not write, "
                              "and take over the lock of a series another run seems to hold")
+    threads_argument(parser)
     parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_memory_argument(parser)
+
+
+def threads_argument(parser: argparse.ArgumentParser) -> None:
+    """``--threads N`` (checked against the available cores when the run starts)."""
+    parser.add_argument("--threads", type=_positive, metavar="N",
+                        help="threads of the numba loops (1 to the cores available; default:"
+                             " 1 for small meshes, else all)")
 
 
 class ProgressBar:
@@ -123,6 +141,8 @@ class ProgressBar:
 
 def overrides_of(args: argparse.Namespace) -> dict[str, float]:
     """Parameter overrides from ``-p`` and a numeric ``--dt``."""
+    from gmrules.engine.run.scene import parse_overrides
+
     overrides = parse_overrides(args.params)
     if isinstance(args.dt, float):
         overrides["dt"] = args.dt
@@ -140,24 +160,45 @@ def _warn(message: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the scene and print the summary, the report or the JSON object."""
+    from gmrules.engine.run import Runner, RunOptions
+    from gmrules.engine.run.scene import parse_overrides, setup_scene
+
     setup = setup_scene(args.scene_file, args.scene, overrides_of(args), budget_of(args))
     progress = ProgressBar(sys.stderr) if sys.stderr.isatty() else None
     options = RunOptions(steps=args.steps, dt=args.dt,
                          backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,
                          checkpoint_every=args.checkpoint_every, resume=args.resume,
                          progress=progress, on_warning=_warn, fuse=fuse_option(args),
-                         overwrite=args.overwrite, overrides=parse_overrides(args.params))
-    report = Runner(setup, options).run()
+                         overwrite=args.overwrite, overrides=parse_overrides(args.params),
+                         threads=args.threads)
+    runner = Runner(setup, options)
+    try:
+        report = runner.run()
+    except DivergenceError as exc:
+        if not args.json:
+            raise
+        _diverged_json(runner.report, exc)
+        raise
     if args.json:
         print(json.dumps(report.as_json()))
     elif args.report:
         print(report.format())
     else:
         files = f", {len(report.outputs)} file(s) written" if report.outputs else ""
+        compiled = f" (compiling {report.compile_s:.1f} s)" \
+            if report.compile_s > SHOW_COMPILE_S else ""
         print(f"scene {report.scene}: {report.steps} steps, t = {report.t:.4g} s, "
-              f"dt = {report.dt:.4g} s, {report.wall_s:.2f} s{files}")
+              f"dt = {report.dt:.4g} s, {report.wall_s:.2f} s{compiled}{files}")
         print(_where(report.outputs))
     return 0
+
+
+def _diverged_json(report: RunReport, exc: DivergenceError) -> None:
+    """Print the JSON object of a run that diverged (``main`` then prints the error)."""
+    cells = [] if exc.cells is None else [int(c) for c in exc.cells]
+    report.set_diverged(exc.step, exc.t, exc.rule, exc.embedding, cells, str(exc),
+                        exc.last_good)
+    print(json.dumps(report.as_json()))
 
 
 def _where(outputs: list[str]) -> str:

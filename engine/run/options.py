@@ -44,6 +44,9 @@ class RunOptions:
             over a series lock held by a run that seems alive (``--overwrite``).
         overrides: the ``-p`` values given (a resumed run refuses those that differ from
             its checkpoint).
+        threads: numba's thread count for the run (1 ≤ threads ≤ the available cores);
+            None: one thread on a G-map below
+            :data:`~gmrules.engine.compile.threads.PARALLEL_MIN_DARTS` darts, else all.
     """
 
     steps: int | None = None
@@ -60,3 +63,4 @@ class RunOptions:
     fuse: bool | None = None
     overwrite: bool = False
     overrides: dict[str, float] = field(default_factory=dict)
+    threads: int | None = None
