@@ -192,7 +192,9 @@ def _check_defaults(symbols: Symbols) -> None:
         if emb.default is None:
             continue
         t = _constant(emb.default, f"the default of embedding '{name}'", symbols)
-        if t is not None and not type_accepts(emb.type, t):
+        # a number is spread over every component of a default (mat3 = 0: the zero matrix)
+        spread = emb.type == "mat3" and t in ("int", "float")
+        if t is not None and not spread and not type_accepts(emb.type, t):
             symbols.error(emb.default.span, "E-type",
                           f"the default of '{name}' is a {t} but '{name}' is a {emb.type}",
                           hint=f"give a {emb.type} (a number is spread over a vec3 or mat3)")

@@ -77,6 +77,7 @@ def check_values(decl: ast.Decl, symbols: Symbols) -> None:
         elif isinstance(node, ast.Call) and node.func in no_numba and node.func not in warned:
             warned.add(node.func)
             symbols.warning(node.span, "W-numba-unsupported",
-                            f"{node.func}() has no numba version yet: a run with the default "
-                            "back end stops at this rule",
-                            hint="run the scene with --backend numpy")
+                            f"{node.func}() has no numba version yet: with the default back "
+                            "end, the rule that calls it runs on the numpy back end (slower)",
+                            hint="nothing to do for correct results; `gmrules explain` shows "
+                                 "each rule's back end")

@@ -221,3 +221,39 @@ scene rope {
 }
 """)
     assert [w for w in warnings if "mass <= 0" in w and "[1, 2, 3, 4]" in w]
+
+
+def test_a_number_is_spread_over_a_mat3_default() -> None:
+    """The hint of a bad default says a number is spread over a vec3 or mat3: ``= 0`` on a
+    mat3 is the zero matrix (it was an error), a vec3 is still no mat3."""
+    text = "gmap 2\nembedding m : mat3 on face = {default}\n"
+    assert _codes(text.format(default="0")) == []
+    assert _codes(text.format(default="0.5")) == []
+    assert _codes(text.format(default="vec3(1, 2, 3)")) == [(2, "E-type")]
+
+
+def test_a_rule_numba_cannot_compile_runs_on_numpy_as_the_warning_says(tmp_path: Path) -> None:
+    path = tmp_path / "eig.rules"
+    path.write_text("""gmap 2
+embedding pos : vec3 on vertex
+embedding m : mat3 on vertex = 0
+embedding w : vec3 on vertex = 0
+attribute grow(v: vertex) { v.m = v.m + outer(v.pos, v.pos) + I3 }
+attribute spectrum(v: vertex) { v.w = eigvalsh(v.m) }
+scene s {
+    mesh grid(2, 2)
+    step { grow; spectrum }
+    run 3 steps -> "o.pvd" write w
+}
+""")
+    assert [c for _, c in _codes(path.read_text())] == ["W-numba-unsupported"]
+    results = {}
+    for backend in ("numba", "numpy"):
+        setup = setup_scene(path)
+        runner = Runner(setup, RunOptions(backend=backend, out_dir=tmp_path / backend))
+        runner.run()
+        kernels = {i.name: i.kernel.backend for i in runner.plan.step if i.kernel}
+        assert kernels["spectrum"] == "numpy"  # the fallback the warning announces
+        results[backend] = setup.gmap.values("w").copy()
+    assert np.array_equal(results["numba"], results["numpy"])
+    assert np.all(results["numpy"][:, 0] >= 3.0 - 1e-12)  # 3 (I3, three steps) + outer >= 0
