@@ -9,7 +9,7 @@ from pathlib import Path
 import meshio
 import numpy as np
 import pytest
-from gmrules.engine.errors import MeshError
+from gmrules.engine.errors import MeshError, MeshWarning
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh import load_mesh
 from gmrules.engine.mesh import write as mesh_write
@@ -261,7 +261,8 @@ def test_lower_dimension_cells_and_unused_points_are_dropped() -> None:
     assert build.gmap.dim == 3 and build.gmap.count_cells("vertex") == 8
     assert sorted(build.vertex_point.tolist()) == list(range(8))
     assert build.cell_ids.tolist() == list(range(2, 8))
-    g = from_meshio(mesh)
+    with pytest.warns(MeshWarning, match="lower-dimensional cells are dropped"):
+        g = from_meshio(mesh)
     assert set(g.embeddings) == {"pos", "t"}
     assert np.allclose(g.values("t"), build.vertex_point)
 
