@@ -257,7 +257,8 @@ def test_lower_dimension_cells_and_unused_points_are_dropped() -> None:
                                 ("tetra", cells["tetra"]), ("line", np.array([[0, 8]]))],
                        point_data={"gmsh:dim_tags": np.zeros((10, 2), int),
                                    "t": np.arange(10.0)})
-    build = build_gmap(mesh.points, mesh.cells)
+    with pytest.warns(MeshWarning, match="lower-dimensional cells are dropped"):
+        build = build_gmap(mesh.points, mesh.cells)
     assert build.gmap.dim == 3 and build.gmap.count_cells("vertex") == 8
     assert sorted(build.vertex_point.tolist()) == list(range(8))
     assert build.cell_ids.tolist() == list(range(2, 8))
