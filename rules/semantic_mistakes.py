@@ -90,6 +90,12 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "  v.vel = v.vel + 0.01 * v.force\n}\n",
         "reading a reduction's target later in the rule, expecting the sum so far"),
     SemanticMistake(
+        "W-int-wrap",
+        "a product of ints wraps around silently beyond 2^63 - 1 (about 9.2e18): both back "
+        "ends compute it in 64-bit integers",
+        "embedding n : int on vertex = 1\nattribute grow(v: vertex) { v.n = v.n * 3 }\n",
+        "an int that grows by products, which wraps around past 2^63 with no error"),
+    SemanticMistake(
         "E-hook-underscore", "the label of hook 'n0' contains '_'",
         "rule r(n0: <a0,_>) { left { n0 } right { n0 } }\n",
         "a hook's label with '_'"),

@@ -28,6 +28,8 @@ Diagnostic codes:
 ``E-ambiguous-read``       a bare embedding in a whole assignment whose cell is not unique
 ``W-read-after-reduction`` a read of an embedding an earlier statement reduces into (``+=``):
                            reductions land after the rule, so it reads the value before it
+``W-int-wrap``             a product of ints that are not both constants: 64-bit integers wrap
+                           around silently (constant products are checked exactly)
 =========================  =================================================================
 
 Statements run in order for each row: a read of a cell that an earlier ``=`` of the rule
@@ -523,6 +525,11 @@ class Elaborator:
         if isinstance(t, tuple):
             self.report(e.span, "E-type", t[0], hint=t[1])
             return None
+        if t == "int" and e.op == "*" and not (isinstance(a, ir.Const) and isinstance(b, ir.Const)):
+            self.report.warning(
+                e.span, "W-int-wrap", "a product of ints wraps around silently beyond 2^63 - 1 "
+                "(about 9.2e18): both back ends compute it in 64-bit integers",
+                hint="write one factor as a float (2.0 * v.n) if the values can grow that large")
         return ir.Binary(t, e.op, a, b)
 
     @staticmethod

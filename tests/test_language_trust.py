@@ -257,3 +257,25 @@ scene s {
         results[backend] = setup.gmap.values("w").copy()
     assert np.array_equal(results["numba"], results["numpy"])
     assert np.all(results["numpy"][:, 0] >= 3.0 - 1e-12)  # 3 (I3, three steps) + outer >= 0
+
+
+@pytest.mark.parametrize(("expr", "warns"), [("v.n * 3", True), ("v.n * v.n", True),
+                                             ("v.n + 3", False), ("3 * 4", False),
+                                             ("v.n * 3.0", False), ("v.n / 2", False)])
+def test_int_products_that_can_wrap_warn(expr: str, warns: bool) -> None:
+    text = ("gmap 2\nembedding n : int on vertex = 1\nembedding x : float on vertex = 0\n"
+            f"attribute grow(v: vertex) {{ v.x = {expr} }}\n")
+    assert _codes(text) == ([(4, "W-int-wrap")] if warns else [])
+
+
+def test_a_wrapped_int_product_is_what_the_warning_says(tmp_path: Path) -> None:
+    """The run does wrap (no error): 3^40 > 2^63, so 40 steps of n = n * 3 leave the range."""
+    path = tmp_path / "grow.rules"
+    path.write_text("gmap 1\nembedding pos : vec3 on vertex\nembedding n : int on vertex = 1\n"
+                    "attribute grow(v: vertex) { v.n = v.n * 3 }\n"
+                    "scene s {\n  mesh line(1)\n  step { grow }\n"
+                    "  run 40 steps -> \"o.pvd\" write n\n}\n")
+    assert [c for _, c in _codes(path.read_text())] == ["W-int-wrap"]
+    setup = setup_scene(path)
+    Runner(setup, RunOptions(backend="numpy", out_dir=tmp_path)).run()
+    assert np.all(setup.gmap.values("n") != 3**40)  # wrapped: the warning is not idle
