@@ -260,8 +260,11 @@ def test_a_killed_run_leaves_nothing_in_the_way(scene, cli, tmp_path: Path) -> N
         run.send_signal(signal.SIGKILL)
         run.wait()
     (tmp_path / "out" / ".osc_000009.abcd1234.tmp.vtu").write_bytes(b"half a frame")
+    # the killed run may itself have left one, if it died while writing a frame
+    left = len(list((tmp_path / "out").glob(".osc*.tmp*")))
+    assert left >= 1
     code, _, err = cli("run", path, "--steps", "5")
-    assert code == 0 and "took over the lock" in err and "removed 1 temporary" in err
+    assert code == 0 and "took over the lock" in err and f"removed {left} temporary" in err
     assert sorted(p.name for p in (tmp_path / "out").glob(".*")) == []
 
 
