@@ -79,6 +79,23 @@ def test_no_eval_or_exec_in_the_language_modules() -> None:
              "engine/compile/backend_numba.py"]
     for f in files:
         text = (root / f).read_text()
-        for word in (r"(?<![.\w])eval\(", r"(?<![.\w])exec\(", r"(?<![.\w])compile\(",
-                     r"__import__\("):
+        for word in _EXEC_WORDS:
             assert re.search(word, text) is None, (f, word)
+
+
+_EXEC_WORDS = (r"(?<![.\w])eval\(", r"(?<![.\w])exec\(", r"(?<![.\w])compile\(",
+               r"__import__\(")
+
+
+def test_only_validated_generated_code_is_executed() -> None:
+    """One module executes Python text, and only after validate_source in that function."""
+    root = Path(__file__).resolve().parents[1]
+    runners = []
+    for f in sorted((root / "engine").rglob("*.py")) + sorted((root / "rules").rglob("*.py")):
+        text = f.read_text()
+        if any(re.search(word, text) for word in _EXEC_WORDS):
+            runners.append(f.relative_to(root).as_posix())
+    assert runners == ["engine/compile/generated.py"]
+    text = (root / runners[0]).read_text()
+    body = text[text.index("def execute("):]
+    assert body.index("validate_source(src)") < body.index("compile(src") < body.index("exec(")

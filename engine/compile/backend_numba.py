@@ -28,22 +28,19 @@ appear in it (embeddings are ``v0, v1...``, paths' cells ``c0...``, parameters `
 imported.
 
 The source is written to ``$GMRULES_CACHE`` (default ``~/.cache/gmrules/kernels``) under
-its SHA-256 and imported from there, with numba's ``cache=True``: a second run, even in a
-new process, loads the machine code instead of compiling.
+its SHA-256 and executed from the validated text (never re-read from the file, see
+:func:`load_source`), with numba's ``cache=True``: a second run, even in a new process,
+loads the machine code instead of compiling.  What may be loaded from that folder is in
+:mod:`gmrules.engine.compile.cache`.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.util
-import io
-import keyword
 import math
 import os
-import re
 import sys
 import time
-import tokenize
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,8 +50,10 @@ import numba
 import numpy as np
 from gmrules.engine.compile.cache import cache_folder, compile_cached, ensure_folder
 from gmrules.engine.compile.fusion import Access, Phase, Resource, touch
+from gmrules.engine.compile.generated import execute, validate_source
 from gmrules.engine.compile.kernels import KernelError
 from gmrules.engine.compile.threads import parallel_loops
+from gmrules.engine.compile.trust import file_problem
 from gmrules.rules import ir
 from gmrules.rules.builtins import BUILTINS
 
@@ -63,7 +62,7 @@ if TYPE_CHECKING:
 
 __all__ = ["HEADER", "Layout", "NumbaProgram", "UnsupportedError", "WritePlan", "arg_names",
            "cache_folder", "generate", "header", "kernel_phases", "load_source", "loop_lines",
-           "plan_layout", "source_path", "validate_source"]
+           "plan_layout", "source_digest", "source_path", "validate_source"]
 
 _SHAPES = {"bool": (), "int": (), "float": (), "vec3": (3,), "mat3": (3, 3)}
 _DTYPES = {"bool": np.bool_, "int": np.int64, "float": np.float64, "vec3": np.float64,
@@ -553,62 +552,56 @@ def generate(k: ir.KernelIR, layout: Layout, phases: Sequence[Phase] | None = No
     return src
 
 
-_ALLOWED = frozenset({
-    "math", "np", "numpy", "as", "njit", "prange", "numba", "kernel", "range", "float", "abs",
-    "import", "from", "def", "return", "for", "in", "if", "else", "and", "or", "not", "pass",
-    "True", "False", "parallel", "fastmath", "cache", "error_model", "nogil", "shape", "sqrt",
-    "exp", "log", "sin", "cos", "tan", "floor", "acos", "asin", "atan", "atan2", "inf", "nan",
-    "n", "mask", "prm", "i", "j", "c", "q", "s", "s0", "s1",
-    # a fused step (gmrules.engine.compile.fused_step) and the integrator rows it imports
-    "step", "bad", "ke", "dt", "integ", "gmrules", "physics", "fused", "symplectic_euler_row",
-    "explicit_euler_row",
-})
-_GENERATED = re.compile(
-    r"(?:(?:t|c|v|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1)(?:_[0-9]+)?")
-
-
-def validate_source(src: str) -> None:
-    """Check that every identifier of generated source is a template word or a generated
-    name (``t12``, ``v3``...), so no user text can have slipped in.
-
-    Raises:
-        AssertionError: on any other identifier or on a string literal outside the header.
-    """
-    for tok in tokenize.generate_tokens(io.StringIO(src).readline):
-        if tok.type == tokenize.NAME:
-            ok = tok.string in _ALLOWED or _GENERATED.fullmatch(tok.string)
-            if not ok and not (keyword.iskeyword(tok.string) and tok.string in _ALLOWED):
-                raise AssertionError(f"unexpected identifier {tok.string!r} in generated code")
-        elif tok.type == tokenize.STRING and tok.string != '"numpy"':
-            raise AssertionError("unexpected string literal in generated code")
-
-
 # ------------------------------------------------------------------------- program
 
+def source_digest(src: str) -> str:
+    """The hash a generated source is cached under (the ``gmk_<digest>.py`` of its file)."""
+    return hashlib.sha256(src.encode()).hexdigest()[:32]
+
+
+def _written(path: Path, src: str) -> bool:
+    """Whether ``path`` is a file of the user's own, writable by nobody else, holding
+    ``src`` (a link, a FIFO or another user's file is never read)."""
+    try:
+        if hasattr(os, "getuid") and file_problem(path, os.getuid()) is not None:
+            return False
+        return path.read_text() == src
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
 def source_path(src: str) -> Path:
-    """Write ``src`` to the cache folder under its hash (once); returns the file."""
-    digest = hashlib.sha256(src.encode()).hexdigest()[:32]
+    """Write ``src`` to the cache folder under its hash (once, mode 0600); returns the
+    file."""
+    digest = source_digest(src)
     folder = ensure_folder()
     path = folder / f"gmk_{digest}.py"
-    if not path.exists() or path.read_text() != src:
+    if not _written(path, src):
         tmp = folder / f".gmk_{digest}.{os.getpid()}.tmp"
-        tmp.write_text(src)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(src)
         os.replace(tmp, path)
     return path
 
 
 def load_source(src: str, func: str = "kernel") -> Any:
-    """Write ``src`` to the cache folder under its hash (once), import it and return its
-    function ``func``."""
+    """Validate ``src`` (:func:`validate_source`), write it to the cache folder under its
+    hash (once) and return its function ``func``.
+
+    The module is executed from the code compiled from ``src`` itself, never re-read from
+    the file: a file swapped in after the check cannot run.  The code's file name is the
+    cached file, which numba's ``cache=True`` keys its machine code on (path and
+    modification time), so a later run still loads it from the disk cache.
+
+    Raises:
+        AssertionError: ``src`` is not generated code.
+    """
     path = source_path(src)
     name = f"gmrules_kernel_{path.stem[4:]}"
     mod = sys.modules.get(name)
     if mod is None or getattr(mod, "__file__", None) != str(path):
-        spec = importlib.util.spec_from_file_location(name, path)
-        assert spec is not None and spec.loader is not None
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
+        mod = execute(src, path, name)
     return getattr(mod, func)
 
 

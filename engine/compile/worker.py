@@ -2,7 +2,8 @@
 
 numba compiles on the thread that asks, holding the GIL for seconds.  A fused step
 (:mod:`gmrules.engine.compile.fused_step`) is compiled instead by ``python -m
-gmrules.engine.compile.worker SOURCE FUNC TYPES``: the worker imports the generated file,
+gmrules.engine.compile.worker SOURCE FUNC TYPES``: the worker reads the generated file
+once, checks its hash and validates its text, executes that text (:func:`_read_checked`),
 compiles ``FUNC`` for the argument types described by the JSON text ``TYPES`` and lets
 numba's on-disk cache (``cache=True``) keep the machine code; the run loads it from there
 when the worker is done.  A marker file beside the source records the types compiled, so a
@@ -146,8 +147,8 @@ class BackgroundCompile:
         self.seconds: float | None = None
         self.log.parent.mkdir(parents=True, exist_ok=True)  # (the cache may have been removed)
         with self.log.open("w") as log:
-            self._proc = subprocess.Popen(
-                [sys.executable, "-c", BOOT, str(max(1, round(max_s or MAX_SECONDS))),
+            self._proc = subprocess.Popen(  # -P: no module from the working folder
+                [sys.executable, "-P", "-c", BOOT, str(max(1, round(max_s or MAX_SECONDS))),
                  str(source), func, json.dumps(types)],
                 stdin=subprocess.DEVNULL, stdout=log, stderr=log)
         _lower_priority(self._proc.pid)
@@ -211,23 +212,47 @@ def _lower_priority(pid: int) -> None:
         os.setpriority(os.PRIO_PROCESS, pid, NICENESS)
 
 
+def _read_checked(path: Path) -> str | None:
+    """The generated source in ``path``, read once, its hash checked against its name and
+    its text validated; None (after saying why on stderr, the worker's log) otherwise."""
+    from gmrules.engine.compile.backend_numba import source_digest, validate_source
+
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc)
+        print(f"{path}: {why} (the kernel cache was removed during the run; the "
+              "next run compiles again)", file=sys.stderr)
+        return None
+    if path.name != f"gmk_{source_digest(text)}.py":
+        print(f"{path}: its text does not match the hash in its name (changed after it was "
+              "written); not loaded", file=sys.stderr)
+        return None
+    try:
+        validate_source(text)
+    except AssertionError as exc:
+        print(f"{path}: not generated code ({exc}); not loaded", file=sys.stderr)
+        return None
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m gmrules.engine.compile.worker SOURCE FUNC TYPES`` (started through
-    :data:`BOOT`, which bounds its time)."""
+    :data:`BOOT`, which bounds its time).  The source is read once and checked
+    (:func:`_read_checked`); the code run is compiled from those very bytes."""
     from gmrules.engine.compile.backend_numba import load_source
-    from gmrules.engine.compile.cache import compile_cached
+    from gmrules.engine.compile.cache import compile_cached, take_removals
 
     source, func, spec = argv if argv is not None else sys.argv[1:]
     path = Path(source)
     types = json.loads(spec)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        print(f"{path}: {exc.strerror} (the kernel cache was removed during the run; the "
-              "next run compiles again)", file=sys.stderr)
+    text = _read_checked(path)
+    if text is None:
         return 1
     fn = load_source(text, func)
     compile_cached(fn, [numba.typeof(_example(t)) for t in types], path, func)
+    for removed in take_removals():
+        print(f"deleted an untrusted kernel cache file: {removed}", file=sys.stderr)
     mark_compiled(path, func, types)
     with contextlib.suppress(OSError):
         _pid_file(path, func).unlink()

@@ -18,7 +18,7 @@ import time
 from collections.abc import Mapping
 
 import numpy as np
-from gmrules.engine.compile.cache import take_repairs
+from gmrules.engine.compile.cache import take_removals, take_repairs
 from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.compile.threads import choose_threads, run_threads
 from gmrules.engine.errors import CheckpointError, DivergenceError
@@ -197,12 +197,18 @@ class Runner(StepItems):
                 "force_evaluations": evaluations}
 
     def _cache_repairs(self) -> None:
-        """One warning for the corrupt cache entries deleted since the last call."""
+        """One warning for the corrupt cache entries deleted since the last call, and one for
+    the untrusted ones."""
         repaired = take_repairs()
         if repaired:
             self.warn(f"deleted {len(repaired)} corrupt kernel cache entr"
                       f"{'y' if len(repaired) == 1 else 'ies'} and compiled again: "
                       f"{'; '.join(repaired)}")
+        removed = take_removals()
+        if removed:
+            self.warn(f"deleted {len(removed)} untrusted kernel cache file"
+                      f"{'' if len(removed) == 1 else 's'} before loading (numba would "
+                      f"unpickle them) and compiled again: {'; '.join(removed)}")
 
     def _run(self, t_start: float) -> RunReport:
         run = self.setup.run
@@ -210,6 +216,7 @@ class Runner(StepItems):
         every = run.every if run is not None and run.every else 1
         ck_every = self.opt.checkpoint_every or (run.every if run and run.every else 100)
         take_repairs()  # a run reports only its own
+        take_removals()
         self.outputs.lock(self.warn)
         try:
             self._start(total)

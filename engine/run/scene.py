@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gmrules.engine.compile.cache import check_numba_cache_dir
 from gmrules.engine.errors import MeshError, SceneError
 from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.run import bridge
@@ -313,8 +314,10 @@ def setup_scene(path: str | Path, scene: str | None = None,
 
     Raises:
         GmrulesError: any problem of the program, the mesh or the parameters.
+        CacheError: ``NUMBA_CACHE_DIR`` is a folder others can write.
     """
     path = Path(path)
+    check_numba_cache_dir()  # before the mesh: the G-map's own numba functions use it
     files, symbols = bridge.load_program(path)
     chosen = select_scene(symbols, scene)
     parts = _parts(chosen)

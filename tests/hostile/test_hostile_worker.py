@@ -26,8 +26,12 @@ def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 
 def _sleeper() -> Path:
-    """A generated file whose import never ends (a compile that would run forever)."""
-    return source_path("import time\ntime.sleep(600)\n")
+    """A "generated file" the worker never finishes reading, as a compile that would run
+    forever: a FIFO nobody writes to (the worker checks and validates what it reads, so
+    source that merely sleeps would be refused at once)."""
+    path = source_path("# nothing\n").with_name("gmk_sleeper.py")
+    os.mkfifo(path)
+    return path
 
 
 def test_worker_runs_at_the_lowest_priority_and_ends_itself_after_its_bound() -> None:
