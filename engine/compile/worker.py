@@ -35,6 +35,7 @@ from typing import Any
 
 import numba
 import numpy as np
+from gmrules.engine.compile.trust import make_private
 
 __all__ = ["BOOT", "MAX_SECONDS", "NICENESS", "BackgroundCompile", "compiled_before",
            "compiling_elsewhere", "describe", "main", "mark_compiled"]
@@ -145,7 +146,7 @@ class BackgroundCompile:
         self.log = source.with_name(f"{source.stem}.{func}.log")
         self.started = time.perf_counter()
         self.seconds: float | None = None
-        self.log.parent.mkdir(parents=True, exist_ok=True)  # (the cache may have been removed)
+        make_private(self.log.parent)  # (the cache may have been removed: 0700 again)
         with self.log.open("w") as log:
             self._proc = subprocess.Popen(  # -P: no module from the working folder
                 [sys.executable, "-P", "-c", BOOT, str(max(1, round(max_s or MAX_SECONDS))),
