@@ -91,8 +91,8 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "reading a reduction's target later in the rule, expecting the sum so far"),
     SemanticMistake(
         "W-int-wrap",
-        "a product of ints wraps around silently beyond 2^63 - 1 (about 9.2e18): both back "
-        "ends compute it in 64-bit integers",
+        "'n' grows by a product of ints of itself: 64-bit integers wrap around silently "
+        "beyond 2^63 - 1 (about 9.2e18), in both back ends",
         "embedding n : int on vertex = 1\nattribute grow(v: vertex) { v.n = v.n * 3 }\n",
         "an int that grows by products, which wraps around past 2^63 with no error"),
     SemanticMistake(

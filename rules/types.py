@@ -28,8 +28,8 @@ Diagnostic codes:
 ``E-ambiguous-read``       a bare embedding in a whole assignment whose cell is not unique
 ``W-read-after-reduction`` a read of an embedding an earlier statement reduces into (``+=``):
                            reductions land after the rule, so it reads the value before it
-``W-int-wrap``             a product of ints that are not both constants: 64-bit integers wrap
-                           around silently (constant products are checked exactly)
+``W-int-wrap``             an int embedding written from a product of ints that reads it: it
+                           grows geometrically, and 64-bit integers wrap around silently
 =========================  =================================================================
 
 Statements run in order for each row: a read of a cell that an earlier ``=`` of the rule
@@ -525,11 +525,6 @@ class Elaborator:
         if isinstance(t, tuple):
             self.report(e.span, "E-type", t[0], hint=t[1])
             return None
-        if t == "int" and e.op == "*" and not (isinstance(a, ir.Const) and isinstance(b, ir.Const)):
-            self.report.warning(
-                e.span, "W-int-wrap", "a product of ints wraps around silently beyond 2^63 - 1 "
-                "(about 9.2e18): both back ends compute it in 64-bit integers",
-                hint="write one factor as a float (2.0 * v.n) if the values can grow that large")
         return ir.Binary(t, e.op, a, b)
 
     @staticmethod
@@ -614,11 +609,45 @@ def elaborate_store(el: Elaborator, stmt: ast.Assign, row_orbit: tuple[int, ...]
         return None
     if value is None or not _store_type_ok(el, stmt, t, value):
         return None
+    if t == "int" and _int_growth(el, value, target.name):
+        el.report.warning(
+            stmt.span, "W-int-wrap",
+            f"'{target.name}' grows by a product of ints of itself: 64-bit integers wrap "
+            "around silently beyond 2^63 - 1 (about 9.2e18), in both back ends",
+            hint=f"declare '{target.name}' a float if it can grow that large")
     if stmt.op == "=":
         el.own.assigned(path, target.name, orbit, t, value)
     else:
         el.own.reduced_into(target.name, stmt.span.line)
     return ir.Write(el.path_index(path), target.name, stmt.op, value, owned)
+
+
+def _int_growth(el: Elaborator, value: ir.Node, name: str) -> bool:
+    """Whether ``value`` holds an int product (``*``) that reads embedding ``name``
+    (directly or through lets): written back into ``name`` each time the rule runs, the
+    value grows geometrically, and 64-bit integers wrap around without an error."""
+    stack: list[tuple[object, bool]] = [(value, False)]
+    seen: set[tuple[int, bool]] = set()
+    while stack:
+        node, product = stack.pop()
+        if isinstance(node, ir.LetRef):
+            if (node.index, product) not in seen:
+                seen.add((node.index, product))
+                stack.append((el.lets[node.index], product))
+        elif isinstance(node, ir.Read | ir.Reduce):
+            if product and node.emb == name:
+                return True
+        elif isinstance(node, ir.Binary):
+            inner = product or (node.op == "*" and node.type == "int")
+            stack += [(node.left, inner), (node.right, inner)]
+        elif isinstance(node, ir.Call):
+            stack += [(a, product) for a in node.args]
+        elif isinstance(node, ir.Unary | ir.Component):
+            stack.append((node.arg, product))
+        elif isinstance(node, ir.Cond):
+            stack += [(getattr(node, f), product) for f in node.__dataclass_fields__
+                      if f != "type"]
+    return False
 
 
 def _show_kind(kind: str) -> str:

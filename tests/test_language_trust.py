@@ -259,13 +259,20 @@ scene s {
     assert np.all(results["numpy"][:, 0] >= 3.0 - 1e-12)  # 3 (I3, three steps) + outer >= 0
 
 
-@pytest.mark.parametrize(("expr", "warns"), [("v.n * 3", True), ("v.n * v.n", True),
-                                             ("v.n + 3", False), ("3 * 4", False),
-                                             ("v.n * 3.0", False), ("v.n / 2", False)])
-def test_int_products_that_can_wrap_warn(expr: str, warns: bool) -> None:
-    text = ("gmap 2\nembedding n : int on vertex = 1\nembedding x : float on vertex = 0\n"
-            f"attribute grow(v: vertex) {{ v.x = {expr} }}\n")
-    assert _codes(text) == ([(4, "W-int-wrap")] if warns else [])
+@pytest.mark.parametrize(("stmt", "warns"), [
+    ("v.n = v.n * 3", True), ("v.n = v.n * v.n", True), ("v.n += v.n * 2", True),
+    ("v.n = (v.n + 1) * 2", True), ("v.n = 2 * sum(v.<a1,a2>.n)", True),
+    ("let m = v.n\n v.n = m * 3", True),
+    ("v.n = v.n + 3", False), ("v.n = 3 * 4", False), ("v.x = v.n * 3", False),
+    ("v.n = v.k * 3", False)])
+def test_int_products_that_grow_warn(stmt: str, warns: bool) -> None:
+    """An int written back from a product of itself grows geometrically and wraps; a product
+    of other values, or a sum, does not grow that way."""
+    text = ("gmap 2\nembedding n : int on vertex = 1\nembedding k : int on vertex = 1\n"
+            "embedding x : float on vertex = 0\n"
+            f"attribute grow(v: vertex) {{\n {stmt}\n}}\n")
+    codes = [c for _, c in _codes(text)]
+    assert codes == (["W-int-wrap"] if warns else [])
 
 
 def test_a_wrapped_int_product_is_what_the_warning_says(tmp_path: Path) -> None:
