@@ -343,7 +343,8 @@ class NumpyEvaluator:
 
 def run_numpy(kernel: ir.KernelIR, topo: Topology, values: dict[str, np.ndarray],
               orbits: dict[str, tuple[int, ...]], params: np.ndarray,
-              hoisted: Sequence[np.ndarray] | None, rows: np.ndarray | None = None) -> int:
+              hoisted: Sequence[np.ndarray] | None, rows: np.ndarray | None = None,
+              admit: Sequence[np.ndarray | None] | None = None) -> int:
     """Run a kernel with whole-array operations; returns the number of rows that wrote.
 
     All values are computed from the state before the rule (a later statement's read of
@@ -354,6 +355,8 @@ def run_numpy(kernel: ir.KernelIR, topo: Topology, values: dict[str, np.ndarray]
 
     Args:
         rows: if given, only these rows (ascending row indices) run.
+        admit: if given, per store None or a bool array (target cells,): that store lands
+            only in the target cells marked True (a re-run that rebuilds some sums).
     """
     inputs = Inputs(topo, values, orbits, params, hoisted, rows)
     if kernel.guard is not None:
@@ -363,9 +366,12 @@ def run_numpy(kernel: ir.KernelIR, topo: Topology, values: dict[str, np.ndarray]
             inputs = Inputs(topo, values, orbits, params, hoisted, sel)
     ev = NumpyEvaluator(inputs, kernel.lets)
     results = [ev.value(w.value) for w in kernel.stores]
-    for w, val in zip(kernel.stores, results, strict=True):
+    for k, (w, val) in enumerate(zip(kernel.stores, results, strict=True)):
         target = values[w.emb]
         cells = inputs.rows(topo.cid(w.path, orbits[w.emb]))
+        if admit is not None and admit[k] is not None:
+            keep = admit[k][cells]
+            cells, val = cells[keep], val[keep]
         if w.op == "=":
             target[cells] = val
         elif w.op == "+=":

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gmrules.engine.compile import dirty as _dirty
 from gmrules.engine.compile.backend_numpy import Inputs, NumpyEvaluator, run_numpy
 from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.embedding import TYPE_SHAPES
@@ -347,7 +348,8 @@ class Kernel:
         return self._hoisted
 
     def run(self, gmap: GMap, params: Mapping[str, float] | None = None,
-            rows: np.ndarray | None = None) -> KernelStats:
+            rows: np.ndarray | None = None,
+            admit: Sequence[np.ndarray | None] | None = None) -> KernelStats:
         """Run the rule once on every row (synchronously: a row's reads of its own cells
         after an ``=`` see the written value, every other read the state before the rule).
 
@@ -357,6 +359,8 @@ class Kernel:
             rows: if given, only these cell ids of the rule's orbit run (e.g. the cells a
                 rewrite touched); this path always uses the numpy back end, which agrees
                 with numba to round-off.
+            admit: with ``rows``, per store None or a bool array (target cells,): the
+                target cells that store may write (see :mod:`.dirty`).
         """
         t0 = time.perf_counter()
         topo = self.topology(gmap)
@@ -368,7 +372,7 @@ class Kernel:
             sel = np.unique(np.asarray(rows, dtype=np.int64).ravel())
             if sel.size and (sel[0] < 0 or sel[-1] >= topo.n):
                 raise KernelError(f"rows outside 0..{topo.n - 1}", self.ir.name, "rows")
-            count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted, sel)
+            count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted, sel, admit)
         elif self._program is None:
             count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted)
         else:
@@ -377,6 +381,29 @@ class Kernel:
         for name in self._writes:
             _bump(values[name])
         return KernelStats(count, (time.perf_counter() - t0) * 1e3, nonfinite)
+
+    def run_dirty(self, gmap: GMap, params: Mapping[str, float] | None, dirty: np.ndarray
+                  ) -> tuple[KernelStats, list[tuple[str, tuple[int, ...], np.ndarray]]]:
+        """Re-run the rows that read a dirty dart after a rewrite; accumulated targets
+        they reach are reset to their default and rebuilt from every contributing row
+        (:mod:`.dirty`).
+
+        Args:
+            dirty: bool array (gmap.size,) over darts.
+
+        Returns:
+            the run's stats, and (embedding, orbit type, ascending cell ids) written by
+            each store.
+        """
+        topo = self.topology(gmap)
+        plan = _dirty.plan_rerun(self.ir, topo, gmap, self._orbits, dirty)
+        if plan.rows.size == 0:
+            return KernelStats(0, 0.0, None), []
+        for name, cells in plan.reset.items():
+            emb = gmap.embedding(name)
+            emb.values[cells] = emb.default
+        stats = self.run(gmap, params, plan.rows, plan.admit)
+        return stats, _dirty.written_cells(self.ir, topo, self._orbits, plan)
 
 
 def build_kernel(ir: KernelIR, backend: str = "numba",

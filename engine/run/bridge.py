@@ -83,6 +83,15 @@ class ItemKernel:
         self.nonfinite = stats.nonfinite
         return int(stats.rows)
 
+    def run_dirty(self, gmap: GMap, params: dict[str, float], dirty: np.ndarray
+                  ) -> tuple[int, list[tuple[str, tuple[int, ...], np.ndarray]]]:
+        """Re-run after a rewrite on the rows that read a dirty dart (bool (gmap.size,)),
+        rebuilding accumulated sums whole; returns rows run and the cells each store wrote
+        (:meth:`gmrules.engine.compile.kernels.Kernel.run_dirty`)."""
+        stats, written = self.impl.run_dirty(gmap, params, dirty)
+        self.nonfinite = stats.nonfinite
+        return int(stats.rows), written
+
 
 def _orbit_of(item: ast.AttributeRule | ast.WholeAssign, symbols: Symbols) -> tuple[int, ...]:
     if isinstance(item, ast.AttributeRule):

@@ -105,6 +105,8 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
         lines.append(_item_line(k, item, gmap))
         if plan.has_apply and plan.rerun_reason(item):
             lines.append(f"      not re-run after a rewrite: {plan.rerun_reason(item)}")
+        elif plan.has_apply and plan.rerun_inputs(item):
+            lines.append(f"      re-run after a rewrite: {plan.rerun_inputs(item)}")
     if not plan.init:
         lines.append("  (none)")
     lines.append("step:")

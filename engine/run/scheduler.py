@@ -19,9 +19,12 @@
 
 Init items run on every row at the start, then on the rows a rewrite touched
 (:meth:`Plan.rerun_init`) — but only the *derived* ones: an init item that reads an
-embedding the step writes (``rest_state`` reads ``pos``) sets an initial condition, and
-re-running it after a tear would overwrite the state; an item that reads only rest geometry,
-parameters and other derived values (masses, stiffness) is recomputed from the new topology.
+embedding the time step writes (a kept rule or assignment, or the integrator: ``rest_state``
+reads ``pos``) sets an initial condition, and re-running it after a tear would overwrite the
+state; an item that reads only rest geometry, parameters and other derived values (masses,
+stiffness) is recomputed from the new topology.  An embedding that only a rewrite's node
+expressions write (``m0.rest = ...``) is not state: the rewrite sets it on new cells, and
+the items that read it are re-run there.
 """
 
 from __future__ import annotations
@@ -144,23 +147,65 @@ class Plan:
 
     @property
     def state(self) -> frozenset[str]:
-        """Embeddings the step writes (the evolving state, as opposed to derived values)."""
-        out: set[str] = set(INTEGRATOR_WRITES) if self.integrator else set()
+        """Embeddings the time step writes (the evolving state, as opposed to derived
+        values): the integrator's and the kept rule and assignment items' writes.  What a
+        rewrite's node expressions write (``m0.rest = ...``) is not state: it sets values
+        on new cells only (:meth:`rewrite_set`)."""
+        return frozenset(self.step_writers())
+
+    def step_writers(self) -> dict[str, str]:
+        """Embedding -> the first step item that writes it in the time step."""
+        out: dict[str, str] = {}
         for item in self.active:
-            out |= item.writes
-        return frozenset(out)
+            if item.kind != "apply":
+                who = f"integrate {item.name}" if item.kind == "integrate" else item.name
+                for name in sorted(item.writes):
+                    out.setdefault(name, who)
+        if self.integrator:
+            for name in sorted(INTEGRATOR_WRITES):
+                out.setdefault(name, f"integrate {self.integrator}")
+        return out
+
+    def rewrite_set(self) -> dict[str, str]:
+        """Embedding -> the applied topological rules whose node expressions set it on new
+        cells (comma-separated)."""
+        out: dict[str, list[str]] = {}
+        for item in self.step:
+            if item.kind == "apply":
+                for name in sorted(item.writes):
+                    if item.name not in out.setdefault(name, []):
+                        out[name].append(item.name)
+        return {name: ", ".join(rules) for name, rules in out.items()}
 
     def rerun_reason(self, item: PlanItem) -> str | None:
         """Why an init item is *not* re-run after a rewrite, or None if it is."""
-        state = item.reads & self.state
+        writers = self.step_writers()
+        state = sorted(item.reads & writers.keys())
         if state:
-            return (f"reads {', '.join(sorted(state))}, which the step writes: it sets an "
-                    "initial condition and runs once")
+            which = "; ".join(f"{n} is written by the time step ({writers[n]})"
+                              for n in state)
+            return f"reads {', '.join(state)}: {which}; it sets an initial condition and runs once"
         return None
+
+    def rerun_inputs(self, item: PlanItem) -> str | None:
+        """For a re-run init item, the embeddings it reads that rewrites set on new cells
+        (shown by ``explain``), or None."""
+        set_by = self.rewrite_set()
+        names = sorted(item.reads & set_by.keys())
+        if not names or self.rerun_reason(item) is not None:
+            return None
+        return "; ".join(f"{n} is set on new cells by a rewrite ({set_by[n]})" for n in names)
 
     def rerun_init(self, gmap: GMap, params: dict[str, float],
                    touched: Mapping[Any, Iterable[int]]) -> dict[str, int]:
-        """Re-run the init items on the rows that contain a touched cell.
+        """Re-run the derived init items, in order, on the rows that read a touched cell.
+
+        Every dart of a touched cell is dirty for every item; every dart of a cell that an
+        earlier re-run item wrote into embedding E is dirty for the items that read E.  An
+        item re-runs the rows that read a dirty dart; a value
+        it accumulates (``+=``, ``-=``, ``min=``, ``max=``) is reset on the targets those
+        rows reach and rebuilt from every row contributing to them, untouched rows included
+        (:mod:`gmrules.engine.compile.dirty`).
 
         Args:
             gmap: the G-map after the rewrite.
@@ -170,29 +215,41 @@ class Plan:
         Returns:
             init item name -> rows run.
         """
-        darts = _touched_darts(gmap, touched)
+        topo = _touched_darts(gmap, touched)
         out: dict[str, int] = {}
-        if darts.size == 0:
+        if not topo.any():
             return out
+        wrote: dict[str, np.ndarray] = {}  # embedding -> darts of the cells re-run items wrote
         for item in self.init:
             if item.kernel is None or self.rerun_reason(item) is not None:
                 continue
-            labels = gmap.cell_index(item.kernel.orbit).labels[darts]
-            rows = np.unique(labels[labels >= 0])
-            out[item.name] = item.kernel.run(gmap, params, rows=rows)
+            dirty = topo.copy()
+            for name in item.reads & wrote.keys():
+                dirty |= wrote[name]
+            out[item.name], written = item.kernel.run_dirty(gmap, params, dirty)
+            for name, orbit, cells in written:
+                darts = _cell_darts(gmap, orbit, cells)
+                wrote[name] = wrote[name] | darts if name in wrote else darts
         return out
 
 
+def _cell_darts(gmap: GMap, orbit: Any, cells: np.ndarray) -> np.ndarray:
+    """Bool array (gmap.size,): the darts of the given cells of type ``orbit``."""
+    index = gmap.cell_index(orbit)
+    mark = np.zeros(index.count + 1, dtype=bool)  # the last slot: dead darts (label -1)
+    mark[cells] = True
+    return mark[index.labels[: gmap.size]]
+
+
 def _touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]]) -> np.ndarray:
-    parts = []
+    """Bool array (gmap.size,): the darts of every touched cell."""
+    dirty = np.zeros(gmap.size, dtype=bool)
     for orbit, cells in touched.items():
         ids = np.asarray(list(cells) if not isinstance(cells, np.ndarray) else cells,
                          dtype=np.int64)
-        if ids.size == 0:
-            continue
-        labels = gmap.cell_index(orbit).labels[: gmap.size]
-        parts.append(np.flatnonzero(np.isin(labels, ids)))
-    return np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+        if ids.size:
+            dirty |= _cell_darts(gmap, orbit, ids)
+    return dirty
 
 
 # ------------------------------------------------------------------------ classification
