@@ -107,12 +107,12 @@ def plan_rerun(kernel: ir.KernelIR, topo: Topology, gmap: GMap,
 
 def written_cells(kernel: ir.KernelIR, topo: Topology, orbits: dict[str, tuple[int, ...]],
                   plan: Rerun) -> list[tuple[str, tuple[int, ...], np.ndarray]]:
-    """(embedding, orbit type, ascending cell ids) each store of a re-run wrote (the
-    items that read the embedding next re-run there)."""
+    """(embedding, orbit type, cell ids, repeats allowed) each store of a re-run wrote
+    (the items that read the embedding next re-run there)."""
     out = []
     for w, admit in zip(kernel.stores, plan.admit, strict=True):
         cells = topo.cid(w.path, orbits[w.emb])[plan.rows]
         if admit is not None:
             cells = cells[admit[cells]]
-        out.append((w.emb, orbits[w.emb], np.unique(cells)))
+        out.append((w.emb, orbits[w.emb], cells))
     return out

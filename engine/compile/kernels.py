@@ -392,8 +392,7 @@ class Kernel:
             dirty: bool array (gmap.size,) over darts.
 
         Returns:
-            the run's stats, and (embedding, orbit type, ascending cell ids) written by
-            each store.
+            the run's stats, and (embedding, orbit type, cell ids) written by each store.
         """
         topo = self.topology(gmap)
         plan = _dirty.plan_rerun(self.ir, topo, gmap, self._orbits, dirty)

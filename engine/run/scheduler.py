@@ -219,26 +219,42 @@ class Plan:
         out: dict[str, int] = {}
         if not topo.any():
             return out
-        wrote: dict[str, np.ndarray] = {}  # embedding -> darts of the cells re-run items wrote
+        wrote = _Written(gmap)
         for item in self.init:
             if item.kernel is None or self.rerun_reason(item) is not None:
                 continue
-            dirty = topo.copy()
-            for name in item.reads & wrote.keys():
-                dirty |= wrote[name]
-            out[item.name], written = item.kernel.run_dirty(gmap, params, dirty)
+            out[item.name], written = item.kernel.run_dirty(gmap, params,
+                                                            wrote.dirty(topo, item.reads))
             for name, orbit, cells in written:
-                darts = _cell_darts(gmap, orbit, cells)
-                wrote[name] = wrote[name] | darts if name in wrote else darts
+                wrote.add(name, orbit, cells)
         return out
 
 
-def _cell_darts(gmap: GMap, orbit: Any, cells: np.ndarray) -> np.ndarray:
-    """Bool array (gmap.size,): the darts of the given cells of type ``orbit``."""
-    index = gmap.cell_index(orbit)
-    mark = np.zeros(index.count + 1, dtype=bool)  # the last slot: dead darts (label -1)
-    mark[cells] = True
-    return mark[index.labels[: gmap.size]]
+class _Written:
+    """The cells that re-run items wrote, per embedding, and their darts (bool masks)."""
+
+    def __init__(self, gmap: GMap) -> None:
+        self.gmap = gmap
+        self.cells: dict[str, tuple[Any, np.ndarray]] = {}  # name -> (orbit, mask (cells+1,))
+        self.darts: dict[str, np.ndarray] = {}  # name -> mask (gmap.size,), while current
+
+    def add(self, name: str, orbit: Any, cells: np.ndarray) -> None:
+        if name not in self.cells:
+            count = self.gmap.cell_index(orbit).count
+            self.cells[name] = (orbit, np.zeros(count + 1, dtype=bool))  # last slot: label -1
+        self.cells[name][1][cells] = True
+        self.darts.pop(name, None)
+
+    def dirty(self, topo: np.ndarray, reads: Iterable[str]) -> np.ndarray:
+        """Bool array (gmap.size,): ``topo`` and the darts of the cells written into the
+        embeddings ``reads``."""
+        out = topo
+        for name in sorted(set(reads) & self.cells.keys()):
+            if name not in self.darts:
+                orbit, mark = self.cells[name]
+                self.darts[name] = mark[self.gmap.cell_index(orbit).labels[: self.gmap.size]]
+            out = out | self.darts[name]
+        return out
 
 
 def _touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]]) -> np.ndarray:
@@ -250,6 +266,14 @@ def _touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]]) -> np.ndarr
         if ids.size:
             dirty |= _cell_darts(gmap, orbit, ids)
     return dirty
+
+
+def _cell_darts(gmap: GMap, orbit: Any, cells: np.ndarray) -> np.ndarray:
+    """Bool array (gmap.size,): the darts of the given cells of type ``orbit``."""
+    index = gmap.cell_index(orbit)
+    mark = np.zeros(index.count + 1, dtype=bool)  # the last slot: dead darts (label -1)
+    mark[cells] = True
+    return mark[index.labels[: gmap.size]]
 
 
 # ------------------------------------------------------------------------ classification
