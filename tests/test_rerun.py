@@ -144,3 +144,48 @@ def test_a_rewrite_set_embedding_is_not_step_state(tmp_path):
     text = explain(setup_scene(_scene(tmp_path, "split_mid")), RunOptions(backend="numpy"))
     assert "re-run after a rewrite: rest is set on new cells by a rewrite (split_mid)" in text
     assert "pos is written by the time step (integrate symplectic_euler)" in text
+
+
+REST = """gmap 2
+use "std/mass_spring"
+use "std/mass2d"
+param density = 0.3
+param dt = 1e-3
+
+rule split_face(n0: <a0,a1>) {
+    left  { n0 }
+    right { n0:<a0,_> -a1- m0:<_,a2> -a0- m1:<a1,a2> }
+    m1.pos = mean(n0.<a0,a1>.pos)
+    m1.rest = mean(n0.<a0,a1>.rest)
+}
+
+scene at_rest {
+    mesh grid(4, 3, size=(1, 0.75), tri="alternate")
+    init { rest_state; edge_springs; corner_mass; lump_mass }
+    step {
+        force = vec3(0, 0, 0) * mass
+        spring
+        integrate symplectic_euler
+        apply split_face once
+    }
+    run 5 steps
+}
+"""
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_body_at_rest_refined_while_it_runs_stays_at_rest(tmp_path, backend):
+    path = tmp_path / "rest.rules"
+    path.write_text(REST)
+    runner = _run(path, backend)
+    g = runner.gmap
+    assert runner.report.rules["split_face"].applied == 5
+    vel = g.values("vel")
+    assert np.isfinite(vel).all() and np.abs(vel).max() <= 1e-9
+    # the new springs exist, at the rest length of the new edges (the rule set `rest`)
+    reps = g.cell_index("edge").reps
+    length = np.linalg.norm(g.dart_values("rest", g.alphas[0, reps])
+                            - g.dart_values("rest", reps), axis=1)
+    assert np.all(g.values("k") == 100.0)
+    np.testing.assert_allclose(g.values("l0"), length, rtol=1e-12, atol=0.0)
+    assert abs(float(g.values("mass").sum()) - TOTAL) <= 1e-12 * TOTAL
