@@ -22,6 +22,10 @@ embedding vel   : vec3  on vertex = 0
 embedding force : vec3  on vertex = 0
 embedding amass : float on vertex = 0
 embedding fmass : float on vertex = 0
+embedding zmass : float on vertex = 1
+
+attribute zero_z(v: vertex) {{ v.zmass = 0 }}
+attribute corner_zlump(c: <a1>) {{ c.zmass += c.cmass }}
 
 attribute rest_state(v: vertex) {{ v.rest = v.pos }}
 attribute corner_lump(c: <a1>) {{ c.amass += c.cmass }}
@@ -53,7 +57,7 @@ rule unsew(n0: <a0>) {{
 
 scene s {{
     mesh grid(4, 3, size=(1, 0.75), tri="alternate")
-    init {{ rest_state; corner_mass; lump_mass; corner_lump; {face} }}
+    init {{ rest_state; corner_mass; lump_mass; corner_lump; zero_z; corner_zlump; {face} }}
     step {{
         force = vec3(0, 0, 0) * mass
         integrate symplectic_euler
@@ -83,14 +87,14 @@ def _run(path: Path, backend: str) -> Runner:
 def _from_scratch(runner: Runner) -> dict[str, np.ndarray]:
     """Every init item re-run on every row of the rewritten mesh, from the defaults."""
     g = runner.gmap.copy()
-    for name in ("mass", "cmass", "amass", "fmass"):
+    for name in ("mass", "cmass", "amass", "fmass", "zmass"):
         if name in g.embeddings:
             emb = g.embedding(name)
             emb.values[...] = emb.default
     for item in runner.plan.init:
         assert item.kernel is not None
         item.kernel.run(g, runner.params)
-    return {n: g.values(n) for n in ("mass", "amass", "fmass")}
+    return {n: g.values(n) for n in ("mass", "amass", "fmass", "zmass")}
 
 
 # split_mid runs once: a second split of the same face would make a pentagon, whose area
@@ -103,7 +107,9 @@ def test_accumulated_mass_is_conserved_and_equals_a_full_recompute(tmp_path, rul
     runner = _run(_scene(tmp_path, rule, steps=steps, face=face), backend)
     g = runner.gmap
     assert runner.report.rules[rule].applied == steps
-    names = ("mass", "amass", "fmass") if face else ("mass", "amass")
+    # zmass is set to 0 by an earlier init item, then accumulated: it restarts from 0, not
+    # from its declared default 1
+    names = ("mass", "amass", "zmass") + (("fmass",) if face else ())
     for name in names:
         total = float(g.values(name).sum())
         assert abs(total - TOTAL) <= 1e-12 * TOTAL, (name, total)

@@ -27,7 +27,8 @@ from gmrules.rules import ir
 if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Topology
 
-__all__ = ["ACCUMULATE", "Rerun", "cell_mask", "dirty_rows", "plan_rerun", "written_cells"]
+__all__ = ["ACCUMULATE", "Rerun", "cell_mask", "dirty_rows", "plan_into", "plan_rerun",
+           "written_cells"]
 
 ACCUMULATE = frozenset({"+=", "-=", "min=", "max="})
 """Store operators that combine several rows' contributions into one cell."""
@@ -41,7 +42,8 @@ class Rerun:
         rows: ascending row ids (cell ids of the kernel's orbit), int64 (k,).
         admit: per store, None (the store lands for every row run) or a bool array
             (target cells,): the target cells an accumulating store may write.
-        reset: embedding name -> ascending cell ids to reset to the default before running.
+        reset: embedding name -> bool array (cells,): the cells to reset to the default
+            before running.
     """
 
     rows: np.ndarray
@@ -101,8 +103,26 @@ def plan_rerun(kernel: ir.KernelIR, topo: Topology, gmap: GMap,
     for w in acc:
         run |= rebuilt[w.emb][topo.cid(w.path, orbits[w.emb])]
     admit = [rebuilt[w.emb] if w.op in ACCUMULATE else None for w in kernel.stores]
-    reset = {emb: np.flatnonzero(mark) for emb, mark in rebuilt.items()}
-    return Rerun(np.flatnonzero(run), admit, reset)
+    return Rerun(np.flatnonzero(run), admit, rebuilt)
+
+
+def plan_into(kernel: ir.KernelIR, topo: Topology, orbits: dict[str, tuple[int, ...]],
+              name: str, cells: np.ndarray) -> Rerun:
+    """The rows whose writes into embedding ``name`` land in ``cells``, with only those
+    writes admitted (every other store is blocked: its values are already current).
+
+    Args:
+        cells: bool array (cells of ``name``'s orbit,): the cells to rewrite.
+    """
+    run = np.zeros(topo.n, dtype=bool)
+    admit: list[np.ndarray | None] = []
+    for w in kernel.stores:
+        if w.emb == name:
+            run |= cells[topo.cid(w.path, orbits[name])]
+            admit.append(cells)
+        else:
+            admit.append(np.zeros(topo.gmap.cell_index(orbits[w.emb]).count, dtype=bool))
+    return Rerun(np.flatnonzero(run), admit, {})
 
 
 def written_cells(kernel: ir.KernelIR, topo: Topology, orbits: dict[str, tuple[int, ...]],

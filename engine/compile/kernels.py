@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 import weakref
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -382,7 +382,8 @@ class Kernel:
             _bump(values[name])
         return KernelStats(count, (time.perf_counter() - t0) * 1e3, nonfinite)
 
-    def run_dirty(self, gmap: GMap, params: Mapping[str, float] | None, dirty: np.ndarray
+    def run_dirty(self, gmap: GMap, params: Mapping[str, float] | None, dirty: np.ndarray,
+                  reset: Callable[[str, np.ndarray], None] | None = None
                   ) -> tuple[KernelStats, list[tuple[str, tuple[int, ...], np.ndarray]]]:
         """Re-run the rows that read a dirty dart after a rewrite; accumulated targets
         they reach are reset to their default and rebuilt from every contributing row
@@ -390,6 +391,8 @@ class Kernel:
 
         Args:
             dirty: bool array (gmap.size,) over darts.
+            reset: called with (embedding, bool array (cells,)) after the cells to rebuild
+                are set to the default (the scheduler restores an earlier item's value).
 
         Returns:
             the run's stats, and (embedding, orbit type, cell ids) written by each store.
@@ -401,8 +404,19 @@ class Kernel:
         for name, cells in plan.reset.items():
             emb = gmap.embedding(name)
             emb.values[cells] = emb.default
+            if reset is not None:
+                reset(name, cells)
         stats = self.run(gmap, params, plan.rows, plan.admit)
         return stats, _dirty.written_cells(self.ir, topo, self._orbits, plan)
+
+    def run_into(self, gmap: GMap, params: Mapping[str, float] | None, name: str,
+                 cells: np.ndarray) -> KernelStats:
+        """Run the rows whose writes into embedding ``name`` land in ``cells`` (bool array
+        (cells,)), only those writes admitted (:func:`.dirty.plan_into`)."""
+        plan = _dirty.plan_into(self.ir, self.topology(gmap), self._orbits, name, cells)
+        if plan.rows.size == 0:
+            return KernelStats(0, 0.0, None)
+        return self.run(gmap, params, plan.rows, plan.admit)
 
 
 def build_kernel(ir: KernelIR, backend: str = "numba",

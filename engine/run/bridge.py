@@ -7,6 +7,7 @@ rows, times and the back end actually used) and :func:`apply_topological`, the r
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -83,14 +84,21 @@ class ItemKernel:
         self.nonfinite = stats.nonfinite
         return int(stats.rows)
 
-    def run_dirty(self, gmap: GMap, params: dict[str, float], dirty: np.ndarray
+    def run_dirty(self, gmap: GMap, params: dict[str, float], dirty: np.ndarray,
+                  reset: Callable[[str, np.ndarray], None] | None = None
                   ) -> tuple[int, list[tuple[str, tuple[int, ...], np.ndarray]]]:
         """Re-run after a rewrite on the rows that read a dirty dart (bool (gmap.size,)),
         rebuilding accumulated sums whole; returns rows run and the cells each store wrote
         (:meth:`gmrules.engine.compile.kernels.Kernel.run_dirty`)."""
-        stats, written = self.impl.run_dirty(gmap, params, dirty)
+        stats, written = self.impl.run_dirty(gmap, params, dirty, reset)
         self.nonfinite = stats.nonfinite
         return int(stats.rows), written
+
+    def run_into(self, gmap: GMap, params: dict[str, float], name: str, cells: np.ndarray
+                 ) -> int:
+        """Run the rows that write embedding ``name`` into ``cells`` (bool (cells,)), only
+        those writes admitted; returns rows run."""
+        return int(self.impl.run_into(gmap, params, name, cells).rows)
 
 
 def _orbit_of(item: ast.AttributeRule | ast.WholeAssign, symbols: Symbols) -> tuple[int, ...]:

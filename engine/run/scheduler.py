@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -205,7 +206,8 @@ class Plan:
         item re-runs the rows that read a dirty dart; a value
         it accumulates (``+=``, ``-=``, ``min=``, ``max=``) is reset on the targets those
         rows reach and rebuilt from every row contributing to them, untouched rows included
-        (:mod:`gmrules.engine.compile.dirty`).
+        (:mod:`gmrules.engine.compile.dirty`); the reset cells start from the default, then
+        from what earlier re-run items write into them (``v.mass = 0`` before ``+=``).
 
         Args:
             gmap: the G-map after the rewrite.
@@ -220,14 +222,24 @@ class Plan:
         if not topo.any():
             return out
         wrote = _Written(gmap)
-        for item in self.init:
-            if item.kernel is None or self.rerun_reason(item) is not None:
-                continue
-            out[item.name], written = item.kernel.run_dirty(gmap, params,
-                                                            wrote.dirty(topo, item.reads))
+        derived = [i for i in self.init if i.kernel is not None and self.rerun_reason(i) is None]
+        for k, item in enumerate(derived):
+            assert item.kernel is not None
+            restart = partial(_restart, derived[:k], gmap, params)
+            out[item.name], written = item.kernel.run_dirty(
+                gmap, params, wrote.dirty(topo, item.reads), restart)
             for name, orbit, cells in written:
                 wrote.add(name, orbit, cells)
         return out
+
+
+def _restart(before: list[PlanItem], gmap: GMap, params: dict[str, float], name: str,
+             cells: np.ndarray) -> None:
+    """Give reset cells (bool (cells,) of embedding ``name``) the value the earlier init
+    items ``before`` write into them, in order."""
+    for item in before:
+        if name in item.writes and item.kernel is not None:
+            item.kernel.run_into(gmap, params, name, cells)
 
 
 class _Written:
