@@ -146,10 +146,12 @@ def test_a_rewrite_set_embedding_is_not_step_state(tmp_path):
     assert reason is not None and "written by the time step (integrate symplectic_euler)" \
         in reason
     assert plan.rerun_inputs(by_name["corner_mass"]) == \
-        "rest is set on new cells by a rewrite (split_mid)"
+        "reads rest, set on new cells by a rewrite (split_mid)"
     text = explain(setup_scene(_scene(tmp_path, "split_mid")), RunOptions(backend="numpy"))
-    assert "re-run after a rewrite: rest is set on new cells by a rewrite (split_mid)" in text
-    assert "pos is written by the time step (integrate symplectic_euler)" in text
+    assert "re-run after a rewrite: reads rest, set on new cells by a rewrite (split_mid)" \
+        in text
+    assert "not re-run after a rewrite: reads pos, written by the time step (integrate " \
+        "symplectic_euler)" in text
 
 
 REST = """gmap 2

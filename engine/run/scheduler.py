@@ -183,9 +183,8 @@ class Plan:
         writers = self.step_writers()
         state = sorted(item.reads & writers.keys())
         if state:
-            which = "; ".join(f"{n} is written by the time step ({writers[n]})"
-                              for n in state)
-            return f"reads {', '.join(state)}: {which}; it sets an initial condition and runs once"
+            which = "; ".join(f"{n}, written by the time step ({writers[n]})" for n in state)
+            return f"reads {which}: it sets an initial condition and runs once"
         return None
 
     def rerun_inputs(self, item: PlanItem) -> str | None:
@@ -195,7 +194,8 @@ class Plan:
         names = sorted(item.reads & set_by.keys())
         if not names or self.rerun_reason(item) is not None:
             return None
-        return "; ".join(f"{n} is set on new cells by a rewrite ({set_by[n]})" for n in names)
+        return "reads " + "; ".join(f"{n}, set on new cells by a rewrite ({set_by[n]})"
+                                    for n in names)
 
     def rerun_init(self, gmap: GMap, params: dict[str, float],
                    touched: Mapping[Any, Iterable[int]]) -> dict[str, int]:
