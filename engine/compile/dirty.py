@@ -1,7 +1,8 @@
 """Which rows of a kernel re-run after a rewrite, and where their writes may land.
 
 After a topological rewrite, the scheduler marks *dirty darts* (every dart of a cell the
-rewrite touched, and of every cell an earlier re-run item wrote).  For one kernel:
+rewrite touched, and of every cell an earlier re-run item wrote into an embedding the kernel
+reads).  For one kernel:
 
 - a row is **dirty** when it reads a dirty dart: a dart of its own orbit, the dart of one of
   its paths, or a dart of an orbit it reduces over (``sum(c.<a0,a1>.x)`` reads the whole
@@ -11,6 +12,9 @@ rewrite touched, and of every cell an earlier re-run item wrote).  For one kerne
   rows; they are reset to the embedding's default (the value the first run started from) and
   every row that contributes to one of them runs, dirty or not, with its accumulating writes
   admitted only into rebuilt targets (the other targets already hold their whole sum).
+  When an earlier init item also writes that embedding (``v.mass = 0``, then ``+=``), the
+  scheduler gives the reset cells that item's value first, re-running its rows that write
+  them with only those writes admitted (:func:`plan_into`).
 
 Everything is vectorised over darts, rows and cells (boolean masks and fancy indexing).
 """

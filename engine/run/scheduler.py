@@ -203,9 +203,9 @@ class Plan:
 
         Every dart of a touched cell is dirty for every item; every dart of a cell that an
         earlier re-run item wrote into embedding E is dirty for the items that read E.  An
-        item re-runs the rows that read a dirty dart; a value
-        it accumulates (``+=``, ``-=``, ``min=``, ``max=``) is reset on the targets those
-        rows reach and rebuilt from every row contributing to them, untouched rows included
+        item re-runs the rows that read a dirty dart; a value it accumulates (``+=``,
+        ``-=``, ``min=``, ``max=``) is reset on the targets those rows reach and rebuilt
+        from every row contributing to them, untouched rows included
         (:mod:`gmrules.engine.compile.dirty`); the reset cells start from the default, then
         from what earlier re-run items write into them (``v.mass = 0`` before ``+=``).
 
