@@ -369,7 +369,9 @@ class Kernel:
         hoisted = self._hoisted_values(topo, values, prm)
         nonfinite = None
         if rows is not None:
-            sel = np.unique(np.asarray(rows, dtype=np.int64).ravel())
+            sel = np.asarray(rows, dtype=np.int64).ravel()
+            if sel.size > 1 and not (sel[1:] > sel[:-1]).all():  # already ascending: as is
+                sel = np.unique(sel)
             if sel.size and (sel[0] < 0 or sel[-1] >= topo.n):
                 raise KernelError(f"rows outside 0..{topo.n - 1}", self.ir.name, "rows")
             count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted, sel, admit)
