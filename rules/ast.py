@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "CELL_NAMES",
+    "INTERPOLATED_TYPES",
+    "POLICIES",
     "TYPES",
     "Apply",
     "Arc",
@@ -43,6 +45,7 @@ __all__ = [
     "MeshGen",
     "Name",
     "NodeAssign",
+    "NodePlace",
     "NodeRef",
     "Num",
     "OrbitLit",
@@ -68,6 +71,12 @@ __all__ = [
 ]
 
 TYPES = ("bool", "int", "float", "vec3", "mat3")
+
+POLICIES = ("interpolate", "copy", "default")
+"""What a cell created by a rewrite gets for an embedding (``new ...`` of a declaration)."""
+
+INTERPOLATED_TYPES = ("float", "vec3", "mat3")
+"""The types a weighted combination is defined for (``new interpolate``)."""
 
 
 @dataclass(frozen=True)
@@ -284,12 +293,19 @@ class ParamDecl:
 
 @dataclass(frozen=True)
 class EmbeddingDecl:
-    """``embedding name : type on orbit [= default]``."""
+    """``embedding name : type on orbit [= default] [new interpolate|copy|default]``.
+
+    ``policy`` is what a cell created by a rewrite gets when the rule sets no expression for
+    it (DESIGN.md §3.1): ``interpolate`` the weights of the rule's placement of a node of
+    the cell, ``copy`` the value of the placement's first node, ``default`` the declared
+    default; None when the declaration names none (it behaves as ``default``).
+    """
 
     name: str
     type: str
     orbit: OrbitRef
     default: Expr | None = None
+    policy: str | None = None
     span: Span = field(default=NOSPAN, compare=False, repr=False)
 
 
@@ -347,6 +363,17 @@ class NodeAssign:
 
 
 @dataclass(frozen=True)
+class NodePlace:
+    """``m0 = mix(n0, n1, 0.5)`` or ``m1 = mean(n0.<a0,a1>)`` in a topological rule: a new
+    node placed as a weighted combination of matched nodes; the new cells of its orbits take
+    that combination for every ``interpolate`` embedding (DESIGN.md §3.1)."""
+
+    node: str
+    value: Expr
+    span: Span = field(default=NOSPAN, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
 class Rule:
     """A topological rule."""
 
@@ -357,6 +384,7 @@ class Rule:
     guard: Expr | None = None
     assigns: tuple[NodeAssign, ...] = ()
     span: Span = field(default=NOSPAN, compare=False, repr=False)
+    places: tuple[NodePlace, ...] = ()
 
 
 @dataclass(frozen=True)

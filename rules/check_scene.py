@@ -21,6 +21,7 @@ from pathlib import Path
 
 from gmrules.rules import ast, types
 from gmrules.rules.check_common import did_you_mean, expression_type, orbit_text
+from gmrules.rules.check_new_cells import check_new_cells
 from gmrules.rules.symbols import Symbols
 
 __all__ = ["GENERATORS", "INTEGRATORS", "Generator", "check_scene"]
@@ -354,3 +355,4 @@ def _argument_problem(kind: str, value: ast.Expr, symbols: Symbols) -> str | Non
 def check_scene(scene: ast.Scene, symbols: Symbols) -> None:
     """Check one scene; diagnostics are appended to ``symbols.diagnostics``."""
     _SceneChecker(scene, symbols).run()
+    check_new_cells(scene, symbols)

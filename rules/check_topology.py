@@ -20,7 +20,10 @@ Independently of these stages: the embedding conditions (``W-default-embedding``
 cannot see, ``E-duplicate-expression``), run once stage 1 passes, and the
 expressions (guard: ``E-type``; node expressions: ``E-unknown-node``,
 ``E-assign-deleted``, ``E-unknown-embedding``, ``E-created-node-read``,
-``E-type``), always.
+``E-type``; placements: ``E-placement``, ``E-created-node-read``, ``E-type``), always.
+A new orbit that a placement covers (a placed node in it) gets, for an embedding declared
+``new interpolate`` or ``new copy``, the placement's value; one declared ``new default``
+gets its default without a warning; any other gets ``W-default-embedding``.
 
 Rows.  The hook orbit is matched dart by dart; label position p links a node's dart in row e
 to its dart in row α_{t_p}(e).  A walk along arcs is therefore a node plus a word over the
@@ -45,9 +48,10 @@ from gmrules.rules.check_common import (
     orbit_text,
     type_accepts,
 )
+from gmrules.rules.placement import placement_problem
 from gmrules.rules.symbols import Symbols
 
-__all__ = ["Link", "NodeInfo", "RuleGraphs", "check_rule", "is_identity"]
+__all__ = ["Link", "NodeInfo", "RuleGraphs", "check_rule", "is_identity", "new_orbit_defaults"]
 
 
 # ------------------------------------------------------------------------------- model
@@ -528,11 +532,13 @@ class _Checker:
             kept = [n for n in nodes if self.g.kind(n) == "preserved"]
             if kept and len({left_of[n] for n in kept}) <= 1:
                 continue
+            placed = any(n in self._placed for n in nodes)
             for emb in names:
                 if emb in set_here:
                     continue
                 if not kept:
-                    self.new_orbit(emb, orbit, nodes)
+                    if not self.policy_covers(emb, placed):
+                        self.new_orbit(emb, orbit, nodes)
                 else:
                     first = kept[0]
                     other = next(n for n in kept if left_of[n] != left_of[first])
@@ -547,6 +553,12 @@ class _Checker:
                        f"{exprs[0].span.line}",
                        "nodes linked by the alphas of an embedding's orbit share one value: "
                        "set it once")
+
+    def policy_covers(self, emb: str, placed: bool) -> bool:
+        """Whether a new orbit gets ``emb`` from its declared policy: ``new default`` said
+        explicitly, or ``new interpolate``/``new copy`` with a placed node in the orbit."""
+        policy = self.symbols.embeddings[emb].decl.policy
+        return policy == "default" or (placed and policy in ("interpolate", "copy"))
 
     def new_orbit(self, emb: str, orbit: tuple[int, ...], nodes: list[str]) -> None:
         info = self.symbols.embeddings[emb]
@@ -563,8 +575,9 @@ class _Checker:
                          f"has no expression for {names}: "
                          + ("it gets its" if len(embs) == 1 else "they get their")
                          + " default value",
-                         f"set it in the rule, e.g. {nodes[0]}.{embs[0][0]} = ..., if the default "
-                         "is not what you want")
+                         f"set it in the rule, e.g. {nodes[0]}.{embs[0][0]} = ..., or place the "
+                         f"node (e.g. {nodes[0]} = mix(n0, n1, 0.5)) and declare the embedding "
+                         "'new interpolate', or 'new default' if the default is what you want")
 
     def visible(self, emb: str) -> bool:
         """Whether the rule's file can see an embedding: declared in that file or in one
@@ -641,6 +654,46 @@ class _Checker:
                            f"'{a.embedding}' is a {emb.type} but this expression is a {t}",
                            f"give {a.node}.{a.embedding} a {emb.type} value")
 
+    def places(self) -> None:
+        """Each placement: a new node, placed once, in a valid form, reading left nodes,
+        with a float weight."""
+        right, left = self.rule_right_names(), self.rule_left_names()
+        seen: dict[str, ast.NodePlace] = {}
+        for p in self.rule.places:
+            problem = self.place_problem(p, right, left, seen)
+            if problem is not None:
+                self.error(p.span, "E-placement", problem[0], problem[1])
+                continue
+            seen[p.node] = p
+            if self.reads_created(p.value, right - left):
+                continue
+            if isinstance(p.value, ast.Call) and p.value.func == "mix":
+                t = expression_type(p.value.args[2], self.scope(), self.symbols, self.rule.name)
+                if t is not None and not type_accepts("float", t):
+                    self.error(p.value.args[2].span, "E-type",
+                               f"the weight of {p.node}'s placement is a {t}, not a float",
+                               "mix(n0, n1, t) takes (1 - t) of n0 and t of n1")
+        self._placed = set(seen)
+
+    def place_problem(self, p: ast.NodePlace, right: set[str], left: set[str],
+                      seen: dict[str, ast.NodePlace]) -> tuple[str, str] | None:
+        """(message, hint) of what is wrong with a placement's node or form, or None."""
+        if p.node not in right or p.node in left:
+            what = "a preserved node" if p.node in right else (
+                "deleted by the rule" if p.node in left else "not a node of the right graph")
+            return (f"'{p.node}' is {what}: only a new node is placed",
+                    "a placement gives the cells of a created node values, e.g. "
+                    "m0 = mix(n0, n1, 0.5); set an old node's embedding with n0.name = ...")
+        if p.node in seen:
+            return (f"'{p.node}' is already placed at line {seen[p.node].span.line}",
+                    "place each new node once")
+        problem = placement_problem(p.value)
+        if problem is not None:
+            return (f"'{p.node}' cannot be placed so: {problem}",
+                    "the weights combine matched nodes, e.g. m0 = mix(n0, n1, 0.5) or "
+                    "m1 = mean(n0.<a0,a1>)")
+        return None
+
     def reads_created(self, expr: ast.Expr, created: set[str]) -> bool:
         for name in names_in(expr):
             if name.id in created:
@@ -664,6 +717,7 @@ class _Checker:
         self._new_orbits: dict[tuple[tuple[int, ...], tuple[str, ...]], list[tuple[str, str]]]
         self._new_orbits = {}
         self._merges: dict[tuple[tuple[int, ...], str, str], list[str]] = {}
+        self._placed: set[str] = set()
         self.hooks()
         self.sides()
         if self.errors == 0:
@@ -671,6 +725,7 @@ class _Checker:
         well_formed = self.errors == 0
         self.guard()
         self.assigns()
+        self.places()
         if not well_formed:
             return
         before = self.errors
@@ -706,3 +761,37 @@ def check_rule(rule: ast.Rule, symbols: Symbols) -> RuleGraphs:
     checker = _Checker(rule, symbols)
     checker.run()
     return checker.g
+
+
+class _Probe(_Checker):
+    """A rule's analysis without its diagnostics (they are reported by its own check)."""
+
+    def error(self, span: ast.Span, code: str, message: str, hint: str | None = None) -> None:
+        self.errors += 1
+
+    def warning(self, span: ast.Span, code: str, message: str, hint: str | None = None) -> None:
+        pass
+
+
+def new_orbit_defaults(rule: ast.Rule, symbols: Symbols
+                       ) -> list[tuple[str, tuple[int, ...], list[str]]]:
+    """The new orbits of a rule that get embeddings' default values for want of an
+    expression or a policy value (what ``W-default-embedding`` names), against every
+    embedding of ``symbols`` (a scene's program, where a library rule's file sees fewer).
+
+    Returns:
+        ``(first node, orbit type, embedding names)`` per such orbit; ``[]`` for a rule
+        that is not well formed (its own check reports why).
+    """
+    probe = _Probe(rule, symbols)
+    probe._new_orbits, probe._merges = {}, {}
+    probe._placed = {p.node for p in rule.places}
+    probe.hooks()
+    probe.sides()
+    if probe.errors == 0:
+        probe.components()
+    if probe.errors:
+        return []
+    probe.embeddings()
+    return [(nodes[0], orbit, [e for e, _ in embs])
+            for (orbit, nodes), embs in probe._new_orbits.items()]

@@ -192,10 +192,14 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Param(str(items[0]), items[1], span=self._span(meta))
 
     def embedding(self, meta: Any, items: list[Any]) -> ast.EmbeddingDecl:
-        name, typ, orbit, default = items
+        name, typ, orbit, default, policy = items
         if typ.value not in ast.TYPES:
             raise self._error(typ, "E-unknown-type", token=typ.value)
-        return ast.EmbeddingDecl(str(name), str(typ), orbit, default, span=self._span(meta))
+        return ast.EmbeddingDecl(str(name), str(typ), orbit, default, policy,
+                                 span=self._span(meta))
+
+    def policy(self, meta: Any, items: list[Any]) -> str:
+        return str(items[1])
 
     # -- orbits
 
@@ -230,6 +234,7 @@ class _ToAst(Transformer_NonRecursive):
             guard,
             tuple(_is(ast.NodeAssign, items)),
             span=self._span(meta),
+            places=tuple(_is(ast.NodePlace, items)),
         )
 
     def hook(self, meta: Any, items: list[Any]) -> ast.Hook:
@@ -262,6 +267,9 @@ class _ToAst(Transformer_NonRecursive):
 
     def node_assign(self, meta: Any, items: list[Any]) -> ast.NodeAssign:
         return ast.NodeAssign(str(items[0]), str(items[1]), items[2], span=self._span(meta))
+
+    def node_place(self, meta: Any, items: list[Any]) -> ast.NodePlace:
+        return ast.NodePlace(str(items[0]), items[1], span=self._span(meta))
 
     # -- attribute rules
 

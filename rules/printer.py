@@ -152,6 +152,7 @@ def _block(header: str, lines: Iterable[str], depth: int = 0) -> str:
 def _rule(r: ast.Rule) -> str:
     hooks = ", ".join(f"{h.name}: {format_orbit(h.orbit)}" for h in r.hooks)
     lines = [f"left  {_graph(r.left)}", f"right {_graph(r.right)}"]
+    lines += [f"{p.node} = {format_expr(p.value)}" for p in r.places]
     lines += [f"{a.node}.{a.embedding} = {format_expr(a.value)}" for a in r.assigns]
     return _block(f"rule {r.name}({hooks}){_guard(r.guard)}", lines)
 
@@ -216,7 +217,8 @@ def format_decl(d: ast.Decl) -> str:
         return "param " + ", ".join(f"{p.name} = {format_expr(p.value)}" for p in d.params)
     if isinstance(d, ast.EmbeddingDecl):
         text = f"embedding {d.name} : {d.type} on {format_orbit(d.orbit)}"
-        return text if d.default is None else f"{text} = {format_expr(d.default)}"
+        text = text if d.default is None else f"{text} = {format_expr(d.default)}"
+        return text if d.policy is None else f"{text} new {d.policy}"
     if isinstance(d, ast.Rule):
         return _rule(d)
     if isinstance(d, ast.AttributeRule):

@@ -189,6 +189,22 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "  m0.pos = (n0.pos + n1.pos) / 2\n}\n",
         "new cells without an expression get the default (a warning)"),
     SemanticMistake(
+        "E-policy-type", "embedding 'tag' is a int: it cannot interpolate",
+        "embedding tag : int on vertex new interpolate\n",
+        "an int or bool embedding declared to interpolate on new cells"),
+    SemanticMistake(
+        "E-placement", "'n0' is a preserved node: only a new node is placed",
+        "rule split_edge(n0: <a2>) {\n  left { n0 -a0- n1:<a2> }\n"
+        "  right { n0 -a0- m0:<a2> -a1- m1:<a2> -a0- n1 }\n"
+        "  n0 = mix(n0, n1, 0.5)\n}\n",
+        "placing a node that the rule does not create"),
+    SemanticMistake(
+        "W-new-cell-default", "apply split_edge: the new vertex orbit of 'm0' gets the default "
+        "value of vel, force, which the scene reads",
+        'use "std/topology2d"\n'
+        "scene s { mesh grid(2, 2); step { apply split_edge; integrate verlet } }\n",
+        "a scene's rewrite that leaves what the scene reads at its default on new cells"),
+    SemanticMistake(
         "E-unknown-rule", "unknown attribute rule 'sprng'",
         _SPRING + "scene s { mesh grid(2, 2); step { sprng } }\n",
         "a scene naming an attribute rule that does not exist"),

@@ -56,6 +56,11 @@ class EmbeddingInfo:
     default: ast.Expr | None
     decl: ast.EmbeddingDecl
 
+    @property
+    def policy(self) -> str:
+        """What a cell created by a rewrite gets (``new ...``; ``default`` when unsaid)."""
+        return self.decl.policy or "default"
+
 
 @dataclass
 class Symbols:
@@ -160,6 +165,11 @@ def _embedding(d: ast.EmbeddingDecl, symbols: Symbols) -> EmbeddingInfo | None:
                       hint=f"alphas are a0..a{symbols.dim}")
         return None
     orbit = tuple(sorted({a for a in alphas if a is not None}))
+    if d.policy == "interpolate" and d.type not in ast.INTERPOLATED_TYPES:
+        symbols.error(d.span, "E-policy-type",
+                      f"embedding '{d.name}' is a {d.type}: it cannot interpolate",
+                      hint="only float, vec3 and mat3 values mix; write 'new copy' or "
+                           "'new default'")
     return EmbeddingInfo(d.name, d.type, orbit, d.default, d)
 
 
@@ -190,7 +200,10 @@ def _param(p: ast.Param, symbols: Symbols) -> None:
 
 
 def _same_embedding(a: EmbeddingInfo, b: EmbeddingInfo) -> bool:
-    return a.type == b.type and a.orbit == b.orbit and a.default == b.default
+    """Same type, orbit and default, and no two different policies (an unsaid one agrees)."""
+    policies = {p for p in (a.decl.policy, b.decl.policy) if p is not None}
+    return (a.type == b.type and a.orbit == b.orbit and a.default == b.default
+            and len(policies) <= 1)
 
 
 def _embedding_decl(d: ast.EmbeddingDecl, symbols: Symbols) -> None:
@@ -201,6 +214,8 @@ def _embedding_decl(d: ast.EmbeddingDecl, symbols: Symbols) -> None:
         return
     first = symbols.embeddings.get(d.name)
     if first is not None and _same_embedding(first, info):
+        if first.decl.policy is None and d.policy is not None:
+            symbols.embeddings[d.name] = info  # the declaration that says the policy
         return
     if first is not None:
         symbols.error(d.span, "E-embedding-conflict",
@@ -208,7 +223,7 @@ def _embedding_decl(d: ast.EmbeddingDecl, symbols: Symbols) -> None:
                       f"<{','.join(f'a{a}' for a in first.orbit)}> at "
                       f"{first.decl.span.file}:{first.decl.span.line}",
                       hint="an embedding may be declared again only with the same type, "
-                           "orbit and default")
+                           "orbit, default and policy")
         return
     _declare(symbols.embeddings, d.name, info, d.span, symbols)
 

@@ -22,6 +22,11 @@ Its semantics are the text of DESIGN.md §3.1 and the rewriter's documented rule
   application order; a later assignment of the same embedding wins); else, when it has
   darts that existed and lived before, the value of the old cell that gave it most of
   them, ties going to the old cell with the smallest dart; else the embedding's default.
+- **Placements** (``m0 = mix(n0, n1, t)``, ``m1 = mean(n0.<a0,a1>)``, ``m2 = n0``): a cell
+  of the result made only of darts created by the batch, holding a dart of a placed node,
+  takes, for an embedding whose policy is ``interpolate``, (1 − t)·n0 + t·n1, the mean over
+  the distinct cells of that orbit, or n0's value; for ``copy`` the value of the first node
+  the placement names; before the rule's own expressions, which win.
 
 Expressions: numbers, booleans, node names, alpha steps (``n0.a0``), embedding reads,
 ``+ - * /``, ``and or not``, comparisons, and ``sum``/``mean``/``min``/``max``/``count`` over
@@ -127,6 +132,8 @@ class Shape:
     right_arcs: list[tuple[str, int, str]]
     guard: ast.Expr | None
     assigns: list[tuple[str, str, ast.Expr]]
+    places: list[tuple[str, ast.Expr]] = field(default_factory=list)
+    policies: dict[str, str] = field(default_factory=dict)  # embedding -> its policy
 
     @property
     def new(self) -> list[str]:
@@ -165,8 +172,9 @@ def shape_of(rule: ast.Rule, dim: int) -> Shape:
         left[hook.name] = hook_type
     right, right_arcs = _graph(rule.right, left)
     assigns = [(a.node, a.embedding, a.value) for a in rule.assigns]
+    places = [(p.node, p.value) for p in rule.places]
     return Shape(rule.name, hook.name, hook_type, left, left_arcs, right, right_arcs,
-                 rule.guard, assigns)
+                 rule.guard, assigns, places)
 
 
 # ------------------------------------------------------------------ matching
@@ -278,11 +286,15 @@ def _rewrite_one(g: Dicts, s: Shape, d: int) -> dict[str, dict[int, int]]:
     return darts
 
 
-def apply_reference(before: Dicts, rule: ast.Rule, params: dict[str, object] | None = None
-                    ) -> tuple[Dicts, int]:
-    """Apply ``rule`` in mode "all" to a copy of ``before``; returns (result, applied)."""
+def apply_reference(before: Dicts, rule: ast.Rule, params: dict[str, object] | None = None,
+                    policies: dict[str, str] | None = None) -> tuple[Dicts, int]:
+    """Apply ``rule`` in mode "all" to a copy of ``before``; returns (result, applied).
+
+    ``policies``: embedding name -> ``interpolate``, ``copy`` or ``default`` (unnamed ones:
+    ``default``)."""
     params = params or {}
     s = shape_of(rule, before.dim)
+    s.policies = dict(policies or {})
     taken = _taken(before, s, params)
     g = Dicts(before.dim, [list(r) for r in before.alpha], list(before.alive),
               dict(before.orbits), dict(before.defaults))
@@ -324,6 +336,7 @@ def _embeddings(before: Dicts, after: Dicts, s: Shape,
                 value[c] = before.values[name][best]
             else:
                 value[c] = before.defaults[name]
+        _place(before, s, taken, params, name, new_cell, members, value)
         for node, target, expr in s.assigns:
             if target != name:
                 continue
@@ -338,6 +351,47 @@ def _embeddings(before: Dicts, after: Dicts, s: Shape,
                                                 params), before.defaults[name])
         out[name] = {dart: value[c] for dart, c in new_cell.items()}
     return out
+
+
+def _place(before: Dicts, s: Shape, taken: list[tuple[list[int], Rows, Rows]],
+           params: dict[str, object], name: str, new_cell: dict[int, int],
+           members: dict[int, list[int]], value: dict[int, object]) -> None:
+    """The values placements give the all-new cells of embedding ``name``, in ``value``."""
+    policy = s.policies.get(name, "default")
+    if policy == "default":
+        return
+    old_size = len(before.alive)
+    for node, placement in s.places:
+        done: set[int] = set()
+        for rows, darts, post in taken:
+            for e in rows:
+                c = new_cell[post[node][e]]
+                if c in done or min(members[c]) < old_size:
+                    continue
+                done.add(c)
+                row = {x: darts[x][e] for x in darts}
+                value[c] = _coerce(_placed(placement, name, policy, before, row, params),
+                                   before.defaults[name])
+
+
+def _placed(p: ast.Expr, name: str, policy: str, g: Dicts, row: dict[int, int],
+            params: dict[str, object]) -> object:
+    """One row's value of placement ``p`` for embedding ``name``."""
+    def at(node: ast.Expr) -> object:
+        return _cell_value(g, name, evaluate(node, g, row, params))  # type: ignore[arg-type]
+    if isinstance(p, ast.Call) and p.func == "mix":
+        if policy == "copy":
+            return at(p.args[0])
+        t = evaluate(p.args[2], g, row, params)
+        return _arith("+", _arith("*", 1.0 - t, at(p.args[0])),  # type: ignore[operator]
+                      _arith("*", t, at(p.args[1])))
+    if isinstance(p, ast.Call) and p.func == "mean":
+        sel = p.args[0]
+        if policy == "copy":
+            return at(sel.base)  # type: ignore[union-attr]
+        mean = ast.Call("mean", (ast.Attr(sel, name),))
+        return evaluate(mean, g, row, params)
+    return at(p)
 
 
 def _coerce(v: object, like: object) -> object:

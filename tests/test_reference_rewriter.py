@@ -89,6 +89,11 @@ def _assert_same(got: Dicts, want: Dicts) -> None:
                          f"{[values[d] for d in bad[:3]]}")
 
 
+def _policies(symbols) -> dict[str, str]:
+    """Each declared embedding's policy on new cells (``new ...``), for the reference."""
+    return {name: info.policy for name, info in symbols.embeddings.items()}
+
+
 @pytest.mark.parametrize("stem, rule", RULES, ids=[f"{s}.{r}" for s, r in RULES])
 @settings(max_examples=EXAMPLES, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -98,7 +103,68 @@ def test_batch_rewrite_equals_the_reference(stem: str, rule: str, data) -> None:
     g = data.draw(gmaps(dim=symbols.dim, max_cells=10), label="gmap")
     prepare_embeddings(g, rule, symbols)
     _randomize(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
-    want, applied = apply_reference(dicts_of(g), symbols.rules[rule])
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], policies=_policies(symbols))
+    report = apply_rule(g, rule, symbols)
+    assert report.applied == applied
+    _assert_same(dicts_of(g), want)
+
+
+POLICIES_2D = """gmap 2
+use "std/topology2d"
+embedding pl_rest : vec3  on vertex new interpolate
+embedding pl_temp : float on vertex = 5 new copy
+embedding pl_tag  : int   on vertex = 4 new copy
+embedding pl_dmg  : float on vertex = 3 new default
+embedding pl_w    : float on <a0> = 2 new interpolate
+embedding pl_hot  : float on <a1> new interpolate
+embedding pl_e    : float on edge new interpolate
+
+# the old edge of n0 holds m0 after the split: it keeps its value (only new cells follow a
+# placement), though the placement mixes two other edges
+rule split_skew(n0: <a2>) {
+    left  { n0 -a0- n1:<a2> }
+    right { n0 -a0- m0:<a2> -a1- m1:<a2> -a0- n1 }
+    m0 = mix(n0.a1, n1.a1, 0.25)
+}
+"""
+PLACING_2D = ["split_edge", "triangle_1to3", "sierpinski", "split_skew"]
+
+
+@cache
+def _policy_symbols():
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="policies"))
+    (folder / "policies.rules").write_text(POLICIES_2D)
+    return load_rules(folder / "policies.rules")
+
+
+def _randomize_all(g, rng: np.random.Generator) -> None:
+    """Distinct random values in every embedding, vec3 and int included."""
+    for name in g.embeddings:
+        emb = g.embedding(name)
+        n = g.count_cells(emb.orbit)
+        shape = {"vec3": (n, 3), "mat3": (n, 3, 3)}.get(emb.type, (n,))
+        if emb.type == "bool":
+            g.set_values(name, rng.random(n) < 0.4)
+        elif emb.type == "int":
+            g.set_values(name, rng.integers(-50, 50, n))
+        elif name != "weight":
+            g.set_values(name, rng.uniform(-1, 1, shape))
+
+
+@pytest.mark.parametrize("rule", PLACING_2D)
+@settings(max_examples=EXAMPLES, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_placements_follow_every_policy_as_the_reference_does(rule: str, data) -> None:
+    symbols = _policy_symbols()
+    g = data.draw(gmaps(dim=2, max_cells=10), label="gmap")
+    for name, info in symbols.embeddings.items():
+        if name not in g.embeddings:
+            g.add_embedding(name, info.type, info.orbit)
+    _randomize_all(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], policies=_policies(symbols))
     report = apply_rule(g, rule, symbols)
     assert report.applied == applied
     _assert_same(dicts_of(g), want)

@@ -302,11 +302,15 @@ def apply_rule(
     assigned = [(node, name, rule_eval.evaluate(expr, gmap, symbols, values, bindings,
                                                 rows.rows, _orbit(plan)))
                 for node, name, expr in plan.assigns]
+    placed = [(node, name, rule_eval.evaluate(expr, gmap, symbols, values, bindings, rows.rows,
+                                              _orbit(plan)))
+              for node, name, expr in rule_eval.policy_assigns(plan.places, gmap.embeddings,
+                                                               symbols)]
     for name in gmap.embeddings:
         gmap.embedding(name)  # bring every embedding to the topology before the rewrite
     old = ({o: gmap.cell_index(o).labels for o in orbit_list} if plan.deleted else {})
     rw = rewrite_topology(gmap, plan, rows)
-    update_embeddings(gmap, rw, assigned)
+    update_embeddings(gmap, rw, assigned, placed)
     report.touched = touched_cells(gmap, rw, orbit_list, old)
     report.created, report.removed = rw.created, int(rw.deleted.size)
     first = rows.first

@@ -65,6 +65,8 @@ class RulePlan:
         new: created nodes, in order of first mention on the right (their darts are
             allocated in this order).
         assigns: ``(node, embedding, expression)`` of the rule's node expressions.
+        places: ``(node, placement)`` of the rule's placements of new nodes
+            (:mod:`gmrules.rules.placement`).
         guard: the guard expression or None.
         rule: the rule itself.
     """
@@ -88,6 +90,7 @@ class RulePlan:
     assigns: tuple[tuple[str, str, ast.Expr], ...]
     guard: ast.Expr | None
     rule: ast.Rule
+    places: tuple[tuple[str, ast.Expr], ...] = ()
 
     @property
     def multi_hook(self) -> bool:
@@ -242,9 +245,15 @@ def plan_rule(rule: ast.Rule, dim: int) -> RulePlan:
             raise _fail(rule, a.span, f"rule {rule.name}: {a.node}.{a.embedding} names no "
                                       "right-hand node")
         assigns.append((a.node, a.embedding, a.value))
+    places = []
+    for pl in rule.places:
+        if pl.node not in new:
+            raise _fail(rule, pl.span, f"rule {rule.name}: {pl.node} is not a new node: only "
+                                       "new nodes are placed", "E-placement")
+        places.append((pl.node, pl.value))
     return RulePlan(rule.name, dim, hooks, types, k, tuple(order), part, left_labels,
                     tuple(tree), tuple(checks), tuple(rnames), right_labels, tuple(rarcs),
-                    kept, deleted, new, tuple(assigns), rule.guard, rule)
+                    kept, deleted, new, tuple(assigns), rule.guard, rule, tuple(places))
 
 
 _CACHE: dict[tuple[int, int], tuple[ast.Rule, RulePlan]] = {}

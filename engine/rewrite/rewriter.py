@@ -23,6 +23,8 @@ cell through the darts that survive.  A new cell takes
 
 - the rule's expression, when the rule assigns the embedding on a node with darts in the cell
   (the value of the first such row; expressions were evaluated before the rewrite);
+- else, when the cell has only new darts and the rule places one of its nodes, the value
+  the placement gives under the embedding's policy (``interpolate``, ``copy``);
 - else, when it has old darts, the value of their old cell — a split copies it; when its old
   darts come from several old cells (a preserved orbit that merged, or part of one that
   moved, as in an edge flip) the old cell contributing most of its darts wins, ties going to
@@ -189,8 +191,22 @@ def _first_rows(cells: np.ndarray, count: int) -> np.ndarray:
     return first
 
 
+def _write(values: np.ndarray, index: CellIndex, darts: np.ndarray, vals: np.ndarray,
+           new_only: int | None = None) -> None:
+    """Write ``vals`` (R, *item shape) on the cells of ``darts`` (R,), the first row of each
+    cell winning; with ``new_only``, only on cells whose darts are all ``>= new_only``."""
+    cells = index.labels[darts]
+    first = _first_rows(cells, index.count)
+    cells, vals = cells[first], np.asarray(vals)[first]
+    if new_only is not None:
+        fresh = index.reps[cells] >= new_only  # a cell's smallest dart is old if any is
+        cells, vals = cells[fresh], vals[fresh]
+    values[cells] = vals
+
+
 def update_embeddings(gmap: GMap, rw: Rewrite,
-                      assigned: list[tuple[str, str, np.ndarray]]) -> None:
+                      assigned: list[tuple[str, str, np.ndarray]],
+                      placed: list[tuple[str, str, np.ndarray]] = ()) -> None:
     """Move every embedding of ``gmap`` onto the rewritten topology and write the rule's
     expression values.
 
@@ -199,16 +215,18 @@ def update_embeddings(gmap: GMap, rw: Rewrite,
         rw: the rewrite.
         assigned: ``(node, embedding, values (R, *item shape))`` evaluated before the
             rewrite.
+        placed: the same, for the values the rule's placements give (written on cells of
+            new darts only, before ``assigned``, so that an explicit expression wins).
     """
     for name, emb in gmap.embeddings.items():
         index = gmap.cell_index(emb.orbit)
         values = _transfer(emb, index, rw)
+        for node, target, vals in placed:
+            if target == name:
+                _write(values, index, rw.darts[node], vals, rw.old_size)
         for node, target, vals in assigned:
-            if target != name:
-                continue
-            cells = index.labels[rw.darts[node]]
-            first = _first_rows(cells, index.count)
-            values[cells[first]] = np.asarray(vals)[first]
+            if target == name:
+                _write(values, index, rw.darts[node], vals)
         emb.values, emb.labels, emb.version = values, index.labels, index.version
 
 

@@ -11,7 +11,7 @@ holding the dart, ``mean(x.<a0,a1>.pos)`` reduces over the distinct cells in an 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 from gmrules.engine.compile.kernels import evaluate as run_expression
@@ -20,9 +20,10 @@ from gmrules.engine.gmap import GMap
 from gmrules.rules import ast
 from gmrules.rules.compile import constant_value, lower_expression
 from gmrules.rules.ir import ExprIR
+from gmrules.rules.placement import policy_expr
 from gmrules.rules.symbols import Symbols
 
-__all__ = ["evaluate", "param_values"]
+__all__ = ["evaluate", "param_values", "policy_assigns"]
 
 
 _LOWERED: dict[tuple[int, int, tuple[str, ...], tuple[int, ...]],
@@ -73,6 +74,42 @@ def evaluate(expr: ast.Expr, gmap: GMap, symbols: Symbols, params: dict[str, flo
     out = np.asarray(run_expression(low, gmap, darts, params))
     shape = (rows, *item_shape(low.type))
     return out if out.shape == shape else np.broadcast_to(out, shape).copy()
+
+
+_POLICY: dict[tuple[int, str, str], tuple[ast.Expr, ast.Expr | None]] = {}
+
+
+def policy_assigns(placements: tuple[tuple[str, ast.Expr], ...], names: Iterable[str],
+                   symbols: Symbols) -> list[tuple[str, str, ast.Expr]]:
+    """The node expressions the rule's placements stand for (DESIGN.md §3.1).
+
+    Args:
+        placements: ``(node, placement)`` of the rule.
+        names: the embeddings of the G-map (those not declared in ``symbols`` follow the
+            ``default`` policy).
+        symbols: the program's declarations, with each embedding's policy.
+
+    Returns:
+        ``(node, embedding, expression)`` for every placement and every embedding whose
+        policy is ``interpolate`` or ``copy``; the expressions are memoised, so that their
+        lowered forms are too.
+    """
+    out = []
+    for name in names:
+        info = symbols.embeddings.get(name)
+        if info is None or info.policy == "default":
+            continue
+        for node, value in placements:
+            key = (id(value), name, info.policy)
+            hit = _POLICY.get(key)
+            if hit is None or hit[0] is not value:
+                if len(_POLICY) > 1024:
+                    _POLICY.clear()
+                hit = _POLICY[key] = (value, policy_expr(value, name, info.policy))
+            expr = hit[1]
+            if expr is not None:
+                out.append((node, name, expr))
+    return out
 
 
 def param_values(symbols: Symbols, overrides: Mapping[str, float] | None = None
