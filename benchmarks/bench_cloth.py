@@ -109,7 +109,7 @@ param dt = {dt!r}
 {UNUSED if unused else ""}{RULE_INTEGRATOR if rule_integrator else ""}
 scene bench {{
     mesh grid({n - 1}, {n - 1}, size=(1, 1))
-    init {{ rest_state; edge_springs; corner_mass; lump_mass }}
+    init {{ rest_state; edge_springs_constant; corner_mass; lump_mass }}
     fix  v.pos.y > 0.9999 and (v.pos.x < 0.0001 or v.pos.x > 0.9999)
     step {{
         force = vec3(gx, gy, gz) * mass

@@ -39,7 +39,7 @@ attribute displace(v: vertex) when not v.fixed {{
 
 scene oscillator {{
     mesh polyline(1)
-    init {{ rest_state; edge_springs; mass = m0; displace }}
+    init {{ rest_state; edge_springs_constant; mass = m0; displace }}
     fix  v.pos.x < 0.5
     step {{
         force = vec3(0, 0, 0)
@@ -194,7 +194,7 @@ param kd = 0.01, dt = 0.0005
 
 scene floating {
     mesh grid(6, 5, size=(0.6, 0.5))
-    init { rest_state; edge_springs; corner_mass; lump_mass }
+    init { rest_state; edge_springs_constant; corner_mass; lump_mass }
     step {
         force = vec3(0, 0, 0)
         spring
@@ -243,7 +243,7 @@ param ks = 50.0, k_shear = 10.0, k_bend = 1.0, kd = 0.0, density = 0.1, dt = 0.0
 
 scene hanging {
     mesh grid(10, 10, size=(1, 1))
-    init { rest_state; edge_springs; corner_mass; lump_mass }
+    init { rest_state; edge_springs_constant; corner_mass; lump_mass }
     fix  v.pos.y > 0.999 and (v.pos.x < 0.001 or v.pos.x > 0.999)
     step {
         force = vec3(gx, gy, gz) * mass

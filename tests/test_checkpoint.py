@@ -15,7 +15,7 @@ CLOTH = """use "std/mass_spring"
 param dt = 2e-3
 scene cloth {
     mesh grid(4, 4, size=(1, 1))
-    init { rest_state; edge_springs }
+    init { rest_state; edge_springs_constant }
     fix v.pos.y > 0.999
     step {
         force = vec3(gx, gy, gz) * mass

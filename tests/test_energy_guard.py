@@ -24,7 +24,7 @@ param dt = 1e-5
 attribute throw(v: vertex) { v.vel = vec3(20, 0, 5) }
 scene thrown {
     mesh polyline(20, length=0.01)
-    init { rest_state; edge_springs; segment_mass; lump_mass; throw }
+    init { rest_state; edge_springs_constant; segment_mass; lump_mass; throw }
     step {
         force = vec3(gx, gy, gz) * mass
         spring

@@ -214,7 +214,7 @@ param line_density = 0.0
 param dt = 0.0005
 scene rope {
     mesh polyline(4, length=1)
-    init { rest_state; edge_springs; segment_mass; lump_mass }
+    init { rest_state; edge_springs_constant; segment_mass; lump_mass }
     fix v.pos.x < 0.001
     step { force = vec3(gx, gy, gz) * mass; spring; integrate symplectic_euler }
     run 2 steps

@@ -251,9 +251,9 @@ def _provot_setup(tmp_path: Path, w: int, h: int, hsp: float, kd: float) -> Scen
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_edge_spring_vs_eval_springs(tmp_path: Path, backend: str) -> None:
-    """``edge_springs`` + ``spring`` (with Voigt damping) equal ``eval_springs``."""
+    """``edge_springs_constant`` + ``spring`` (with Voigt damping) equal ``eval_springs``."""
     setup = _provot_setup(tmp_path, 3, 4, 0.1, kd=0.3)
-    _run(setup, ["rest_state", "edge_springs"], backend)
+    _run(setup, ["rest_state", "edge_springs_constant"], backend)
     rest = np.asarray(setup.gmap.values("rest"), dtype=np.float64).copy()
     x = _perturb(setup, 0.02)
     v = np.random.default_rng(5).standard_normal(x.shape)
@@ -274,7 +274,7 @@ def test_provot_forces_vs_reference(tmp_path: Path, backend: str) -> None:
     ref = _reference_module()
     hsp, kd = 0.1, 0.2
     setup = _provot_setup(tmp_path, 6, 5, hsp, kd)
-    _run(setup, ["rest_state", "edge_springs", "corner_mass", "lump_mass"], backend)
+    _run(setup, ["rest_state", "edge_springs_constant", "corner_mass", "lump_mass"], backend)
     rest = np.asarray(setup.gmap.values("rest"), dtype=np.float64).copy()
     mass = np.asarray(setup.gmap.values("mass"), dtype=np.float64).copy()
     params = dict(setup.params, gx=0.0, gy=0.0, gz=0.0)
@@ -302,7 +302,7 @@ def test_strain_limit_reduces_overstretch(tmp_path: Path, backend: str) -> None:
     """``strain_limit`` shortens edges stretched beyond (1 + max_strain) l0, never moves
     fixed vertices, and leaves unstretched edges alone."""
     setup = _setup(tmp_path, ["provot"], "grid(4, 4, size=(0.4, 0.4))", "max_strain = 0.1")
-    _run(setup, ["rest_state", "edge_springs"], backend)
+    _run(setup, ["rest_state", "edge_springs_constant"], backend)
     g = setup.gmap
     rest = np.asarray(g.values("rest"), dtype=np.float64).copy()
     fixed = rest[:, 1] > 0.399
@@ -343,7 +343,7 @@ def test_backends_agree(tmp_path: Path) -> None:
     out = {}
     for backend in BACKENDS:
         setup = _provot_setup(tmp_path, 5, 4, 0.1, kd=0.1)
-        _run(setup, ["rest_state", "edge_springs", "corner_mass", "lump_mass"], backend)
+        _run(setup, ["rest_state", "edge_springs_constant", "corner_mass", "lump_mass"], backend)
         _perturb(setup, 0.02, seed=11)
         setup.gmap.set_values("vel", np.random.default_rng(12).standard_normal((30, 3)))
         _run(setup, ["spring", "shear", "bend"], backend)
@@ -351,3 +351,54 @@ def test_backends_agree(tmp_path: Path) -> None:
                         np.asarray(setup.gmap.values("mass")).copy())
     for a, b in zip(out["numba"], out["numpy"], strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14 * np.abs(b).max())
+
+
+def _edge_values(gmap: GMap, name: str) -> dict[tuple[int, int], float]:
+    """Per undirected vertex pair (by rounded positions), the value of ``name`` on the edge."""
+    reps = gmap.one_dart_per_cell(gmap.embedding(name).orbit).astype(np.int64)
+    pos = np.round(np.asarray(gmap.values("pos")), 9)
+    vlab = gmap.cell_index("vertex").labels
+    cell = gmap.cell_index(gmap.embedding(name).orbit).labels
+    values = np.asarray(gmap.values(name))
+    out = {}
+    for d in reps:
+        a, b = (tuple(pos[vlab[x]]) for x in (int(d), gmap.alpha(int(d), 0)))
+        out[tuple(sorted((a, b)))] = float(values[cell[d]])
+    return out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_axial_edge_springs_double_in_each_half_of_a_split(tmp_path: Path,
+                                                           backend: str) -> None:
+    """``edge_springs``: k = EA / l0; after ``split_edge`` (the new vertex's rest
+    interpolated, no rest_state), each half of a spring has twice its stiffness, and the
+    two halves in series the stiffness of the whole (1/k1 + 1/k2 = 1/k)."""
+    from gmrules.engine.rewrite.apply import apply_rule
+
+    setup = _setup(tmp_path, ["mass_spring", "topology2d"], "grid(2, 1, size=(2, 0.5))",
+                   "ea = 12.5")
+    _run(setup, ["rest_state", "edge_springs"], backend)
+    k = _edge_values(setup.gmap, "k")
+    l0 = _edge_values(setup.gmap, "l0")
+    assert len(k) == 7
+    for key, value in k.items():
+        assert value == 12.5 / l0[key]
+    apply_rule(setup.gmap, "split_edge", setup.symbols)
+    assert np.array_equal(setup.gmap.values("rest"), setup.gmap.values("pos"))
+    _run(setup, ["edge_springs"], backend)
+    halves = _edge_values(setup.gmap, "k")
+    assert len(halves) == 14
+    for (a, b), value in k.items():
+        mid = tuple(np.round((np.array(a) + np.array(b)) / 2, 9))
+        k1, k2 = halves[tuple(sorted((a, mid)))], halves[tuple(sorted((mid, b)))]
+        assert k1 == pytest.approx(2 * value, rel=RTOL)
+        assert k2 == pytest.approx(2 * value, rel=RTOL)
+        assert 1 / (1 / k1 + 1 / k2) == pytest.approx(value, rel=RTOL)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_constant_edge_springs_keep_ks_whatever_the_length(tmp_path: Path,
+                                                           backend: str) -> None:
+    setup = _setup(tmp_path, ["mass_spring"], "grid(2, 1, size=(2, 0.5))", "ks = 40")
+    _run(setup, ["rest_state", "edge_springs_constant"], backend)
+    assert set(_edge_values(setup.gmap, "k").values()) == {40.0}
