@@ -44,7 +44,8 @@ RULES = _std_rules()
 
 def test_every_std_topological_rule_is_compared() -> None:
     names = {f"{stem}.{rule}" for stem, rule in RULES}
-    assert {"topology2d.split_edge", "topology2d.unsew_faces", "topology2d.remove_face",
+    assert {"topology2d.split_edge", "topology2d.split_edge_tri", "topology2d.unsew_faces",
+            "topology2d.remove_face",
             "topology2d.triangle_1to3", "topology2d.sierpinski", "flip2d.edge_flip",
             "sqrt3.sqrt3_split", "sqrt3.sqrt3_flip", "topology3d.unsew_volumes",
             "topology3d.remove_volume", "topology3d.split_edge", "topology3d.tet_1to4"} <= names
@@ -127,7 +128,7 @@ rule split_skew(n0: <a2>) {
     m0 = mix(n0.a1, n1.a1, 0.25)
 }
 """
-PLACING_2D = ["split_edge", "triangle_1to3", "sierpinski", "split_skew"]
+PLACING_2D = ["split_edge", "split_edge_tri", "triangle_1to3", "sierpinski", "split_skew"]
 
 
 @cache

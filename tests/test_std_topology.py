@@ -76,6 +76,47 @@ def test_split_edge_2d(std2):
     assert_preserves_euler("split_edge", before, std2)
 
 
+def _face_sizes(g) -> np.ndarray:
+    """Darts per face (a k-gon has 2k)."""
+    return np.bincount(g.cell_index("face").labels[g.darts()])
+
+
+@pytest.mark.parametrize("tri", ["right", "alternate"])
+def test_split_edge_tri_keeps_every_face_a_triangle(std2, tri):
+    g = grid(3, 2, tri=tri)
+    v, e, f = counts(g)
+    before = g.copy()
+    report = apply_rule(g, "split_edge_tri", std2)
+    assert_valid(g)
+    assert set(_face_sizes(g).tolist()) == {6}
+    new_faces = counts(g)[2] - f  # one per triangle beside a split edge
+    assert counts(g) == (v + report.applied, e + report.applied + new_faces, f + new_faces)
+    assert report.applied > 0 and new_faces > report.applied  # interior edges were split
+    mid = g.values("pos")[v:]  # new vertices come last
+    assert np.all(np.isfinite(mid))
+    assert_preserves_euler("split_edge_tri", before, std2)
+    for _ in range(3):  # again and again: still triangles, still valid
+        apply_rule(g, "split_edge_tri", std2)
+    assert_valid(g)
+    assert set(_face_sizes(g).tolist()) == {6}
+
+
+def test_split_edge_tri_puts_the_vertex_at_the_midpoint(std2):
+    g = triangle()
+    report = apply_rule(g, "split_edge_tri", std2)
+    assert report.applied == 1
+    assert counts(g) == (4, 5, 2) and set(_face_sizes(g).tolist()) == {6}
+    pos = g.values("pos")
+    assert pos[3].tolist() in [((pos[a] + pos[b]) / 2).tolist()
+                               for a, b in ((0, 1), (1, 2), (0, 2))]
+
+
+def test_split_edge_leaves_quadrilaterals_on_triangles(std2):
+    g = grid(3, 2, tri="right")
+    apply_rule(g, "split_edge", std2, "once")
+    assert 8 in set(_face_sizes(g).tolist())
+
+
 def test_unsew_faces_tears_every_interior_edge(std2):
     g = grid(3, 2)
     report = apply_rule(g, "unsew_faces", std2)
