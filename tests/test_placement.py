@@ -230,3 +230,41 @@ def test_a_scene_warns_when_a_rewrite_leaves_what_it_reads_at_the_default(
     if warned:
         assert "gets the default value of temp, which the scene reads" in diags[0].message
         assert "new interpolate" in diags[0].hint
+
+
+RUN = """gmap 2
+use "std/mass_spring"
+use "std/mass2d"
+use "std/topology2d"
+param ea = 20.0, density = 0.5, gx = 0, gy = 0, gz = 0, dt = 0.001
+scene cloth {
+    mesh grid(3, 3, tri="alternate")
+    init { rest_state; edge_springs; corner_mass; lump_mass }
+    step { apply split_edge_tri once; spring; integrate symplectic_euler }
+    run 3 steps
+}
+"""
+
+
+def test_a_cloth_at_rest_refined_at_run_time_stays_at_rest(tmp_path: Path) -> None:
+    """A cloth at rest, refined at run time: the new vertices' rest, vel, k and mass are
+    finite and consistent, so no spring pulls and nothing moves."""
+    from gmrules.engine.run.options import RunOptions
+    from gmrules.engine.run.runner import Runner
+    from gmrules.engine.run.scene import setup_scene
+
+    path = tmp_path / "cloth.rules"
+    path.write_text(RUN)
+    assert [d.code for d in check_text(RUN, str(path))] == []
+    setup = setup_scene(path)
+    start = setup.gmap.values("pos").copy()
+    runner = Runner(setup, RunOptions(steps=3, backend="numpy"))
+    runner.run()
+    g = runner.gmap
+    assert g.count_cells(g.orbit_type("vertex")) == 16 + 3
+    for name in ("pos", "rest", "vel", "k", "l0", "mass"):
+        assert np.isfinite(g.values(name)).all(), name
+    assert np.array_equal(g.values("pos")[:16], start)
+    assert np.array_equal(g.values("rest"), g.values("pos"))
+    assert np.all(g.values("vel") == 0)
+    assert np.all(g.values("mass") > 0)

@@ -34,6 +34,7 @@ cell through the darts that survive.  A new cell takes
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -206,7 +207,7 @@ def _write(values: np.ndarray, index: CellIndex, darts: np.ndarray, vals: np.nda
 
 def update_embeddings(gmap: GMap, rw: Rewrite,
                       assigned: list[tuple[str, str, np.ndarray]],
-                      placed: list[tuple[str, str, np.ndarray]] = ()) -> None:
+                      placed: Sequence[tuple[str, str, np.ndarray]] = ()) -> None:
     """Move every embedding of ``gmap`` onto the rewritten topology and write the rule's
     expression values.
 
