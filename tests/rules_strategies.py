@@ -102,6 +102,7 @@ rules = st.builds(
     st.lists(st.builds(ast.NodeAssign, identifiers, identifiers, expressions), max_size=2).map(
         tuple
     ),
+    places=st.lists(st.builds(ast.NodePlace, identifiers, expressions), max_size=2).map(tuple),
 )
 
 attribute_rules = st.builds(
@@ -160,6 +161,7 @@ declarations = st.one_of(
         st.sampled_from(ast.TYPES),
         orbits,
         st.one_of(st.none(), expressions),
+        st.one_of(st.none(), st.sampled_from(ast.POLICIES)),
     ),
     rules,
     attribute_rules,
