@@ -169,7 +169,7 @@ rule split_face(n0: <a0,a1>) {
 
 scene at_rest {
     mesh grid(4, 3, size=(1, 0.75), tri="alternate")
-    init { rest_state; edge_springs; corner_mass; lump_mass }
+    init { rest_state; edge_springs_constant; corner_mass; lump_mass }
     step {
         force = vec3(0, 0, 0) * mass
         spring
