@@ -6,7 +6,7 @@ from collections.abc import Iterable, Iterator
 
 from gmrules.rules import ast
 
-__all__ = ["expr_reads", "walk"]
+__all__ = ["expr_reads", "reads_only_own", "walk"]
 
 
 def walk(expr: ast.Expr) -> Iterator[ast.Expr]:
@@ -42,3 +42,25 @@ def expr_reads(expr: ast.Expr | None, embeddings: Iterable[str], whole: bool = F
         elif whole and isinstance(n, ast.Name) and n.id in names:
             out.add(n.id)
     return out
+
+
+def reads_only_own(expr: ast.Expr, var: str, variables: Iterable[str],
+                   embeddings: Iterable[str]) -> bool:
+    """Whether ``expr`` reads, of the dart variables, only ``var``'s own embeddings.
+
+    True when every use of a name in ``variables`` is ``var.emb`` with ``emb`` an embedding
+    (``n0.strain > 0.25``, ``n0.pos.y``, parameters and constants anywhere); False for
+    another variable (``n1.pos``), an alpha step (``n0.a2.pos``), an orbit (``n0.<a0,a1>``)
+    or a bare ``var``.  Such an expression has, in every row, the value it has at the row's
+    ``var`` dart alone.
+    """
+    names, embs = set(variables), set(embeddings)
+    own: set[int] = set()
+    for n in walk(expr):  # an Attr comes before its base
+        if isinstance(n, ast.Attr) and isinstance(n.base, ast.Name) and n.base.id in names:
+            if n.base.id != var or n.name not in embs:
+                return False
+            own.add(id(n.base))
+        elif isinstance(n, ast.Name) and n.id in names and id(n) not in own:
+            return False
+    return True

@@ -45,16 +45,30 @@ from gmrules.engine.errors import MatchError
 from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.gmap.budget import round_bytes
 from gmrules.engine.rewrite import rule_eval
-from gmrules.engine.rewrite.matcher import Matching, greedy, match_all, match_tuples, taken_rows
+from gmrules.engine.rewrite.matcher import (
+    Matching,
+    greedy,
+    match_all,
+    match_candidates,
+    match_tuples,
+    taken_rows,
+)
 from gmrules.engine.rewrite.plan import RulePlan, cached_plan
 from gmrules.engine.rewrite.rewriter import rewrite_topology, touched_cells, update_embeddings
 from gmrules.rules import ast
-from gmrules.rules.reads import expr_reads
+from gmrules.rules.reads import expr_reads, reads_only_own
 from gmrules.rules.symbols import Symbols
 
-__all__ = ["ApplyReport", "apply_named", "apply_rule", "load_rules", "prepare_embeddings"]
+__all__ = ["ApplyReport", "apply_named", "apply_rule", "left_matches", "load_rules",
+           "prepare_embeddings"]
 
 MODES = ("all", "once", "at")
+
+PREFILTER = True
+"""Evaluate an ``at`` expression or a guard that reads only the hook's own embeddings
+(:func:`gmrules.rules.reads.reads_only_own`) before matching, and match only the candidates
+where it holds (none: no matching at all).  False: match every candidate first, then
+evaluate; both give the same matches, taken in the same order, with the same dart ids."""
 
 
 @dataclass
@@ -63,8 +77,14 @@ class ApplyReport:
 
     Attributes:
         candidates: number of candidates (orbits of the hook type, or ``at`` tuples).
-        matches: candidates that matched and whose guard held.
-        applied: matches taken and rewritten.
+        matches: candidates that ``at`` selected (all of them without ``at``), that matched
+            and whose guard held: the matches eligible to be taken.
+        applied: matches taken and rewritten (at most ``matches``).
+        tried: candidates whose left graph was matched: all of them, or only those where
+            an ``at`` expression or guard reading the hook's own embeddings held (see
+            :data:`PREFILTER`).
+        left_matched: candidates among those tried whose left graph matched (whatever
+            the guard and ``at``).
         match_ms: time to match, evaluate the guard and select (ms).
         apply_ms: time to rewrite the topology and the embeddings (ms).
         touched: orbit type -> ascending cell ids (after the rewrite) of the cells that
@@ -87,6 +107,8 @@ class ApplyReport:
     removed: int = 0
     taken: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     rule: str = ""
+    tried: int = 0
+    left_matched: int = 0
 
     def summary(self) -> str:
         """One line: ``split_edge: 12 applied (12 matches of 24 candidates), ...``."""
@@ -123,6 +145,43 @@ def _guard(plan: RulePlan, m: Matching, ids: np.ndarray, gmap: GMap, symbols: Sy
     return np.asarray(out, dtype=bool).reshape(ids.size)
 
 
+def _prefilters(plan: RulePlan, at: object, symbols: Symbols, gmap: GMap
+                ) -> tuple[bool, bool]:
+    """Whether the guard and ``at`` can be evaluated before matching (see
+    :data:`PREFILTER`): they read only the hook's own embeddings, of a one-hook rule."""
+    if not PREFILTER or plan.multi_hook:
+        return False, False
+    hook, names = plan.hooks[0], (*plan.left, *plan.new)
+    embs = {*symbols.embeddings, *gmap.embeddings}
+    guard = plan.guard is not None and reads_only_own(plan.guard, hook, names, embs)
+    return guard, isinstance(at, ast.Expr) and reads_only_own(at, hook, names, embs)
+
+
+def _preselect(plan: RulePlan, gmap: GMap, symbols: Symbols, params: dict[str, float],
+               guard: bool, at: ast.Expr | None) -> np.ndarray:
+    """bool array (C,) over the hook's orbits: those where ``at`` holds on one of its darts
+    (as :func:`_select_at` on a row) and, with ``guard``, the guard holds at its smallest
+    dart (as :func:`_guard`).  Evaluated on every live dart at once."""
+    orbit = _orbit(plan)
+    index = gmap.cell_index(orbit)
+    hook = plan.hooks[0]
+    sel = np.ones(index.count, dtype=bool)
+    if at is not None:
+        labels = index.labels[:gmap.size]
+        live = np.flatnonzero(labels >= 0)
+        hit = np.asarray(rule_eval.evaluate(at, gmap, symbols, params, {hook: live}, live.size,
+                                            orbit), dtype=bool).reshape(live.size)
+        sel[:] = False
+        sel[labels[live[hit]]] = True
+    ids = np.flatnonzero(sel)
+    if guard and ids.size:
+        reps = index.reps[ids]
+        held = np.asarray(rule_eval.evaluate(plan.guard, gmap, symbols, params, {hook: reps},
+                                             ids.size, orbit), dtype=bool).reshape(ids.size)
+        sel[ids[~held]] = False
+    return sel
+
+
 def _as_darts(gmap: GMap, at: object) -> np.ndarray:
     ds = np.atleast_1d(np.asarray(at, dtype=np.int64))
     bad = ds[(ds < 0) | (ds >= gmap.size)]
@@ -148,7 +207,7 @@ def _select_at(plan: RulePlan, m: Matching, ok: np.ndarray, at: object, anchor: 
     ds = _as_darts(gmap, at)
     if anchor == "hook":
         sel = np.zeros(m.count, dtype=bool)
-        sel[m.cand[ds]] = True
+        sel[gmap.cell_index(_orbit(plan)).labels[ds]] = True
         return sel & ok, ds
     if anchor != "match":
         raise ValueError(f"anchor is 'match' or 'hook', not {anchor!r}")
@@ -266,19 +325,28 @@ def apply_rule(
     plan = cached_plan(rule, gmap.dim)
     values = rule_eval.param_values(symbols, params) if (symbols.params or params) else {}
     _ensure_embeddings(gmap, plan, symbols, at, values)
+    pre_guard, pre_at = _prefilters(plan, at, symbols, gmap)
+    tried = None
     if plan.multi_hook:
         tuples = _tuples(plan, at)
         _as_darts(gmap, tuples.ravel())
         m = match_tuples(gmap, plan, tuples)
-        at = at if isinstance(at, ast.Expr) else None
+        at = None
+    elif pre_guard or pre_at:
+        pre = _preselect(plan, gmap, symbols, values, pre_guard, at if pre_at else None)
+        tried = int(pre.sum())
+        if not tried:
+            return _nothing(gmap, plan, pre.size, orbits, t0)
+        m = match_candidates(gmap, plan, pre)
     else:
         m = match_all(gmap, plan)
     ids = np.flatnonzero(m.matched)
-    ok = np.zeros(m.count, dtype=bool)
-    ok[ids[_guard(plan, m, ids, gmap, symbols, values)]] = True
+    ok = m.matched.copy()
+    if not pre_guard:
+        ok[ids[~_guard(plan, m, ids, gmap, symbols, values)]] = False
     asked = None
     sel = ok
-    if at is not None:
+    if at is not None and not pre_at:
         sel, asked = _select_at(plan, m, ok, at, anchor, gmap, symbols, values)
     chosen = np.flatnonzero(sel)
     if plan.multi_hook:
@@ -289,10 +357,10 @@ def apply_rule(
     if strict and asked is not None:
         _strict_check(m, taken, asked, gmap, plan)
     t1 = time.perf_counter()
-    report = ApplyReport(m.count, int(ok.sum()), int(taken.size), (t1 - t0) * 1e3, 0.0,
-                         rule=plan.name)
-    orbit_list = sorted({e.orbit for e in gmap.embeddings.values()}
-                        | {gmap.orbit_type(o) for o in orbits})
+    report = ApplyReport(m.count, int(sel.sum()), int(taken.size), (t1 - t0) * 1e3, 0.0,
+                         rule=plan.name, tried=m.count if tried is None else tried,
+                         left_matched=int(ids.size))
+    orbit_list = _orbit_list(gmap, orbits)
     if not taken.size:
         report.touched = {o: np.zeros(0, dtype=np.int64) for o in orbit_list}
         return report
@@ -314,6 +382,27 @@ def apply_rule(
                     if plan.multi_hook else rows.darts[plan.hooks[0]][first].astype(np.int64))
     report.apply_ms = (time.perf_counter() - t1) * 1e3
     return report
+
+
+def _orbit_list(gmap: GMap, orbits: Iterable[Iterable[int]]) -> list[tuple[int, ...]]:
+    """The orbit types a report lists touched cells for."""
+    return sorted({e.orbit for e in gmap.embeddings.values()}
+                  | {gmap.orbit_type(o) for o in orbits})
+
+
+def _nothing(gmap: GMap, plan: RulePlan, candidates: int, orbits: Iterable[Iterable[int]],
+             t0: float) -> ApplyReport:
+    """The report of an application whose pre-filter selected no candidate."""
+    report = ApplyReport(candidates, 0, 0, (time.perf_counter() - t0) * 1e3, 0.0,
+                         rule=plan.name)
+    report.touched = {o: np.zeros(0, dtype=np.int64) for o in _orbit_list(gmap, orbits)}
+    return report
+
+
+def left_matches(gmap: GMap, rule: ast.Rule) -> int:
+    """Number of orbits of a one-hook rule's hook type where its left graph matches (guard
+    and ``at`` aside): the whole G-map, whatever :data:`PREFILTER` says."""
+    return int(match_all(gmap, cached_plan(rule, gmap.dim)).matched.sum())
 
 
 def _check_round(gmap: GMap, plan: RulePlan, matches: int, created: int,

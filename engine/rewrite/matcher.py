@@ -38,8 +38,8 @@ import numpy as np
 from gmrules.engine.gmap import GMap
 from gmrules.engine.rewrite.plan import RulePlan
 
-__all__ = ["MAX_ROUNDS", "Matching", "Taken", "greedy", "match_all", "match_tuples",
-           "taken_rows"]
+__all__ = ["MAX_ROUNDS", "Matching", "Taken", "greedy", "match_all", "match_candidates",
+           "match_tuples", "taken_rows"]
 
 MAX_ROUNDS = 6
 """Vectorised selection rounds before the compiled loop takes over."""
@@ -188,6 +188,39 @@ def match_all(gmap: GMap, plan: RulePlan) -> Matching:
     reps = index.reps.astype(np.int64)
     m = Matching(plan, index.count, cand, reps, nbr, darts, np.ones(index.count, dtype=bool),
                  True, reps)
+    _evaluate_checks(gmap, plan, m, skip_hook0=True)
+    return m
+
+
+def match_candidates(gmap: GMap, plan: RulePlan, chosen: np.ndarray) -> Matching:
+    """Match a one-hook rule at some orbits of its hook type only.
+
+    Args:
+        chosen: bool array (C,) over the candidates of :func:`match_all` (the orbits of the
+            hook type, by cell id).
+
+    Returns:
+        the :class:`Matching` whose rows are the darts of the chosen candidates in ascending
+        order; candidate ids, ``first`` rows' darts and ``order_key`` are those of
+        :func:`match_all`, and ``matched[c]`` is its value for a chosen ``c``, False for the
+        others.
+    """
+    if plan.multi_hook:
+        raise ValueError("match_candidates takes a rule with one hook")
+    index = gmap.cell_index(tuple(sorted(plan.hook_types[0])))
+    size = gmap.size
+    labels = index.labels[:size]
+    keep = np.zeros(size, dtype=bool)
+    alive = labels >= 0
+    keep[alive] = chosen[labels[alive]]
+    hook = np.flatnonzero(keep).astype(np.int32)
+    pos = np.full(size, -1, dtype=np.int64)
+    pos[hook] = np.arange(hook.size)
+    nbr = tuple(pos[gmap._alpha[t][hook]] for t in plan.hook_types[0])
+    darts = _node_darts(gmap, plan, [hook])
+    reps = index.reps.astype(np.int64)
+    m = Matching(plan, index.count, labels[hook].astype(np.int64), pos[reps], nbr, darts,
+                 np.asarray(chosen, dtype=bool).copy(), False, reps)
     _evaluate_checks(gmap, plan, m, skip_hook0=True)
     return m
 

@@ -15,7 +15,7 @@ import numpy as np
 from gmrules.engine.compile.kernels import KernelError, build_kernel, evaluate
 from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
-from gmrules.engine.rewrite.apply import apply_rule
+from gmrules.engine.rewrite.apply import apply_rule, left_matches
 from gmrules.rules import ast
 from gmrules.rules.check import load_checked
 from gmrules.rules.compile import lower_attribute, lower_expression, lower_whole_assign
@@ -182,3 +182,8 @@ def apply_topological(gmap: GMap, rule: ast.Rule, symbols: Symbols, mode: str,
                       at: ast.Expr | None, params: dict[str, float]) -> Any:
     """Apply a topological rule; returns the rewriter's ``ApplyReport``."""
     return apply_rule(gmap, rule, symbols, mode, at, params)
+
+
+def left_graph_matches(gmap: GMap, rule: ast.Rule) -> int:
+    """Orbits of the G-map where a one-hook topological rule's left graph matches."""
+    return left_matches(gmap, rule)

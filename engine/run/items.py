@@ -73,7 +73,7 @@ class StepItems:
         self._ke: float | None = None  # kinetic energy from a fused integrator, this step
         self._last_good = LastGood(self._kept_names(), self.plan.has_apply)
         self._timed = True  # this step runs its items one by one
-        self._no_match_warned: set[int] = set()
+        self._no_match_settled: set[int] = set()  # warned, or known to match
         self._counted_s = 0.0  # time counted in the report by items, s
 
     def _kept_names(self) -> tuple[str, ...]:
@@ -191,12 +191,19 @@ class StepItems:
 
     def _warn_no_match(self, item: PlanItem, rep: object) -> None:
         """Warn, once per item, when the left graph of an unguarded rule matches nowhere:
-        the step does nothing, every time, for a reason the rule's shape gives."""
+        the step does nothing, every time, for a reason the rule's shape gives.  When only
+        the candidates ``at`` selected were matched (``ApplyReport.tried``), the whole
+        G-map is matched once, at the item's first call without a rewrite."""
         rule = item.rule
-        if rule is None or rule.guard is not None or getattr(rep, "matches", 1) != 0 \
-                or id(item) in self._no_match_warned:
+        if rule is None or rule.guard is not None or id(item) in self._no_match_settled:
             return
-        self._no_match_warned.add(id(item))
+        left = int(getattr(rep, "left_matched", 1))
+        if getattr(rep, "tried", 0) < getattr(rep, "candidates", 0):
+            left = bridge.left_graph_matches(self.gmap, rule)
+            self._no_match_settled.add(id(item))
+        if left:
+            return
+        self._no_match_settled.add(id(item))
         loops = sorted({(a.alpha, x.name) for c in rule.left.chains
                         for a, x, y in zip(c.arcs, c.nodes, c.nodes[1:], strict=False)
                         if x.name == y.name})

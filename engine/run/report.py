@@ -21,7 +21,8 @@ class RuleStats:
     """Counts and times of one item.
 
     Attributes:
-        rows: rows of its last call (matches for ``apply``).
+        rows: rows of its last call (for ``apply``: its ``ApplyReport.matches``, the
+            candidates ``at`` selected that matched and whose guard held).
         calls: number of calls (integrator stages included).
         ms: measured wall time of the calls timed one by one, ms.
         applied: matches rewritten (``apply`` only).

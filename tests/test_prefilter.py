@@ -1,0 +1,164 @@
+"""``apply r at EXPR`` and guards that read only the hook's own embeddings are evaluated
+before matching (:data:`gmrules.engine.rewrite.apply.PREFILTER`): the same matches are
+taken, in the same order, with the same dart ids, as when every candidate is matched first."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gmrules.engine.gmap import GMap
+from gmrules.engine.mesh.generators import grid
+from gmrules.engine.rewrite import apply as apply_mod
+from gmrules.engine.rewrite.apply import apply_rule, load_rules
+from gmrules.engine.run.options import RunOptions
+from gmrules.engine.run.runner import Runner, setup_scene
+from gmrules.rules import ast
+from gmrules.rules.parser import parse
+from gmrules.rules.reads import reads_only_own
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+RULES = """gmap 2
+use "std/topology2d"
+embedding strain : float on <a0>
+param cut = 0.5
+rule tear_if(n0: <a0>) when n0.strain > cut {
+    left  { n0 -a2- n1:<a0> }
+    right { n0 -a2- n0  n1 -a2- n1 }
+}
+rule split_if(n0: <a2>) when n0.strain > cut and n0.pos.x > 0.3 {
+    left  { n0 -a0- n1:<a2> }
+    right { n0:<a2> -a0- m0:<a2> -a1- m1:<a2> -a0- n1:<a2> }
+    m0.pos = (n0.pos + n1.pos) / 2
+}
+"""
+
+
+def expr(text: str) -> ast.Expr:
+    return parse(f"gmap 2\nscene sc {{ fix {text} }}").decls[-1].items[0].expr
+
+
+@pytest.fixture(scope="module")
+def symbols(tmp_path_factory: pytest.TempPathFactory):
+    path = tmp_path_factory.mktemp("rules") / "tear.rules"
+    path.write_text(RULES)
+    return load_rules(path)
+
+
+@pytest.mark.parametrize(("text", "own"), [
+    ("n0.strain > 0.25", True),
+    ("n0.pos.y > 0.5 and norm(n0.pos) < cut", True),
+    ("cut > 0", True),
+    ("n1.strain > 0.25", False),
+    ("n0.a2.strain > 0.25", False),
+    ("n0.strain > n1.strain", False),
+    ("sum(n0.<a0,a1>.strain) > 1", False),
+])
+def test_reads_only_own(text: str, own: bool) -> None:
+    assert reads_only_own(expr(text), "n0", ("n0", "n1"), ("strain", "pos")) is own
+
+
+def _random_gmap(seed: int) -> GMap:
+    """A triangle or quad grid with some edges already unsewn and random strains."""
+    rng = np.random.default_rng(seed)
+    g = grid(int(rng.integers(2, 7)), int(rng.integers(2, 7)),
+             tri=("alternate", "right", None)[seed % 3])
+    g.add_embedding("strain", "float", (0,))
+    darts = g.darts()
+    torn = rng.choice(darts, size=max(1, darts.size // 10), replace=False)
+    apply_rule(g, "unsew_faces", load_rules("std/topology2d"), "at", at=torn, anchor="hook")
+    cells = g.cell_index((0,)).count
+    g.set_values("strain", rng.uniform(0.0, 1.0, cells) ** 3)
+    return g
+
+
+def _both(g: GMap, monkeypatch: pytest.MonkeyPatch, *args, **kw):
+    """(report, G-map) with the pre-filter on, then off."""
+    out = []
+    for on in (True, False):
+        monkeypatch.setattr(apply_mod, "PREFILTER", on)
+        h = g.copy()
+        out.append((apply_rule(h, *args, **kw), h))
+    return out
+
+
+def _same(a: tuple, b: tuple) -> None:
+    (ra, ga), (rb, gb) = a, b
+    assert (ra.matches, ra.applied, ra.candidates) == (rb.matches, rb.applied, rb.candidates)
+    np.testing.assert_array_equal(ra.taken, rb.taken)
+    np.testing.assert_array_equal(ga.alphas, gb.alphas)
+    for name in gb.embeddings:
+        np.testing.assert_array_equal(ga.values(name), gb.values(name))
+    for orbit, cells in rb.touched.items():
+        np.testing.assert_array_equal(ra.touched[orbit], cells)
+    assert ga.is_valid()
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize(("rule", "at"), [
+    ("unsew_faces", "n0.strain > 0.3"),
+    ("split_edge", "n0.strain > 0.4"),         # a0-orbits on the two sides of an edge
+    ("tear_if", None),                         # the guard alone
+    ("tear_if", "n0.strain < 0.9"),
+    ("split_if", "n0.pos.y < 0.7"),            # a creating rule: same new dart ids
+    ("unsew_faces", "n0.strain > 0.3 and n0.a2.strain > 0.1"),  # full path both times
+])
+def test_prefilter_takes_the_same_matches(seed: int, rule: str, at: str | None, symbols,
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    g = _random_gmap(seed)
+    at_expr = None if at is None else expr(at)
+    on, off = _both(g, monkeypatch, rule, symbols, "at" if at else "all", at_expr)
+    _same(on, off)
+    assert on[0].tried <= off[0].tried == off[0].candidates
+
+
+def test_prefilter_with_once_and_nothing_selected(symbols, monkeypatch) -> None:
+    g = _random_gmap(3)
+    on, off = _both(g, monkeypatch, "unsew_faces", symbols, "once", expr("n0.strain > 0.2"))
+    _same(on, off)
+    assert on[0].applied == 1
+    on, off = _both(g, monkeypatch, "unsew_faces", symbols, "at", expr("n0.strain > 2"))
+    _same(on, off)
+    assert on[0].tried == 0 and on[0].matches == 0 and off[0].tried == off[0].candidates
+
+
+def test_matches_count_the_candidates_at_selected(symbols, monkeypatch) -> None:
+    g = grid(3, 3, tri="alternate")
+    g.add_embedding("strain", "float", (0,))
+    values = np.zeros(g.cell_index((0,)).count)
+    values[:5] = 1.0
+    g.set_values("strain", values)
+    sewn = g.alphas[2][g.cell_index((0,)).reps[:5]] != g.cell_index((0,)).reps[:5]
+    everywhere = apply_rule(g.copy(), "unsew_faces", symbols).matches
+    for on in (True, False):
+        monkeypatch.setattr(apply_mod, "PREFILTER", on)
+        report = apply_rule(g.copy(), "unsew_faces", symbols, "at", expr("n0.strain > 0.5"))
+        assert report.matches == int(sewn.sum()) < everywhere
+        assert 0 < report.applied <= report.matches
+        assert report.tried == (5 if on else report.candidates)
+
+
+def _cloth_state(tmp_path: Path, prefilter: bool, monkeypatch) -> GMap:
+    monkeypatch.setattr(apply_mod, "PREFILTER", prefilter)
+    setup = setup_scene(EXAMPLES / "tearing_cloth.rules")
+    warnings: list[str] = []
+    runner = Runner(setup, RunOptions(out_dir=tmp_path / str(prefilter), steps=400,
+                                      fuse=False, on_warning=warnings.append))
+    report = runner.run()
+    assert report.rules["unsew_faces"].applied > 0
+    # torn edges stay over-stretched: `at` selects them, they no longer match, but the
+    # rule's left graph matches elsewhere, so no "matched nothing" warning
+    assert not [w for w in warnings if "matched nothing" in w]
+    return runner.gmap
+
+
+def test_tearing_cloth_is_bit_identical_without_the_prefilter(tmp_path: Path,
+                                                              monkeypatch) -> None:
+    on = _cloth_state(tmp_path, True, monkeypatch)
+    off = _cloth_state(tmp_path, False, monkeypatch)
+    np.testing.assert_array_equal(on.alphas, off.alphas)
+    assert sorted(on.embeddings) == sorted(off.embeddings)
+    for name in on.embeddings:
+        np.testing.assert_array_equal(on.values(name), off.values(name))
