@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -17,9 +18,12 @@ import numpy.typing as npt
 from .integrators import INTEGRATORS
 
 __all__ = [
+    "PowerResult",
     "critical_dt",
     "fd_matvec",
+    "lanczos",
     "omega_max_power_iteration",
+    "power_iteration",
     "spring_omega_bound",
 ]
 
@@ -62,32 +66,135 @@ def omega_max_power_iteration(
     Returns:
         ω_max in rad/s (0.0 when K vanishes on the free vertices).
     """
+    return power_iteration(matvec, inv_mass, n, iters, tol, rng).omega
+
+
+@dataclass(frozen=True)
+class PowerResult:
+    """The outcome of :func:`power_iteration`.
+
+    Attributes:
+        omega: ω_max = sqrt(λ), rad/s.
+        vector: the last iterate w of B = M^{-1/2} K M^{-1/2}, unit norm, shape (N, 3)
+            (zero rows at fixed vertices); a start for a later estimate.
+        iterations: matrix-vector products used.
+        converged: whether the relative change of λ fell below ``tol``.
+    """
+
+    omega: float
+    vector: ArrayF
+    iterations: int
+    converged: bool
+
+
+def _start_vector(n: int, s: ArrayF, rng: np.random.Generator | int | None,
+                  start: ArrayF | None, mix: float) -> ArrayF:
+    """The unit start vector: seeded noise, or ``start`` plus ``mix`` of it (rows of fixed
+    vertices zeroed).  The noise keeps a component along every eigenvector, so that a
+    start that lost the top one (a stiffer spot elsewhere) still finds it."""
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
+        0 if rng is None else rng)
+    w = gen.standard_normal((n, 3)) * (s > 0)
+    if start is not None:
+        guess = np.asarray(start, dtype=np.float64).reshape(n, 3) * (s > 0)
+        gn, wn = np.linalg.norm(guess), np.linalg.norm(w)
+        if gn > 0.0 and wn > 0.0:
+            w = guess / gn + mix * w / wn
+    norm = np.linalg.norm(w)
+    return w / norm if norm > 0.0 else w
+
+
+def power_iteration(
+    matvec: MatVec,
+    inv_mass: npt.ArrayLike,
+    n: int,
+    iters: int = 50,
+    tol: float = 1e-6,
+    rng: np.random.Generator | int | None = None,
+) -> PowerResult:
+    """:func:`omega_max_power_iteration`, with its last iterate (a start for :func:`lanczos`).
+
+    Returns:
+        the :class:`PowerResult`.
+    """
     if iters < 1:
         raise ValueError(f"iters must be >= 1, got {iters!r}")
     s = np.sqrt(_inv_mass(inv_mass, n))[:, None]
-    gen = (
-        rng
-        if isinstance(rng, np.random.Generator)
-        else np.random.default_rng(0 if rng is None else rng)
-    )
-    w = gen.standard_normal((n, 3)) * (s > 0)
-    norm = np.linalg.norm(w)
-    if norm == 0.0:
-        return 0.0
-    w /= norm
-    lam = 0.0
-    for _ in range(iters):
+    w = _start_vector(n, s, rng, None, 0.0)
+    if not np.any(w):
+        return PowerResult(0.0, w, 0, True)
+    lam, done, k = 0.0, False, 0
+    for k in range(1, iters + 1):
         bw = s * np.asarray(matvec(s * w), dtype=np.float64)  # B w
         lam_new = float(np.sum(w * bw))  # Rayleigh quotient, |w| = 1
         nb = np.linalg.norm(bw)
         if nb == 0.0:
-            return 0.0
+            return PowerResult(0.0, w, k, True)
         w = bw / nb
-        if abs(lam_new - lam) <= tol * abs(lam_new):
-            lam = lam_new
-            break
+        done = abs(lam_new - lam) <= tol * abs(lam_new)
         lam = lam_new
-    return math.sqrt(max(lam, 0.0))
+        if done:
+            break
+    return PowerResult(math.sqrt(max(lam, 0.0)), w, k, done)
+
+
+def lanczos(
+    matvec: MatVec,
+    inv_mass: npt.ArrayLike,
+    n: int,
+    iters: int = 20,
+    tol: float = 1e-6,
+    rng: np.random.Generator | int | None = None,
+    start: ArrayF | None = None,
+    mix: float = 0.1,
+) -> PowerResult:
+    """ω_max by Lanczos iteration on B = M^{-1/2} K M^{-1/2}, warm-started.
+
+    After k products the estimate is the largest Ritz value of B on the Krylov space
+    span(w, Bw, …, B^{k-1}w), i.e. the largest Rayleigh quotient there: that space holds
+    every power iterate from the same start, so the estimate is never below what k steps of
+    :func:`power_iteration` from ``w`` give, and it is still a lower bound on λ_max
+    (Golub & Van Loan, *Matrix Computations*, 4th ed., §10.1).  The basis is fully
+    re-orthogonalised (k is small).  It stops when the relative change of the Ritz value is
+    below ``tol``, or when the Krylov space is invariant.
+
+    Args:
+        matvec, inv_mass, n, tol, rng: as for :func:`omega_max_power_iteration`.
+        iters: Maximum number of products.
+        start: the start, shape (N, 3), e.g. the ``vector`` of an estimate of a nearby
+            system (before a rewrite); None: seeded noise only.
+        mix: weight of the unit seeded noise added to the unit ``start``, so that a top
+            eigenvector the start lacks (a new stiff spot elsewhere) is still found.
+
+    Returns:
+        the :class:`PowerResult`; ``vector`` is the top Ritz vector.
+    """
+    if iters < 1:
+        raise ValueError(f"iters must be >= 1, got {iters!r}")
+    s = np.sqrt(_inv_mass(inv_mass, n))[:, None]
+    basis = [_start_vector(n, s, rng, start, mix)]
+    if not np.any(basis[0]):
+        return PowerResult(0.0, basis[0], 0, True)
+    diag: list[float] = []
+    off: list[float] = []
+    theta, done, k = 0.0, False, 0
+    for k in range(1, iters + 1):
+        r = s * np.asarray(matvec(s * basis[-1]), dtype=np.float64)  # B q_k
+        diag.append(float(np.sum(basis[-1] * r)))
+        for _ in range(2):  # twice is enough (Giraud et al., 2005)
+            for q in basis:
+                r -= np.sum(q * r) * q
+        vals, vecs = np.linalg.eigh(np.diag(diag) + np.diag(off, 1) + np.diag(off, -1))
+        done = abs(vals[-1] - theta) <= tol * abs(vals[-1])
+        theta, beta = float(vals[-1]), float(np.linalg.norm(r))
+        if beta <= 1e-12 * max(abs(theta), np.finfo(float).tiny):
+            done = True  # invariant subspace: the Ritz values are eigenvalues
+        if done or k == iters:
+            break
+        off.append(beta)
+        basis.append(r / beta)
+    vec = np.tensordot(vecs[:, -1], np.asarray(basis), axes=1)
+    return PowerResult(math.sqrt(max(theta, 0.0)), vec / np.linalg.norm(vec), k, done)
 
 
 def fd_matvec(force_fn: Callable[[ArrayF], ArrayF], x: ArrayF, eps: float = 1e-6) -> MatVec:

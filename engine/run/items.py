@@ -37,7 +37,7 @@ from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
 from gmrules.engine.run.scene import SceneSetup
 from gmrules.engine.run.scheduler import PlanItem, build_plan
-from gmrules.engine.run.stability import Stability, estimate_stability, inverse_masses
+from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
 from gmrules.physics.integrators import INTEGRATORS
 
 __all__ = ["StepItems"]
@@ -74,6 +74,7 @@ class StepItems:
         self._last_good = LastGood(self._kept_names(), self.plan.has_apply)
         self._timed = True  # this step runs its items one by one
         self._no_match_settled: set[int] = set()  # warned, or known to match
+        self._warm = WarmStart()  # the last stability estimate's vectors
         self._counted_s = 0.0  # time counted in the report by items, s
 
     def _kept_names(self) -> tuple[str, ...]:
@@ -232,7 +233,7 @@ class StepItems:
 
     def stability_check(self, step: int) -> Stability:
         est = estimate_stability(self.plan, self.gmap, self.params, self.dt,
-                                 self._probe, step)
+                                 self._probe, step, self._warm)
         self.report.stability.append(est)
         if not est.ok:
             self.warn(f"dt = {self.dt:.4g} s is above the stability limit at step {step}: "

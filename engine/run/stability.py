@@ -5,27 +5,35 @@ damping rate of the step's force items by power iteration on finite-difference p
 (no knowledge of the force rules is needed, only that they read ``pos``/``vel`` and write
 ``force``), and compares the time step with the integrator's limit
 (:func:`gmrules.physics.stability.critical_dt`).  The runner redoes it after every
-topological change.
+topological change, starting from the previous estimate's vectors mapped to the new vertices
+(:class:`WarmStart`, a Lanczos iteration: :func:`gmrules.physics.stability.lanczos`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.run.scene import FIXED
 from gmrules.engine.run.scheduler import Plan, PlanItem
-from gmrules.physics.stability import critical_dt, fd_matvec, omega_max_power_iteration
+from gmrules.physics.stability import critical_dt, fd_matvec, lanczos, power_iteration
 
-__all__ = ["AUTO_DT_FRACTION", "Stability", "choose_dt", "estimate_stability", "inverse_masses",
-           "vertex_arrays"]
+__all__ = ["AUTO_DT_FRACTION", "Stability", "WarmStart", "choose_dt", "estimate_stability",
+           "inverse_masses", "vertex_arrays"]
 
 AUTO_DT_FRACTION = 0.9
 """``dt="auto"`` picks this fraction of the estimated stability limit."""
+
+WARM_ITERS = 20
+"""Most products of a warm-started estimate (Lanczos from the previous vectors; the cold
+power iteration does up to 50)."""
+
+WARM_MIX = 0.1
+"""Weight of the seeded noise added to a warm start (both unit vectors)."""
 
 
 @dataclass
@@ -67,6 +75,46 @@ class Stability:
                 f"{limit}, dt = {self.dt:.4g} s: {verdict}")
 
 
+@dataclass
+class WarmStart:
+    """The power-iteration vectors of the last estimate, to start the next one from.
+
+    After a rewrite they are mapped to the new vertices through the darts: a vertex takes
+    the component of the old vertex of any of its darts (a split vertex's parts both take
+    the old one's), a vertex of new darts only gets zero.  The start only speeds the
+    iteration up: it stops on the same convergence test, and noise is mixed in
+    (:func:`gmrules.physics.stability.lanczos`).
+
+    Attributes:
+        labels: int array (darts,): dart -> vertex id when the vectors were computed.
+        vectors: ``"pos"``/``"vel"`` -> float array (N, 3), unit, per vertex.
+        iterations: ``"pos"``/``"vel"`` -> products used by the last estimate.
+    """
+
+    labels: np.ndarray | None = None
+    vectors: dict[str, np.ndarray] = field(default_factory=dict)
+    iterations: dict[str, int] = field(default_factory=dict)
+
+    def start(self, gmap: GMap, which: str) -> np.ndarray | None:
+        """The vector of ``which`` mapped to the current vertices (N, 3), or None."""
+        vec = self.vectors.get(which)
+        if vec is None or self.labels is None:
+            return None
+        now = gmap.cell_index("vertex").labels
+        m = min(now.size, self.labels.size)
+        old, new = self.labels[:m], now[:m]
+        ok = (old >= 0) & (new >= 0) & (old < vec.shape[0])
+        out = np.zeros((gmap.count_cells("vertex"), 3))
+        out[new[ok]] = vec[old[ok]]
+        return out
+
+    def keep(self, gmap: GMap, vectors: dict[str, np.ndarray],
+             iterations: dict[str, int]) -> None:
+        """Remember an estimate's vectors, with the current dart -> vertex labels."""
+        self.labels = gmap.cell_index("vertex").labels.copy()
+        self.vectors, self.iterations = vectors, iterations
+
+
 def vertex_arrays(gmap: GMap) -> tuple[np.ndarray, np.ndarray]:
     """(mass (N,), fixed (N,)) with mass 1 where no ``mass`` embedding exists."""
     n = gmap.count_cells("vertex")
@@ -84,7 +132,8 @@ def inverse_masses(gmap: GMap) -> np.ndarray:
 
 
 def estimate_stability(plan: Plan, gmap: GMap, params: dict[str, float], dt: float,
-                       run_item: Callable[[PlanItem], None], step: int = 0) -> Stability:
+                       run_item: Callable[[PlanItem], None], step: int = 0,
+                       warm: WarmStart | None = None) -> Stability:
     """Estimate ω_max and the damping rate of the force items at the current state, and the
     integrator's limit.
 
@@ -100,6 +149,8 @@ def estimate_stability(plan: Plan, gmap: GMap, params: dict[str, float], dt: flo
         dt: the time step in use, s.
         run_item: runs one force item (the runner's, so times are counted).
         step: the step number, for the report.
+        warm: start from (and update) the vectors of the previous estimate, e.g. after a
+            rewrite; None: a cold start from seeded noise.
     """
     name = plan.integrator
     if name is None:
@@ -120,9 +171,16 @@ def estimate_stability(plan: Plan, gmap: GMap, params: dict[str, float], dt: flo
             return np.asarray(gmap.values("force"), dtype=np.float64).copy()
         return force_fn
 
+    vectors: dict[str, np.ndarray] = {}
+    counts: dict[str, int] = {}
+
     def estimate(which: str) -> float:
         matvec = fd_matvec(force_of(which), saved[which].astype(np.float64))
-        return omega_max_power_iteration(matvec, inv_mass, inv_mass.size)
+        start = warm.start(gmap, which) if warm is not None else None
+        res = (power_iteration(matvec, inv_mass, inv_mass.size) if start is None else
+               lanczos(matvec, inv_mass, inv_mass.size, WARM_ITERS, start=start, mix=WARM_MIX))
+        vectors[which], counts[which] = res.vector, res.iterations
+        return res.omega
 
     try:
         with np.errstate(all="ignore"):
@@ -131,6 +189,8 @@ def estimate_stability(plan: Plan, gmap: GMap, params: dict[str, float], dt: flo
     finally:
         for n, values in saved.items():
             gmap.embedding(n).values = values
+    if warm is not None:
+        warm.keep(gmap, vectors, counts)
     if not (math.isfinite(omega) and math.isfinite(rate)):
         return Stability(name, None, None, dt, step, "the force items gave non-finite values")
     return Stability(name, omega, critical_dt(omega, name, rate), dt, step, damping=rate)
