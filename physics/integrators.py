@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse.linalg as spla
 from gmrules.physics.fused import explicit_euler_inplace, symplectic_euler_inplace
 
 __all__ = [
@@ -182,6 +181,8 @@ def implicit_euler(
     def matvec(flat: ArrayF) -> ArrayF:
         u = flat.reshape(x.shape) * mask
         return (u - dt * jv(u) - dt * dt * jx(u)).ravel()
+
+    import scipy.sparse.linalg as spla  # here: importing scipy costs ~0.2 s at start-up
 
     op = spla.LinearOperator((x.size, x.size), matvec=matvec, dtype=np.float64)
     rhs = (dt * (a0 + dt * jx(v * mask))).ravel()

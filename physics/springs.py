@@ -10,10 +10,13 @@ force on j is its opposite, so every kernel conserves linear momentum.  Forces i
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 __all__ = [
     "damping_forces",
@@ -221,6 +224,8 @@ def spring_stiffness_matrix(blocks: ArrayF, i: ArrayI, j: ArrayI, n: int) -> sp.
     Block (i, i) and (j, j) get +K_s, blocks (i, j) and (j, i) get −K_s; DOF order is
     vertex-major (x0, y0, z0, x1, ...), matching ``u.reshape(-1)`` for u of shape (N, dim).
     """
+    import scipy.sparse as sp  # here: importing scipy costs ~0.1 s at start-up
+
     dim = blocks.shape[1]
     i = np.asarray(i)
     j = np.asarray(j)

@@ -9,11 +9,29 @@ Example:
     True
 """
 
-from gmrules.rules.compile import lower_attribute, lower_expression, lower_whole_assign
-from gmrules.rules.errors import CheckError, Diagnostic, GmrulesError, RulesSyntaxError
-from gmrules.rules.loader import LoadError, Program, load, load_text
-from gmrules.rules.parser import parse, parse_file
-from gmrules.rules.printer import format_expr, format_file
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gmrules.rules.compile import lower_attribute, lower_expression, lower_whole_assign
+    from gmrules.rules.errors import CheckError, Diagnostic, GmrulesError, RulesSyntaxError
+    from gmrules.rules.loader import LoadError, Program, load, load_text
+    from gmrules.rules.parser import parse, parse_file
+    from gmrules.rules.printer import format_expr, format_file
+
+#: public name -> the module that defines it (imported on first use, PEP 562, so that
+#: ``gmrules.rules.errors`` can be imported without the parser, the checker and lark)
+_HOMES = {
+    **dict.fromkeys(("lower_attribute", "lower_expression", "lower_whole_assign"),
+                    "gmrules.rules.compile"),
+    **dict.fromkeys(("CheckError", "Diagnostic", "GmrulesError", "RulesSyntaxError"),
+                    "gmrules.rules.errors"),
+    **dict.fromkeys(("LoadError", "Program", "load", "load_text"), "gmrules.rules.loader"),
+    **dict.fromkeys(("parse", "parse_file"), "gmrules.rules.parser"),
+    **dict.fromkeys(("format_expr", "format_file"), "gmrules.rules.printer"),
+}
 
 __all__ = [
     "CheckError",
@@ -32,3 +50,17 @@ __all__ = [
     "parse",
     "parse_file",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name from its module on first use (PEP 562)."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

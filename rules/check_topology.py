@@ -35,7 +35,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-import networkx as nx
 from gmrules.rules import ast
 from gmrules.rules.check_common import (
     did_you_mean,
@@ -97,15 +96,15 @@ class Side:
     nodes: dict[str, NodeInfo] = field(default_factory=dict)
     arcs: list[tuple[str, str, int, ast.Span]] = field(default_factory=list)
 
-    def graph(self, alphas: Iterable[int] | None = None) -> nx.MultiGraph:
+    def graph(self, alphas: Iterable[int] | None = None) -> dict[str, set[str]]:
         """The nodes and the explicit arcs between distinct nodes (all alphas, or those
-        given)."""
+        given), as node -> neighbours, nodes in source order."""
         keep = None if alphas is None else set(alphas)
-        g = nx.MultiGraph()
-        g.add_nodes_from(self.nodes)
+        g: dict[str, set[str]] = {n: set() for n in self.nodes}
         for a, b, alpha, _ in self.arcs:
             if a != b and (keep is None or alpha in keep):
-                g.add_edge(a, b, alpha=alpha)
+                g[a].add(b)
+                g[b].add(a)
         return g
 
     def uses(self, name: str) -> list[tuple[int, Link]]:
@@ -355,7 +354,7 @@ class _Checker:
 
     def components(self) -> None:
         g = self.g.left.graph()
-        for comp in nx.connected_components(g):
+        for comp in _components(g):
             nodes = [n for n in self.g.left.nodes if n in comp]  # source order
             hooks = [n for n in nodes if self.g.left.nodes[n].hook]
             if not hooks:
@@ -517,7 +516,7 @@ class _Checker:
         assignments by embedding."""
         left_of = _component_ids(self.g.left.graph(orbit))
         with_exprs = [n for n in names if n in assigned] if assigned else []
-        for comp in nx.connected_components(self.g.right.graph(orbit)):
+        for comp in _components(self.g.right.graph(orbit)):
             nodes = [n for n in self.g.right.nodes if n in comp]
             set_here = set()
             for emb in with_exprs:
@@ -684,8 +683,26 @@ class _Checker:
                 return
 
 
-def _component_ids(g: nx.MultiGraph) -> dict[str, int]:
-    return {n: i for i, comp in enumerate(nx.connected_components(g)) for n in comp}
+def _components(g: dict[str, set[str]]) -> list[set[str]]:
+    """The connected components of a graph (node -> neighbours), in the order of their
+    first node."""
+    seen: set[str] = set()
+    out: list[set[str]] = []
+    for start in g:
+        if start in seen:
+            continue
+        comp, stack = {start}, [start]
+        while stack:
+            for y in g[stack.pop()] - comp:
+                comp.add(y)
+                stack.append(y)
+        seen |= comp
+        out.append(comp)
+    return out
+
+
+def _component_ids(g: dict[str, set[str]]) -> dict[str, int]:
+    return {n: i for i, comp in enumerate(_components(g)) for n in comp}
 
 
 def _alphas(alphas: Iterable[int]) -> str:

@@ -84,6 +84,22 @@ def test_importing_the_engine_is_cheap() -> None:
     assert out.stdout.strip() == "[]"
 
 
+def test_the_run_command_imports_only_what_it_needs(tmp_path: Path) -> None:
+    """``gmrules run`` of the README's scene (3 steps) imports neither ``explain`` nor the
+    printer, nor scipy.sparse (implicit Euler only), networkx or hypothesis (numba itself
+    loads scipy.linalg for its BLAS)."""
+    scene = ROOT / "examples" / "tearing_cloth.rules"
+    code = ("import sys; from gmrules.engine.cli.main import main; "
+            f"code = main(['run', {str(scene)!r}, '--steps', '3', '--out', {str(tmp_path)!r}]); "
+            "print(code, sorted(m for m in ('scipy.sparse', 'networkx', "
+            "'hypothesis', 'gmrules.engine.run.explain', 'gmrules.rules.printer') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "0 []"
+
+
 def _contracts() -> list[dict]:
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
     return config["contracts"]

@@ -6,13 +6,48 @@ them; :mod:`~.runner` is the time loop, :mod:`~.items` runs a step's items, and 
 are the stable time step (:mod:`~.stability`), the divergence guard (:mod:`~.guard`), the
 files (:mod:`~.outputs`, :mod:`~.frames`, :mod:`~.checkpoint`), the last good state
 (:mod:`~.last_good`), fused steps (:mod:`~.fusing`) and ``explain`` (:mod:`~.explain`).
+
+The names below are imported from their modules when first used (PEP 562), so that a
+command imports only the modules it needs.
 """
 
-from gmrules.engine.run.explain import explain
-from gmrules.engine.run.options import RunOptions
-from gmrules.engine.run.report import RuleStats, RunReport
-from gmrules.engine.run.runner import Runner, run_scene
-from gmrules.engine.run.scene import SceneSetup, setup_scene
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gmrules.engine.run.explain import explain
+    from gmrules.engine.run.options import RunOptions
+    from gmrules.engine.run.report import RuleStats, RunReport
+    from gmrules.engine.run.runner import Runner, run_scene
+    from gmrules.engine.run.scene import SceneSetup, setup_scene
+
+#: public name -> the module that defines it
+_HOMES = {
+    "explain": "gmrules.engine.run.explain",
+    "RunOptions": "gmrules.engine.run.options",
+    "RuleStats": "gmrules.engine.run.report",
+    "RunReport": "gmrules.engine.run.report",
+    "Runner": "gmrules.engine.run.runner",
+    "run_scene": "gmrules.engine.run.runner",
+    "SceneSetup": "gmrules.engine.run.scene",
+    "setup_scene": "gmrules.engine.run.scene",
+}
 
 __all__ = ["RuleStats", "RunOptions", "RunReport", "Runner", "SceneSetup", "explain",
            "run_scene", "setup_scene"]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name from its module on first use (PEP 562)."""
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(home), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])
