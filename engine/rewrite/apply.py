@@ -145,16 +145,29 @@ def _guard(plan: RulePlan, m: Matching, ids: np.ndarray, gmap: GMap, symbols: Sy
     return np.asarray(out, dtype=bool).reshape(ids.size)
 
 
+_PREFILTERS: dict[tuple[int, int, int, frozenset[str]],
+                  tuple[RulePlan, object, Symbols, tuple[bool, bool]]] = {}
+
+
 def _prefilters(plan: RulePlan, at: object, symbols: Symbols, gmap: GMap
                 ) -> tuple[bool, bool]:
     """Whether the guard and ``at`` can be evaluated before matching (see
-    :data:`PREFILTER`): they read only the hook's own embeddings, of a one-hook rule."""
+    :data:`PREFILTER`): they read only the hook's own embeddings, of a one-hook rule
+    (memoised per rule, ``at``, declarations and embedding names)."""
     if not PREFILTER or plan.multi_hook:
         return False, False
+    key = (id(plan), id(at), id(symbols), frozenset(gmap.embeddings))
+    hit = _PREFILTERS.get(key)
+    if hit is not None and hit[0] is plan and hit[1] is at and hit[2] is symbols:
+        return hit[3]
     hook, names = plan.hooks[0], (*plan.left, *plan.new)
     embs = {*symbols.embeddings, *gmap.embeddings}
     guard = plan.guard is not None and reads_only_own(plan.guard, hook, names, embs)
-    return guard, isinstance(at, ast.Expr) and reads_only_own(at, hook, names, embs)
+    out = guard, isinstance(at, ast.Expr) and reads_only_own(at, hook, names, embs)
+    if len(_PREFILTERS) > 512:
+        _PREFILTERS.clear()
+    _PREFILTERS[key] = (plan, at, symbols, out)
+    return out
 
 
 def _preselect(plan: RulePlan, gmap: GMap, symbols: Symbols, params: dict[str, float],
@@ -236,16 +249,33 @@ def _strict_check(m: Matching, taken: np.ndarray, ds: np.ndarray, gmap: GMap,
         raise err
 
 
-def _ensure_embeddings(gmap: GMap, plan: RulePlan, symbols: Symbols, at: object,
-                       params: dict[str, float]) -> None:
-    """Declare on ``gmap`` the embeddings the rule reads or writes but the G-map lacks, from
-    their declarations (values: the declared default, or zero)."""
+_USED: dict[tuple[int, int, int], tuple[RulePlan, object, Symbols, tuple[str, ...]]] = {}
+
+
+def _used_embeddings(plan: RulePlan, symbols: Symbols, at: object) -> tuple[str, ...]:
+    """The embeddings the rule writes, then those its guard, ``at`` and node expressions
+    read (memoised per rule, ``at`` and declarations)."""
+    key = (id(plan), id(at), id(symbols))
+    hit = _USED.get(key)
+    if hit is not None and hit[0] is plan and hit[1] is at and hit[2] is symbols:
+        return hit[3]
     names = [name for _, name, _ in plan.assigns]
     exprs = [plan.guard, at if isinstance(at, ast.Expr) else None,
              *(expr for _, _, expr in plan.assigns)]
     for expr in exprs:
         names.extend(sorted(expr_reads(expr, symbols.embeddings)))
-    for name in dict.fromkeys(names):
+    out = tuple(dict.fromkeys(names))
+    if len(_USED) > 512:
+        _USED.clear()
+    _USED[key] = (plan, at, symbols, out)
+    return out
+
+
+def _ensure_embeddings(gmap: GMap, plan: RulePlan, symbols: Symbols, at: object,
+                       params: dict[str, float]) -> None:
+    """Declare on ``gmap`` the embeddings the rule reads or writes but the G-map lacks, from
+    their declarations (values: the declared default, or zero)."""
+    for name in _used_embeddings(plan, symbols, at):
         if name in gmap.embeddings:
             continue
         info = symbols.embeddings.get(name)
