@@ -14,7 +14,9 @@ class LastGood:
 
     Only what the last good frame writes is kept: ``names`` (the output's embeddings and
     ``pos``; ``pos`` and ``vel`` without an output), copied into buffers allocated once.  A
-    step that may rewrite the topology keeps a whole copy of the G-map instead.  A fused step
+    step that may rewrite the topology keeps a copy of the G-map instead, copied whole when
+    the topology changed since the last copy, else only its ``names`` values refreshed (its
+    other embeddings are then those of the last whole copy).  A fused step
     may keep them itself (the loop that first writes them copies them just before): then
     :meth:`kept_by` replaces :meth:`take`.
 
@@ -34,7 +36,8 @@ class LastGood:
         """Keep the state of ``g`` now."""
         self._fused = None
         if self.whole:
-            self.copy = g.copy()
+            if not self._refresh(g):
+                self.copy = g.copy()
             return
         for name in self.names:
             values = g.values(name)
@@ -42,6 +45,19 @@ class LastGood:
             if buf is None or buf.shape != values.shape:
                 buf = self.buffers[name] = np.empty_like(values)
             np.copyto(buf, values)
+
+    def _refresh(self, g: GMap) -> bool:
+        """Copy the ``names`` values of ``g`` into the kept copy if it has ``g``'s topology
+        (same version, same dart range); False if a whole copy is needed."""
+        c = self.copy
+        if c is None or c.version != g.version or c.size != g.size:
+            return False
+        pairs = [(c.embeddings.get(n), g.values(n)) for n in self.names]
+        if any(e is None or e.values.shape != v.shape for e, v in pairs):
+            return False
+        for e, v in pairs:
+            np.copyto(e.values, v)  # type: ignore[union-attr]
+        return True
 
     def kept_by(self, program: FusedStep) -> None:
         """This step's state is the one ``program`` keeps (its ``keep`` is :attr:`names`)."""
