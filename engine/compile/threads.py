@@ -24,16 +24,17 @@ from gmrules.engine.errors import ThreadsError
 __all__ = ["PARALLEL_MIN_DARTS", "available_cores", "check_threads", "choose_threads",
            "parallel_loops", "run_threads"]
 
-PARALLEL_MIN_DARTS = 200_000
+PARALLEL_MIN_DARTS = 50_000
 """Below this many darts a run is serial.
 
-Chosen from ``benchmarks/bench_threads.py`` (Provot cloth, fused step, 2 cores shared with
-other work, two runs): from 6,700 to 155,000 darts two threads were at best 1.2 to 2 times
-faster than one, and whenever a core was taken (by other processes or one competing
-process) 10 to 110 times slower (e.g. 78,000 darts, 19,800 springs: 0.62-0.67 ms serial,
-48-70 ms parallel).
-So serial loops cost at most a factor 2 below this size, where a step takes about a
-millisecond, and they never collapse."""
+Chosen from ``benchmarks/bench_threads.py`` (Provot cloth, fused step, 2 cores, quiet and
+with one competing process): at 38,000 darts two threads were no faster than one on a
+quiet machine (0.285 against 0.288 ms), at 78,000 darts twice as fast (0.32 against
+0.62 ms); whenever a core was taken, 10 to 110 times slower (78,000 darts: 48-70 ms
+parallel, 0.67 ms serial).  So below 50,000 darts, where parallel loops gain nothing even
+on free cores, runs are serial and never collapse; above, they are parallel as
+hand-written numba would be (the 100x100 cloth of ``benchmarks/bench_cloth.py`` has 78,000
+darts), and ``--threads 1`` keeps a run serial on a busy machine."""
 
 
 def available_cores() -> int:
