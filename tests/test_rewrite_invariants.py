@@ -9,6 +9,9 @@ Rules: split_edge_tri, triangle_1to3, unsew_faces (std/topology2d), edge_flip (s
 and one √3 round (sqrt3_split then sqrt3_flip, std/sqrt3) for all properties; sierpinski and
 remove_face remove material (mass and momentum go with it), so only at rest and validity.
 split_edge leaves quadrilaterals with a straight corner, outside van Gelder's triangles.
+The flips conserve momentum only for a uniform velocity: on a vibrating cloth that test is
+an expected failure (see FLIP_MOMENTUM).  FEM membranes and tet solids (std/fem_tet) do
+not exist yet and are not covered.
 """
 
 from __future__ import annotations
@@ -114,16 +117,32 @@ def test_a_std_rule_conserves_the_momentum_of_a_translating_cloth(tmp_path, rule
     np.testing.assert_allclose(p, [0.2 * TOTAL, -0.1 * TOTAL, 0.0], rtol=0, atol=1e-14)
 
 
-def test_tears_conserve_the_momentum_of_a_vibrating_cloth(tmp_path):
-    """A cloth stretched by 2 % and let go vibrates under its springs alone: the internal
-    forces cancel in pairs, and tearing (unsew_faces, which splits vertex masses and copies
-    velocities) moves no momentum: |Σ m v| ≤ 1e-12 Σ m|v| after every step."""
-    path = _scene(tmp_path, TOP2D, "apply unsew_faces once", steps=6,
+# A flip keeps every vertex's velocity but re-lumps the masses of the four vertices of its
+# two triangles (A and B lose a share, C and D gain one): momentum moves between vertices
+# of different velocities.  Exact only for a uniform velocity (the translation test above).
+FLIP_MOMENTUM = pytest.mark.xfail(
+    strict=True, raises=AssertionError,
+    reason="std/flip2d edge_flip (and std/sqrt3 sqrt3_flip) moves lumped mass between "
+    "vertices without their momentum: Σ m v changes by O(Δm·Δv) on a moving cloth")
+
+
+@pytest.mark.parametrize("rule", [
+    pytest.param(r, marks=FLIP_MOMENTUM) if r in ("edge_flip", "sqrt3_flip") else r
+    for r in CONSERVING])
+def test_a_std_rule_conserves_the_momentum_of_a_vibrating_cloth(tmp_path, rule):
+    """A cloth stretched by 2 % and let go vibrates under its springs alone, its vertices at
+    different velocities: the internal forces cancel in pairs, and the rewrite moves no
+    momentum (a midpoint or barycentre split gives the new vertex the mean velocity and
+    exactly the mass its corners lose; a tear splits masses and copies velocities):
+    |Σ m v| ≤ 1e-12 Σ m|v| (kg·m/s) after every step."""
+    uses, apply = CONSERVING[rule]
+    path = _scene(tmp_path, uses, apply, steps=6,
                   params="param vx = 0.0, vy = 0.0, stretch = 1.02")
-    run = assert_conserves(path, "unsew_faces", "momentum", steps=6)
-    g = run.runner.gmap
-    assert np.abs(g.values("vel")).max() > 1e-3  # it does move: the check is not idle
-    assert run.applied == 6
+    run = assert_conserves(path, rule, "momentum", steps=6)
+    vel = run.runner.gmap.values("vel")
+    assert np.abs(vel).max() > 1e-3  # it does move: the check is not idle
+    assert np.ptp(vel, axis=0).max() > 1e-3  # and not as one block
+    assert run.applied >= 6
 
 
 def test_rules_that_remove_material_do_not_conserve_mass(tmp_path):
