@@ -20,7 +20,8 @@ DOCUMENTED_ENGINE = ["GMap", "grid", "box", "polyline", "from_spec", "load_mesh"
                      "GmrulesError", "MeshError", "DivergenceError", "InvalidGMapError"]
 DOCUMENTED_TESTING = ["gmaps", "darts", "sew_ops", "apply_ops", "assert_valid",
                       "assert_gmaps_equal", "check_rule", "assert_keeps_valid",
-                      "assert_batch_equals_sequential", "assert_preserves_euler"]
+                      "assert_batch_equals_sequential", "assert_preserves_euler",
+                      "assert_rest_stays_at_rest", "assert_conserves", "run_checked"]
 
 
 @pytest.mark.parametrize("name", DOCUMENTED_ENGINE)
