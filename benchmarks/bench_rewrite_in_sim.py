@@ -33,11 +33,80 @@ output, fused steps compiled before timing).  Two figures:
    (wrappers around the runner's phases, medians) and one cProfile of it.
 
 Run:  python benchmarks/bench_rewrite_in_sim.py [--n 100] [--fraction 0.01] [--pairs 21]
-      [--block 20] [--repeat 15] [--settle 400] [--quick]
+      [--block 20] [--repeat 15] [--settle 400] [--threads N] [--quick]
 
 Not a test: pytest never collects it (it lives outside ``tests/``).
 
-Output (RESULTS, filled in below after a run).
+Output (lines wrapped and fused-loop lists cut; 2-core machine shared with another user's
+job, so noisy: the medians and per-repetition ratios count, not the extremes).
+
+``python benchmarks/bench_rewrite_in_sim.py`` (2 numba threads, the runner's choice for
+120 000 darts), load average 1.72 at the start, 2.03 at the end, 2026-12-15 09:47 UTC::
+
+    tearing cloth at n=100: 20000 triangles, 10201 vertices, 30200 edges, 120000 darts
+      without apply: skipped ['spring_strain']   (same two fused loops in both)
+    1. idle apply: with / without `apply unsew_faces at ...` (nothing tears),
+       21 interleaved pairs of 20-step blocks:
+       2.965x [2.457, 3.759]  -> FAILS the 1.15x bound
+       (step without apply: 0.43 ms)
+       alone (medians): apply unsew_faces, `at` on every dart, 0 matches: 0.666 ms;
+       spring_strain (unfused): 0.076 ms; last-good refresh of the G-map copy: 0.013 ms
+    2. a batch that tears 1 % of the edges (302 of 30200) after 400 steps (0.200 s of
+       sagging): tear_strain = 0.18984
+       edges torn per batch: [302], vertices split off: [332]; 15 repetitions
+       plain step 4.61 ms [1.29, 20.62]; tear step 856.26 ms [548.36, 1419.27];
+       the step after it 5.41 ms
+       tear step / plain step: 182.633x [38.564, 828.044]
+       whole tear (tear step + the next step's excess) / plain step:
+       182.780x [37.819, 831.333]  -> FAILS the 3-step bound
+       tear step less its stability re-estimate / plain step: 9.959x [2.148, 35.509]
+       breakdown of the tear step (medians, ms and share of the tear step):
+         last-good take                               0.05 ms    0.0 %
+         apply (at, match, rewrite, transfer)         9.58 ms    1.1 %
+         init re-run                                 29.96 ms    3.5 %
+         NaN check after apply                        0.41 ms    0.0 %
+         stability re-estimate                      812.79 ms   94.9 %
+         energy check                                 0.01 ms    0.0 %
+         the rest (forces, integration, strains)      3.45 ms    0.4 %
+       cProfile of one tear step (ncalls, tottime, cumtime s; the lines that matter):
+          1  0.000  0.755  engine/run/stability.py:134(estimate_stability)
+          2  0.037  0.748  physics/stability.py:141(lanczos)
+         40  0.009  0.609  physics/stability.py:220(matvec)
+         80  0.001  0.600  engine/run/stability.py:167(force_fn)
+         80  0.265  0.265  (generated force kernel 1)
+         80  0.209  0.209  (generated force kernel 2)
+         80  0.103  0.103  (generated force kernel 3)
+          1  0.000  0.031  engine/run/scheduler.py:200(rerun_init)
+
+``python benchmarks/bench_rewrite_in_sim.py --threads 1``, load 2.22 at the start, 2.03 at
+the end, 09:47 UTC::
+
+    1. idle apply: 2.261x [1.789, 32.332]  -> FAILS the 1.15x bound
+       (step without apply: 0.79 ms)
+       alone: apply 0.697 ms; spring_strain 0.195 ms; last-good refresh 0.013 ms
+    2. 302 edges torn, 332 vertices split off; 15 repetitions
+       plain step 1.78 ms [1.64, 2.14]; tear step 167.83 ms [163.16, 206.58];
+       the step after it 4.01 ms
+       tear step / plain step: 96.052x [81.771, 111.418]
+       whole tear / plain step: 97.366x [82.679, 112.612]  -> FAILS the 3-step bound
+       tear step less its stability re-estimate / plain step: 23.081x [18.897, 32.061]
+       breakdown: last-good take 0.05 ms; apply 9.63 ms (5.7 %); init re-run 29.26 ms
+       (17.4 %); NaN check 0.43 ms; stability re-estimate 126.65 ms (75.5 %); energy
+       check 0.01 ms; the rest 1.81 ms (1.1 %); force_fn: 80 calls, 0.078 s
+
+``--quick`` at load 1.04 (200 steps of sagging, 3 repetitions): idle apply 3.159x [2.319,
+3.793]; plain step 1.19 ms [1.15, 1.25], tear step 672 ms; tear / plain 566.6x [554.9,
+655.6]; less the stability re-estimate 41.5x [36.0, 50.6].  The 2-thread ratios move with
+the other job's load, mostly through the plain step (1.2 ms quiet, up to 20 ms busy).
+
+What dominates the tear: the stability re-estimate after the rewrite (two Lanczos runs,
+``pos`` and ``vel``, 20 products each, each product two evaluations of the three force
+kernels, unfused: 240 kernel calls): 76 % of the tear step on 1 thread, 95 % on 2, where a
+force evaluation of the probes (``force_fn``) takes ~7.5 ms against ~1 ms on 1 thread (not
+investigated here).  Without it the tear step is still ~10-23 plain steps: the init re-run
+(numpy back end on the touched rows, ~30 ms) and the apply (~10 ms).  The idle apply's
+extra time is its ``at`` evaluated on every dart (0.5-0.7 ms, more than the whole bare
+step's ~0.4 ms on 2 threads) and the unfused ``spring_strain`` (0.07-0.2 ms).
 """
 
 from __future__ import annotations
@@ -54,6 +123,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numba
 import numpy as np
 from gmrules.engine.compile.threads import choose_threads, run_threads
 from gmrules.engine.run import Runner, RunOptions, bridge
@@ -202,7 +272,7 @@ def idle(shipped: Path, bare: Path, n: int, warm: int, pairs: int, block: int) -
     g = a.gmap
     print(f"tearing cloth at n={n}: {g.count_cells('face')} triangles, "
           f"{g.count_cells('vertex')} vertices, {g.count_cells('edge')} edges, "
-          f"{g.n_darts} darts; {a.report.threads} thread(s)")
+          f"{g.n_darts} darts; timed with {numba.get_num_threads()} numba thread(s)")
     print(f"  with apply   : fused {a.report.fused}; skipped {sorted(a.plan.skipped)}")
     print(f"  without apply: fused {b.report.fused}; skipped {sorted(b.plan.skipped)}")
     interleaved(a._one_step, b._one_step, 2, block)  # settle
@@ -336,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=15, help="tear: repetitions")
     p.add_argument("--plain", type=int, default=7, help="tear: plain steps per repetition")
     p.add_argument("--settle", type=int, default=400, help="tear: steps of sagging first")
+    p.add_argument("--threads", type=int, default=None,
+                   help="numba threads (default: the runner's choice for the mesh)")
     p.add_argument("--quick", action="store_true", help="fewer pairs and repetitions")
     args = p.parse_args(argv)
     if args.quick:
@@ -344,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{os.getloadavg()[1]:.2f}, {os.getloadavg()[2]:.2f}")
     # the runner's thread count for this mesh (12 n² darts), as inside Runner.run
     with tempfile.TemporaryDirectory() as tmp, \
-            run_threads(choose_threads(12 * args.n * args.n, None)):
+            run_threads(choose_threads(12 * args.n * args.n, args.threads)):
         shipped, bare = scene_files(Path(tmp))
         idle(shipped, bare, args.n, 150, args.pairs, args.block)
         tear(shipped, args.n, args.fraction, args.settle, args.repeat, args.plain)
