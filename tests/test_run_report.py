@@ -14,33 +14,9 @@ from gmrules.engine.compile import threads
 from gmrules.engine.run import Runner, RunOptions
 from gmrules.engine.run.report import RuleStats
 from gmrules.engine.run.scene import setup_scene
+from scene_cases import oscillator
 
-SCENE = """gmap 1
-param k = 100, m = 1, l0 = 1, dt = 2e-3
-embedding pos   : vec3  on vertex
-embedding vel   : vec3  on vertex = 0
-embedding force : vec3  on vertex = 0
-embedding mass  : float on vertex = m
-
-attribute spring(e: edge) {
-    let d = e.a0.pos - e.pos
-    let L = norm(d)
-    let f = k * (L - l0) * d / L
-    e.force += f
-    e.a0.force -= f
-}
-
-scene osc {
-    mesh polyline(3, length=3.3)
-    fix v.pos.x < 0.5
-    step {
-        force = vec3(0, 0, 0)
-        spring
-        integrate symplectic_euler
-    }
-    run 150 steps
-}
-"""
+SCENE = oscillator(3, "run 150 steps")
 
 
 @pytest.fixture

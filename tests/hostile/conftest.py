@@ -7,33 +7,7 @@ from pathlib import Path
 
 import pytest
 from gmrules.engine.cli import main
-
-OSC = """gmap 1
-param k = 100, m = 1, l0 = 1, dt = 2e-3
-embedding pos   : vec3  on vertex
-embedding vel   : vec3  on vertex = 0
-embedding force : vec3  on vertex = 0
-embedding mass  : float on vertex = m
-
-attribute spring(e: edge) {
-    let d = e.a0.pos - e.pos
-    let L = norm(d)
-    let f = k * (L - l0) * d / L
-    e.force += f
-    e.a0.force -= f
-}
-
-scene osc {
-    mesh polyline(1, length=1.1)
-    fix v.pos.x < 0.5
-    step {
-        force = vec3(0, 0, 0)
-        spring
-        integrate symplectic_euler
-    }
-    run 20 steps every 5 -> "OUTPUT" write vel
-}
-"""
+from scene_cases import oscillator
 
 
 @pytest.fixture
@@ -43,7 +17,7 @@ def scene(tmp_path: Path) -> Callable[..., Path]:
 
     def make(output: str = "out/osc.pvd", name: str = "osc.rules") -> Path:
         path = tmp_path / name
-        path.write_text(OSC.replace("OUTPUT", output))
+        path.write_text(oscillator(1, f'run 20 steps every 5 -> "{output}" write vel'))
         return path
 
     return make

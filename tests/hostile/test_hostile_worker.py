@@ -14,6 +14,7 @@ from gmrules.engine.compile import worker
 from gmrules.engine.compile.backend_numba import source_path
 from gmrules.engine.run import Runner, RunOptions
 from gmrules.engine.run.scene import setup_scene
+from scene_cases import oscillator
 
 pytestmark = pytest.mark.skipif(not hasattr(signal, "alarm"), reason="POSIX only")
 
@@ -103,29 +104,4 @@ def test_concurrent_runs_share_one_worker(tmp_path: Path) -> None:
         other.wait()
 
 
-SCENE_TEXT = """gmap 1
-param k = 100, m = 1, l0 = 1, dt = 2e-3
-embedding pos   : vec3  on vertex
-embedding vel   : vec3  on vertex = 0
-embedding force : vec3  on vertex = 0
-embedding mass  : float on vertex = m
-
-attribute spring(e: edge) {
-    let d = e.a0.pos - e.pos
-    let L = norm(d)
-    let f = k * (L - l0) * d / L
-    e.force += f
-    e.a0.force -= f
-}
-
-scene osc {
-    mesh polyline(3, length=3.3)
-    fix v.pos.x < 0.5
-    step {
-        force = vec3(0, 0, 0)
-        spring
-        integrate symplectic_euler
-    }
-    run 10 steps
-}
-"""
+SCENE_TEXT = oscillator(3, "run 10 steps")
