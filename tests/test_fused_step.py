@@ -30,9 +30,9 @@ STEPS = 120  # steps 1..99 and 101..119 run fused (step 0 and 100 are timed one 
 
 def _run(path: Path, overrides: dict[str, float], fuse: bool, steps: int = STEPS,
          **options: object) -> Runner:
-    runner = Runner(setup_scene(path, overrides=overrides),
-                    RunOptions(steps=steps, fuse=fuse, out_dir=None, **options))  # type: ignore[arg-type]
-    runner.setup.run = None  # no frames on disk
+    setup = setup_scene(path, overrides=overrides)
+    setup.run = None  # no frames on disk (and no output path of the example's to check)
+    runner = Runner(setup, RunOptions(steps=steps, fuse=fuse, **options))  # type: ignore[arg-type]
     runner.run()
     return runner
 
@@ -170,8 +170,9 @@ def test_timed_steps_are_one_in_timed_every() -> None:
 
 def test_short_runs_do_not_fuse_by_default() -> None:
     path, overrides = CASES["rope"]
-    runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=20))
-    runner.setup.run = None
+    setup = setup_scene(path, overrides=overrides)
+    setup.run = None
+    runner = Runner(setup, RunOptions(steps=20))
     runner.run()
     assert runner.fusion.segments is None
 
@@ -266,8 +267,9 @@ def test_auto_fusion_compiles_in_the_background(tmp_path: Path,
     path, overrides = CASES["rope"]
 
     def runner_waiting_for_the_worker() -> Runner:
-        runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=STEPS))
-        runner.setup.run = None
+        setup = setup_scene(path, overrides=overrides)
+        setup.run = None
+        runner = Runner(setup, RunOptions(steps=STEPS))
 
         def wait(done: int, total: int) -> None:
             for seg in runner.fusion.segments or ():
@@ -297,8 +299,9 @@ def test_a_failed_background_compile_is_a_warning(tmp_path: Path,
     monkeypatch.setenv("GMRULES_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(sys, "executable", "false")  # the worker exits with status 1
     path, overrides = CASES["rope"]
-    runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=STEPS))
-    runner.setup.run = None
+    setup = setup_scene(path, overrides=overrides)
+    setup.run = None
+    runner = Runner(setup, RunOptions(steps=STEPS))
 
     def wait(done: int, total: int) -> None:
         for seg in runner.fusion.segments or ():
@@ -318,8 +321,9 @@ def test_no_worker_process_is_a_warning(tmp_path: Path, monkeypatch: pytest.Monk
     monkeypatch.setenv("GMRULES_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(sys, "executable", str(tmp_path / "no-such-python"))
     path, overrides = CASES["rope"]
-    runner = Runner(setup_scene(path, overrides=overrides), RunOptions(steps=STEPS))
-    runner.setup.run = None
+    setup = setup_scene(path, overrides=overrides)
+    setup.run = None
+    runner = Runner(setup, RunOptions(steps=STEPS))
     runner.run()
     assert runner.fusion.segments is None
     assert any("no worker process" in w for w in runner.report.warnings)

@@ -6,6 +6,7 @@ skipped; the hoisted invariants, the fused loops, the stability estimate and the
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -84,9 +85,10 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
     """The plan of a scene as text (what ``gmrules explain`` prints).
 
     The init items are run once on the scene's G-map, so that the stability estimate sees
-    the masses and stiffnesses they compute; nothing is written.
+    the masses and stiffnesses they compute; nothing is written, so an output path that
+    holds a file gmrules did not write is no reason to refuse (``run`` refuses it).
     """
-    runner = Runner(setup, options)
+    runner = Runner(setup, replace(options or RunOptions(), overwrite=True))
     runner.run_init()
     runner.choose_dt()
     est = runner.stability_check(0)

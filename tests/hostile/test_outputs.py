@@ -59,6 +59,18 @@ def test_foreign_files_need_overwrite(scene, cli, tmp_path: Path) -> None:
     assert cli("run", scene(), "--checkpoint", precious)[0] == 0  # now one gmrules wrote
 
 
+def test_explain_writes_nothing_so_a_foreign_output_does_not_stop_it(scene, cli,
+                                                                      tmp_path: Path) -> None:
+    index = tmp_path / "out" / "osc.pvd"
+    index.parent.mkdir()
+    index.write_text("<VTKFile type='Collection'/>")  # someone else's series
+    code, out, _ = cli("explain", scene())
+    assert code == 0 and "run: 20 steps" in out
+    assert index.read_text() == "<VTKFile type='Collection'/>"
+    code, _, err = cli("run", scene())  # run still refuses to replace it
+    assert code == 1 and f"output {index} exists" in err
+
+
 def test_apply_does_not_replace_a_foreign_file(cli, tmp_path: Path) -> None:
     out = tmp_path / "mine.stl"
     out.write_text("solid made by hand\nendsolid\n")
