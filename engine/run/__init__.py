@@ -13,8 +13,9 @@ command imports only the modules it needs.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from gmrules.rules.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from gmrules.engine.run.explain import explain
@@ -39,15 +40,4 @@ __all__ = ["RuleStats", "RunOptions", "RunReport", "Runner", "SceneSetup", "expl
            "run_scene", "setup_scene"]
 
 
-def __getattr__(name: str) -> Any:
-    """Import a public name from its module on first use (PEP 562)."""
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(home), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *__all__])
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES, __all__)
