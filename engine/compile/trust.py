@@ -62,6 +62,11 @@ def folder_problem(path: Path, uid: int) -> str | None:
     st = os.stat(path)
     if not stat.S_ISDIR(st.st_mode):
         return "not a folder"
+    return _owner_problem(st, uid)
+
+
+def _owner_problem(st: os.stat_result, uid: int) -> str | None:
+    """Owned by someone else than ``uid``, or writable by group or others (None: neither)."""
     if st.st_uid != uid:
         return f"owned by uid {st.st_uid}, not by you (uid {uid})"
     if st.st_mode & GROUP_OTHER_WRITE:
@@ -101,9 +106,4 @@ def file_problem(path: Path, uid: int) -> str | None:
     st = os.lstat(path)
     if not stat.S_ISREG(st.st_mode):
         return "not a regular file"
-    if st.st_uid != uid:
-        return f"owned by uid {st.st_uid}, not by you (uid {uid})"
-    if st.st_mode & GROUP_OTHER_WRITE:
-        return (f"writable by {_writers(st.st_mode)} "
-                f"(mode {stat.S_IMODE(st.st_mode):04o})")
-    return None
+    return _owner_problem(st, uid)
