@@ -148,7 +148,7 @@ def test_folders_above_the_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 
 def test_default_gmrules_folder_is_checked(tmp_path: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("GMRULES_CACHE")
+    monkeypatch.delenv("GMRULES_CACHE", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))
     own = tmp_path / ".cache" / "gmrules"
     own.mkdir(parents=True)
