@@ -162,3 +162,60 @@ def test_tearing_cloth_is_bit_identical_without_the_prefilter(tmp_path: Path,
     assert sorted(on.embeddings) == sorted(off.embeddings)
     for name in on.embeddings:
         np.testing.assert_array_equal(on.values(name), off.values(name))
+
+
+def _counting(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Count the candidates handed to the matcher, per call."""
+    calls: list[int] = []
+    real = apply_mod.match_candidates
+
+    def counted(gmap, plan, chosen):
+        calls.append(int(np.count_nonzero(chosen)))
+        return real(gmap, plan, chosen)
+
+    monkeypatch.setattr(apply_mod, "match_candidates", counted)
+    return calls
+
+
+def test_candidates_that_failed_are_not_matched_again_at_the_same_topology(
+        symbols, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A torn edge stays over-stretched: `at` selects it every step, its left graph (an
+    a2-sewn edge) cannot match, and it is matched once per topology version, not per call."""
+    g = grid(3, 3, tri="alternate")
+    g.add_embedding("strain", "float", (0,))
+    idx = g.cell_index((0,))
+    boundary = np.flatnonzero(g.alphas[2][idx.reps] == idx.reps)[:3]
+    values = np.zeros(idx.count)
+    values[boundary] = 1.0  # selected by `at`, yet a boundary edge has nothing to unsew
+    g.set_values("strain", values)
+    calls = _counting(monkeypatch)
+    at = expr("n0.strain > 0.5")
+    first = apply_rule(g, "unsew_faces", symbols, "at", at)
+    again = apply_rule(g, "unsew_faces", symbols, "at", at)
+    assert first.applied == again.applied == 0
+    assert calls == [3]
+    assert (first.tried, again.tried) == (3, 0)
+
+
+def test_a_topology_change_forgets_the_failed_candidates(symbols,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    g = grid(3, 3, tri="alternate")
+    g.add_embedding("strain", "float", (0,))
+    idx = g.cell_index((0,))
+    inner = np.flatnonzero(g.alphas[2][idx.reps] != idx.reps)
+    values = np.zeros(idx.count)
+    values[inner[0]] = 1.0
+    g.set_values("strain", values)
+    at = expr("n0.strain > 0.5")
+    assert apply_rule(g, "unsew_faces", symbols, "at", at).applied == 1  # now a boundary
+    calls = _counting(monkeypatch)
+    assert apply_rule(g, "unsew_faces", symbols, "at", at).applied == 0
+    assert len(calls) == 1
+    assert apply_rule(g, "unsew_faces", symbols, "at", at).applied == 0
+    assert len(calls) == 1  # remembered
+    other = g.cell_index((0,)).reps[inner[1]]  # any topology change: unsew another edge
+    assert apply_rule(g, "unsew_faces", symbols, "at", at=np.array([other]),
+                      anchor="hook").applied == 1
+    calls.clear()
+    apply_rule(g, "unsew_faces", symbols, "at", at)
+    assert len(calls) == 1  # matched again: the version moved

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import importlib.resources
 import time
+import weakref
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -193,6 +194,33 @@ def _preselect(plan: RulePlan, gmap: GMap, symbols: Symbols, params: dict[str, f
                                              ids.size, orbit), dtype=bool).reshape(ids.size)
         sel[ids[~held]] = False
     return sel
+
+
+_UNMATCHED: weakref.WeakKeyDictionary[GMap, dict[int, tuple[RulePlan, int, np.ndarray]]] = \
+    weakref.WeakKeyDictionary()
+
+
+def _not_known_unmatched(gmap: GMap, plan: RulePlan, chosen: np.ndarray) -> np.ndarray:
+    """``chosen`` (bool (C,)) less the candidates whose left graph was already found not to
+    match at this topology version: matching reads the alphas only (guards and ``at`` are
+    evaluated apart), so a candidate that failed stays failed until the topology changes.
+    A pre-filtered rule whose selected candidates cannot match (a stretched edge that is
+    already unsewn) is then not matched again every step."""
+    hit = _UNMATCHED.get(gmap, {}).get(id(plan))
+    if hit is None or hit[0] is not plan or hit[1] != gmap.version or \
+            hit[2].shape != chosen.shape:
+        return chosen
+    return chosen & ~hit[2]
+
+
+def _remember_unmatched(gmap: GMap, plan: RulePlan, failed: np.ndarray) -> None:
+    """Add ``failed`` (bool (C,)) to the candidates known not to match at this version."""
+    memo = _UNMATCHED.setdefault(gmap, {})
+    hit = memo.get(id(plan))
+    if hit is not None and hit[0] is plan and hit[1] == gmap.version and \
+            hit[2].shape == failed.shape:
+        failed = failed | hit[2]
+    memo[id(plan)] = (plan, gmap.version, failed)
 
 
 def _as_darts(gmap: GMap, at: object) -> np.ndarray:
@@ -365,9 +393,11 @@ def apply_rule(
     elif pre_guard or pre_at:
         pre = _preselect(plan, gmap, symbols, values, pre_guard, at if pre_at else None)
         tried = int(pre.sum())
-        if not tried:
+        fresh = _not_known_unmatched(gmap, plan, pre)
+        if not fresh.any():
             return _nothing(gmap, plan, pre.size, orbits, t0)
-        m = match_candidates(gmap, plan, pre)
+        m = match_candidates(gmap, plan, fresh)
+        _remember_unmatched(gmap, plan, fresh & ~m.matched)
     else:
         m = match_all(gmap, plan)
     ids = np.flatnonzero(m.matched)
