@@ -328,7 +328,7 @@ def test_pvd_frames_are_atomic(tmp_path, monkeypatch) -> None:
     w.write(0.0, g)
     w.write(0.1, g)
     before = {p: Path(p).read_bytes() for p in w.paths}
-    monkeypatch.setattr(meshio, "write", _failing_write)
+    monkeypatch.setattr(mesh_write, "write_vtu", _failing_write)  # what writes .vtu frames
     with pytest.raises(MeshError) as info:
         w.write(0.2, g)
     assert info.value.reason == "io"

@@ -16,6 +16,7 @@ import meshio
 import numpy as np
 import pytest
 from gmrules.engine.errors import OutputError
+from gmrules.engine.mesh import write as mesh_write
 from gmrules.engine.mesh.lock import SeriesLock, _start_time
 from gmrules.engine.run import RunOptions, run_scene
 
@@ -170,7 +171,7 @@ def test_a_full_disk_names_the_file(scene, cli, tmp_path: Path, monkeypatch) -> 
     code, _, err = cli("run", scene(), "--checkpoint", tmp_path / "c.npz")
     assert code == 1 and f"checkpoint {tmp_path / 'c.npz'}: cannot write it" in err
     assert "No space left on device; free some space" in err
-    monkeypatch.setattr(meshio, "write", full)
+    monkeypatch.setattr(mesh_write, "write_vtu", full)  # what writes .vtu frames
     code, _, err = cli("run", scene())
     assert code == 1 and str(tmp_path / "out" / "osc_000000.vtu") in err
     assert "No space left on device; free some space" in err
