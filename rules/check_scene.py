@@ -55,7 +55,7 @@ class Generator:
 
 GENERATORS: dict[str, Generator] = {
     "grid": Generator("grid", 2, 2, (("size", "tuple2"),
-                                     ("tri", "str:right|left|alternate|cross"))),
+                                     ("tri", "str:right|left|alternate|cross|staggered"))),
     "box": Generator("box", 3, 3, (("size", "tuple3"), ("kind", "str:hex|tet"),
                                    ("tets_per_hex", "int"))),
     "polyline": Generator("polyline", 1, 1, (("length", "number"), ("direction", "tuple3"))),

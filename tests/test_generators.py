@@ -55,6 +55,26 @@ def test_grid_cells_orientation() -> None:
     assert (z > 0).all() and z.sum() / 2 == pytest.approx(1.0)
 
 
+@pytest.mark.parametrize(("w", "h"), [(1, 1), (4, 3), (5, 6)])
+def test_staggered_grid_is_equilateral(w: int, h: int) -> None:
+    """``tri="staggered"`` with rows √3/2 apart: every triangle equilateral of side 1,
+    counter-clockwise, odd rows shifted by ½, a valid disc of 2·w·h faces."""
+    b = np.sqrt(3.0) / 2
+    points, cells = grid_cells(w, h, size=(float(w), h * b), tri="staggered")
+    p = points[cells["triangle"]]
+    sides = np.linalg.norm(p - np.roll(p, 1, axis=1), axis=2)
+    np.testing.assert_allclose(sides, 1.0, rtol=1e-12)
+    z = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])[:, 2]
+    np.testing.assert_allclose(z / 2, b / 2, rtol=1e-12)  # area √3/4, all positive
+    row = np.round(points[:, 1] / b).astype(int)
+    np.testing.assert_allclose(points[:, 0] - np.tile(np.arange(w + 1.0), h + 1), 0.5 * (row % 2))
+    g = grid(w, h, size=(float(w), h * b), tri="staggered")
+    g.is_valid(raise_=True)
+    n_v = (w + 1) * (h + 1)
+    assert g.n_cells() == {0: n_v, 1: n_v + 2 * w * h - 1, 2: 2 * w * h}
+    assert from_spec(f"grid:{w}x{h}:staggered").n_cells() == g.n_cells()
+
+
 def test_polyline() -> None:
     g = polyline(5, length=2.0, direction=(0, 3, 4))
     g.is_valid(raise_=True)

@@ -6,7 +6,7 @@ by :func:`gmrules.engine.mesh.build.from_cells` from vectorised connectivity.
 Specs (``from_spec``, used by scenes and ``load_mesh``):
 
 - ``grid:WxH`` (quads), ``grid:WxH:tri`` (= ``alternate``), ``grid:WxH:quad|right|left|
-  alternate|cross``;
+  alternate|cross|staggered``;
 - ``box:NXxNYxNZ`` (hexahedra), ``box:NXxNYxNZ:tet`` (= ``tet6``), ``:hex``, ``:tet5``,
   ``:tet6``;
 - ``line:N``.
@@ -30,10 +30,10 @@ from gmrules.engine.mesh.build import check_mesh_size, from_cells
 __all__ = ["SPEC_FORMS", "box", "box_cells", "from_spec", "grid", "grid_cells", "is_spec",
            "polyline"]
 
-TRI_KINDS = ("right", "left", "alternate", "cross")
+TRI_KINDS = ("right", "left", "alternate", "cross", "staggered")
 
 SPEC_FORMS = (
-    "grid:WxH[:quad|tri|right|left|alternate|cross]  (tri = alternate)",
+    "grid:WxH[:quad|tri|right|left|alternate|cross|staggered]  (tri = alternate)",
     "box:NXxNYxNZ[:hex|tet|tet5|tet6]  (tet = tet6)",
     "line:N",
 )
@@ -54,7 +54,10 @@ def grid_cells(w: int, h: int, size: tuple[float, float] = (1.0, 1.0),
         size: the grid's extent (x, y).
         tri: ``None`` for quads; ``"right"`` (diagonal (i, j)–(i+1, j+1)), ``"left"``
             (the other diagonal), ``"alternate"`` (right where i + j is even, else left) or
-            ``"cross"`` (4 triangles around a centre vertex per quad).
+            ``"cross"`` (4 triangles around a centre vertex per quad) or ``"staggered"``
+            (every odd row of points shifted by half a cell along +x, two triangles per cell:
+            a lattice of isosceles triangles of base a = size[0]/w and height b = size[1]/h,
+            equilateral when b = a·√3/2, e.g. ``size=(w, h·√3/2)`` for unit sides).
 
     Returns:
         points float (P, 3) with P = (w+1)(h+1) (+ w·h centres for ``cross``), and cells
@@ -79,13 +82,21 @@ def grid_cells(w: int, h: int, size: tuple[float, float] = (1.0, 1.0),
         return np.concatenate([points, cpts]), {"triangle": tris.reshape(-1, 3)}
     right = np.stack([np.stack([p00, p10, p11], 1), np.stack([p00, p11, p01], 1)], axis=1)
     left = np.stack([np.stack([p00, p10, p01], 1), np.stack([p10, p11, p01], 1)], axis=1)
-    use_right = np.full(w * h, tri == "right") if tri != "alternate" else (i + j) % 2 == 0
+    if tri == "staggered":
+        # shifting odd rows by a/2 makes "left" cells of even rows and "right" cells of odd
+        # rows two triangles of base a and apex over the base's middle
+        points[:, 0] += 0.5 * (size[0] / w) * (np.arange(points.shape[0]) // (w + 1) % 2)
+        use_right = j % 2 == 1
+    elif tri == "alternate":
+        use_right = (i + j) % 2 == 0
+    else:
+        use_right = np.full(w * h, tri == "right")
     tris = np.where(use_right[:, None, None], right, left)
     return points, {"triangle": tris.reshape(-1, 3)}
 
 
 #: darts per grid square: 4 quad edges × 2; 2 triangles × 6; 4 triangles × 6 (cross)
-GRID_DARTS = {None: 8, "right": 12, "left": 12, "alternate": 12, "cross": 24}
+GRID_DARTS = {None: 8, "right": 12, "left": 12, "alternate": 12, "cross": 24, "staggered": 12}
 #: darts per box hexahedron: 6 faces × 8; 6 or 5 tets × 24
 BOX_DARTS = {("hex", 6): 48, ("hex", 5): 48, ("tet", 6): 144, ("tet", 5): 120}
 
@@ -214,7 +225,7 @@ def polyline(n: int, length: float = 1.0,
 
 
 _SPEC = re.compile(
-    r"^(?:(?P<grid>grid):(?P<w>\d+)x(?P<h>\d+)(?::(?P<gk>quad|tri|right|left|alternate|cross))?"
+    r"^(?:(?P<grid>grid):(?P<w>\d+)x(?P<h>\d+)(?::(?P<gk>quad|tri|right|left|alternate|cross|staggered))?"
     r"|(?P<box>box):(?P<nx>\d+)x(?P<ny>\d+)x(?P<nz>\d+)(?::(?P<bk>hex|tet|tet5|tet6))?"
     r"|(?P<line>line):(?P<n>\d+))$")
 
