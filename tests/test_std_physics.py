@@ -402,3 +402,93 @@ def test_constant_edge_springs_keep_ks_whatever_the_length(tmp_path: Path,
     setup = _setup(tmp_path, ["mass_spring"], "grid(2, 1, size=(2, 0.5))", "ks = 40")
     _run(setup, ["rest_state", "edge_springs_constant"], backend)
     assert set(_edge_values(setup.gmap, "k").values()) == {40.0}
+
+
+def _strain_limit_reference(x: np.ndarray, v: np.ndarray, m: np.ndarray, fixed: np.ndarray,
+                            i: np.ndarray, j: np.ndarray, l0: np.ndarray, tau: float
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """One Jacobi pass of std/provot's strain limit, from its comment: positions (N, 3) m and
+    velocities (N, 3) m/s after the pass; shares ∝ inverse mass, none for a fixed end."""
+    d = x[j] - x[i]
+    L = np.linalg.norm(d, axis=1)
+    u = d / L[:, None]
+    excess = np.maximum(L - (1 + tau) * l0, 0.0)
+    inv = np.where(fixed, 0.0, 1.0 / m)
+    tot = inv[i] + inv[j]
+    wi = np.divide(inv[i], tot, out=np.zeros_like(tot), where=tot > 0)
+    wj = np.divide(inv[j], tot, out=np.zeros_like(tot), where=tot > 0)
+    rate = np.where(excess > 0, np.maximum(np.sum((v[j] - v[i]) * u, axis=1), 0.0), 0.0)
+    x2, v2 = x.copy(), v.copy()
+    for arr, amount in ((x2, excess), (v2, rate)):
+        np.add.at(arr, i, (wi * amount)[:, None] * u)
+        np.add.at(arr, j, -(wj * amount)[:, None] * u)
+    return x2, v2
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("with_fixed", [False, True])
+def test_strain_limit_corrects_velocities(tmp_path: Path, backend: str,
+                                          with_fixed: bool) -> None:
+    """One pass of ``strain_limit`` moves positions and velocities as the numpy reference;
+    with no fixed vertex the total momentum Σ m v and centre of mass Σ m x are unchanged;
+    afterwards no over-stretched edge is still separating when it was alone."""
+    setup = _setup(tmp_path, ["provot"], "grid(4, 4, size=(0.4, 0.4))", "max_strain = 0.1")
+    _run(setup, ["rest_state", "edge_springs_constant"], backend)
+    g = setup.gmap
+    rng = np.random.default_rng(7)
+    rest = np.asarray(g.values("rest"), dtype=np.float64).copy()
+    fixed = (rest[:, 1] > 0.399) if with_fixed else np.zeros(len(rest), bool)
+    m = rng.uniform(0.5, 2.0, len(rest))
+    x = rest * [1.0, 1.25, 1.0] + 0.01 * rng.standard_normal(rest.shape)
+    v = rng.standard_normal(rest.shape)
+    for name, val in (("fixed", fixed), ("mass", m), ("pos", x), ("vel", v)):
+        g.set_values(name, val)
+    i, j = _reference_module().provot_springs(rest, 0.1)["stretch"]
+    l0 = np.linalg.norm(rest[j] - rest[i], axis=1)
+    over = np.linalg.norm(x[j] - x[i], axis=1) > 1.1 * l0
+    assert over.sum() > 10 and (~over).sum() > 10  # both kinds of edges are exercised
+    _run(setup, ["strain_limit"], backend)
+    got_x, got_v = np.asarray(g.values("pos")), np.asarray(g.values("vel"))
+    want_x, want_v = _strain_limit_reference(x, v, m, fixed, i, j, l0, 0.1)
+    np.testing.assert_allclose(got_x, want_x, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(got_v, want_v, rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(got_v[fixed], v[fixed])
+    if not with_fixed:
+        np.testing.assert_allclose((m[:, None] * got_v).sum(0), (m[:, None] * v).sum(0),
+                                   atol=1e-12)
+        np.testing.assert_allclose((m[:, None] * got_x).sum(0), (m[:, None] * x).sum(0),
+                                   atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_strain_limit_on_one_edge(tmp_path: Path, backend: str) -> None:
+    """A single over-stretched free edge (masses 1 and 3): its separating rate becomes 0,
+    its tangential relative velocity and its momentum stay; an approaching pair keeps its
+    velocities."""
+    setup = _setup(tmp_path, ["provot"], "grid(1, 1)", "max_strain = 0.1")
+    _run(setup, ["rest_state", "edge_springs_constant"], backend)
+    g = setup.gmap
+    rest = np.asarray(g.values("rest"), dtype=np.float64).copy()
+    a, b = np.argmin(rest[:, 0] + rest[:, 1]), np.argmin(rest[:, 1] - rest[:, 0])  # (0,0), (1,0)
+    x = rest.copy()
+    x[:, 0] = np.where(rest[:, 0] > 0.5, 1.05, 0.0)  # both x-edges at 5 % ...
+    x[b, 0] = 1.5  # ... then a–b at 50 %, the only edge beyond 10 % (b–(1,1) is at 9.7 %)
+    m = np.array([1.0, 1.0, 1.0, 1.0])
+    m[b] = 3.0
+    for sign in (1.0, -1.0):
+        v = np.zeros_like(x)
+        v[a] = [0.0, 0.2, 0.0]
+        v[b] = [sign * 0.4, -0.1, 0.3]
+        for name, val in (("mass", m), ("pos", x), ("vel", v)):
+            g.set_values(name, val)
+        _run(setup, ["strain_limit"], backend)
+        got = np.asarray(g.values("vel"))
+        if sign > 0:
+            assert got[b, 0] - got[a, 0] == pytest.approx(0.0, abs=1e-15)
+            np.testing.assert_allclose(got[b, 1:] - got[a, 1:], v[b, 1:] - v[a, 1:])
+            np.testing.assert_allclose(m[a] * got[a] + m[b] * got[b], m[a] * v[a] + m[b] * v[b])
+            np.testing.assert_allclose(got[b, 0], 0.4 - 0.4 / 4)  # the heavy end takes ¼
+        else:
+            np.testing.assert_array_equal(got, v)
+        pos = np.asarray(g.values("pos"))
+        assert pos[b, 0] - pos[a, 0] == pytest.approx(1.1, rel=1e-12)
