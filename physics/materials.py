@@ -156,7 +156,9 @@ def van_gelder_triangle(
     diagonals a 10 × 10 patch gives E_eff ≈ 1.19 E, ν_eff ≈ 0.20
     (tests/test_physics_materials.py).  Some secondary sources quote the prefactor E/(1 + ν)
     instead of E; on the equilateral lattice at ν = 1/3 that variant gives E_eff = 3E/4, so it
-    is not used here.
+    is not used here.  The seed's eq. 2.20 adds a ν term Eν/(1−ν²)·(a² + b² − c²)/(8A) to
+    that prefactor, which restores E_eff = E on equilateral triangles at ν = 1/3
+    (``van_gelder_nu`` of rules/std/van_gelder.rules; docs/stiffness.md).
 
     Args:
         p: Vertex positions, shape (N, 2) or (N, 3), m.
