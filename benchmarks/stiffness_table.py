@@ -47,12 +47,13 @@ class Lattice:
     name: str
     dim: int
     kind: str  # grid tri kind ("quad" for squares) or "hex"
+    column: float = 1.0  # spacing of the columns of points (m)
 
     def mesh(self, n: int) -> str:
         if self.dim == 3:
             return f"box({n}, {n}, {n}, size=({float(n)}, {float(n)}, {float(n)}))"
         if self.kind == "quad":
-            return f"grid({n}, {n}, size=({float(n)}, {float(n)}))"
+            return f"grid({n}, {n}, size=({n * self.column}, {float(n)}))"
         b = math.sqrt(3.0) / 2 if self.kind == "staggered" else 1.0
         return f'grid({n}, {n}, size=({float(n)}, {n * b!r}), tri="{self.kind}")'
 
@@ -66,6 +67,7 @@ EQUILATERAL = Lattice("equilateral triangles", 2, "staggered")
 RIGHT = Lattice("right triangles", 2, "right")
 ALTERNATE = Lattice("alternating diagonals", 2, "alternate")
 SQUARES = Lattice("squares", 2, "quad")
+RECTANGLES = Lattice("2 × 1 rectangles", 2, "quad", column=2.0)
 CUBES = Lattice("cubes", 3, "hex")
 
 
@@ -89,9 +91,10 @@ FORMULAS = (
     Formula("van Gelder with ν, seed eq. 2.20 (`van_gelder_nu`)", "van_gelder",
             ("van_gelder_nu",), ("face_spring",), TRI),
     Formula("Fléchon as printed, seed eq. 2.21–2.22 (`flechon_seed`, `flechon_seed_shear`)",
-            "flechon", ("flechon_seed",), ("face_spring", "flechon_seed_shear"), (SQUARES,)),
+            "flechon", ("flechon_seed",), ("face_spring", "flechon_seed_shear"),
+            (SQUARES, RECTANGLES)),
     Formula("Baudet-style (`flechon`, `flechon_diagonals`)", "flechon", ("flechon",),
-            ("face_spring", "flechon_diagonals"), (SQUARES,)),
+            ("face_spring", "flechon_diagonals"), (SQUARES, RECTANGLES)),
     Formula("Fléchon 3D, inner diagonals (`flechon3d_edges`, `flechon3d_inner`)", "flechon3d",
             ("flechon3d_edges",), ("volume_edge_spring", "flechon3d_inner"), (CUBES,)),
     Formula("Fléchon 3D, face diagonals (`flechon3d_edges_facediag`, `flechon3d_face`)",
@@ -134,7 +137,7 @@ def _grid_index(x: np.ndarray, lattice: Lattice) -> np.ndarray:
         return np.rint(x).astype(np.int64)
     j = np.rint(x[:, 1] / lattice.row).astype(np.int64)
     shift = 0.5 * (j % 2) if lattice.kind == "staggered" else 0.0
-    return np.stack([np.rint(x[:, 0] - shift).astype(np.int64), j], axis=1)
+    return np.stack([np.rint(x[:, 0] / lattice.column - shift).astype(np.int64), j], axis=1)
 
 
 def stiffness(setup, kernels, lattice: Lattice, reach: int, h: float = 1e-6):
@@ -232,6 +235,23 @@ def measure(formula: Formula, lattice: Lattice, n: int, nu: float,
     return e_eff / (E * (T if lattice.dim == 2 else 1.0)), nu_eff
 
 
+def patch_modes(formula: Formula, lattice: Lattice, nu: float, n: int = 4) -> str:
+    """"" when the free n-cell patch's K (all in-plane DOFs, or all three in 3D) is positive
+    semi-definite with only the rigid zero modes (3 in 2D, 6 in 3D); " †" when it has a
+    negative eigenvalue (a stationary state, not a stable one); " ‡" when it has more zero
+    modes than the rigid ones (a mechanism)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        setup, kernels = _scene(formula, lattice, n, nu, Path(tmp))
+        K, x0 = stiffness(setup, kernels, lattice, formula.reach)
+    dim = lattice.dim
+    dofs = (3 * np.arange(len(x0))[:, None] + np.arange(dim)[None]).ravel()
+    ev = np.linalg.eigvalsh(K[dofs][:, dofs].toarray())
+    tol = 1e-8 * ev.max()
+    if ev.min() < -tol:
+        return " †"
+    return " ‡" if np.sum(ev < tol) > (3 if dim == 2 else 6) else ""
+
+
 # --------------------------------------------------------- analytic values (docs)
 
 
@@ -278,7 +298,7 @@ def table(n: int, n3: int) -> tuple[str, str, float]:
                 ref = analytic(f, lat, nu)
                 if ref is not None:
                     worst_analytic = max(worst_analytic, abs(e - ref[0]), abs(v - ref[1]))
-                cells.append(f"{_fmt(e)} / {_fmt(v)}")
+                cells.append(f"{_fmt(e)} / {_fmt(v)}{patch_modes(f, lat, nu)}")
             if not f.uses_nu:
                 cells = cells * len(NUS)
             cube = f"×{size}" if lat.dim == 3 else ""
@@ -333,6 +353,11 @@ boundaries' trace.  The largest gap between a measured cell and its closed form 
 
 {table}
 
+† the patch's stiffness matrix has a negative eigenvalue: some springs are negative and the
+measured state is a stationary point, not a stable equilibrium (a dynamic run diverges).
+‡ the patch has a zero-energy mode besides the rigid motions (a mechanism; a spring is 0).
+Both are checked on a free 4 × 4 patch (2 × 2 × 2 in 3D) by a dense eigen-decomposition.
+
 Provot's springs are not set from E and ν; his three stiffnesses (std/provot defaults) on unit
 squares give, in N/m per ks:
 
@@ -359,6 +384,11 @@ E_eff = C11 − 2 C12²/(C11 + C12), ν_eff = C12/(C11 + C12) on cubes.  G = E/(
 | Baudet-style `flechon` | squares (and w × h rectangles) | 1 | ν |
 | Fléchon as printed (eq. 2.21–2.22) | squares, rectangles | C11 − G²/C11, C11 = E + νG | G/C11 |
 | Fléchon 3D (both sets) | cubes | C11 − 2G²/(C11 + G), C11 = E + 2νG | G/(C11 + G) |
+
+On 2 × 1 rectangles the closed forms still hold, although springs are negative there:
+Fléchon's x-edges get E t ((3ν+2) − 4)/(8(1+ν)) < 0 per face for every ν < 2/3, and the
+Baudet-style x-edges E t (1 − 4ν)/(4(1−ν²)) for ν > 1/4 (the limit ν < (h/w)² of
+`physics.materials.flechon_quad`); such a patch is not stable (†).
 
 The alternating-diagonal lattice has no closed form here (it is not a Bravais lattice: the
 vertices relax non-affinely).  On right triangles with parallel diagonals a stretch along x
@@ -392,7 +422,13 @@ diagonals (4 per cube, length a√3, each owned by its cube) give C12 = C44 = 4 
 edges (12 per cube, each shared by 4 cubes, a share k_e each) give C11 − C12 = 4 k_e / a.
 Hence k_d = 3aE/(8(1+ν)), k_e = aE(4ν+1)/(8(1+ν)).  With face diagonals instead (2 per face
 of each cube, a face shared by 2 cubes), C12 = C44 = 2 k_f/a and C11 − C12 = 4 k_e/a + 2k_f/a,
-hence k_f = aE/(4(1+ν)) and k_e = aEν/(2(1+ν)).  Both sets are exact for ν = 1/4.
+hence k_f = aE/(4(1+ν)) and k_e = aEν/(2(1+ν)).  Both sets are exact for ν = 1/4.  The
+inner-diagonal set has three zero-energy modes (‡) on any patch: u_x = δ (−1)^(j+k) (and its
+two rotations), columns of vertices along x sliding against their neighbours, which
+stretches no edge and no inner diagonal to first order (a diagonal joins corners whose j + k
+have the same parity).  The face diagonals of the other set resist it; the seed allows both
+sets together ("de façon non exclusive"), which any convex mix of the two sets' stiffnesses
+does without changing the lattice constants.
 """
 TEMPLATE = TEMPLATE_TEXT
 

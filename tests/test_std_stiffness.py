@@ -193,6 +193,24 @@ def test_flechon3d_springs(tmp_path: Path, backend: str, diagonals: str) -> None
                                atol=1e-12 * np.abs(want).max())
 
 
+@pytest.mark.parametrize(("diagonals", "floppy"), [("inner", True), ("face", False)])
+def test_flechon3d_alternating_column_mode(tmp_path: Path, diagonals: str, floppy: bool) -> None:
+    """u_x = δ (−1)^(j+k) on a 3×3×3 cube lattice: a zero-energy mode of the edge +
+    inner-diagonal set (the force is O(δ²)), resisted by the face-diagonal set (O(δ))."""
+    setup = _setup(tmp_path, "flechon3d", "box(3, 3, 3, size=(3.0, 3.0, 3.0))", dim=3)
+    init = "flechon3d_edges" if diagonals == "inner" else "flechon3d_edges_facediag"
+    _run(setup, ["rest_state", init], "numpy")
+    rest = np.asarray(setup.gmap.values("rest"), dtype=np.float64)
+    idx = np.rint(rest).astype(np.int64)
+    delta = 1e-5
+    x = rest.copy()
+    x[:, 0] += delta * (-1.0) ** (idx[:, 1] + idx[:, 2])
+    setup.gmap.set_values("pos", x)
+    _run(setup, ["volume_edge_spring", f"flechon3d_{diagonals}"], "numpy")
+    f = np.abs(np.asarray(setup.gmap.values("force"))).max() / (E * delta)  # per k·δ
+    assert (f < 1e-3) if floppy else (f > 0.1)
+
+
 # --------------------------------------------------------------- the E/ν table
 
 
@@ -273,7 +291,7 @@ def test_docs_table_matches_closed_forms() -> None:
             if len(parts) == len(nus) + 3 and name in parts[0] and parts[1].startswith(lattice):
                 seen.add((name, lattice))
                 for nu, cell in zip(nus, parts[2:-1], strict=True):
-                    e, v = (float(s) for s in cell.split(" / "))
+                    e, v = (float(s) for s in cell.rstrip(" †‡").split(" / "))
                     want = _closed_form(case, nu)
                     assert abs(e - want[0]) <= 6e-5 and abs(v - want[1]) <= 6e-5, (line, nu)
     assert seen == set(rows)
