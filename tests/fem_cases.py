@@ -156,3 +156,32 @@ def tet_stiffness(x: np.ndarray, young: float, poisson: float) -> np.ndarray:
     vol = abs(np.linalg.det(m)) / 6
     b = b_matrix_3d(grad)
     return vol * b.T @ d_matrix_3d(young, poisson) @ b
+
+
+# ------------------------------------------------------------------ 2D plane stress
+
+
+def quad_ref_grads(xi: np.ndarray) -> np.ndarray:
+    """dN_a/dξ_k (4, 2) of the bilinear quad at reference point xi (2,)."""
+    f = 1 + QUAD_XI * xi[None, :]
+    return np.stack([QUAD_XI[:, 0] * f[:, 1], QUAD_XI[:, 1] * f[:, 0]], axis=1) / 4
+
+
+QUAD_GAUSS = np.array([[i, j] for i in (-S3, S3) for j in (-S3, S3)])
+
+
+def quad_stiffness(x: np.ndarray, young: float, poisson: float, thickness: float
+                   ) -> np.ndarray:
+    """Plane-stress Ke (8, 8) = Σ_g Bᵀ D B t |det J| of the quad with corners x (4, 2)."""
+    d = young / (1 - poisson**2) * np.array([[1, poisson, 0], [poisson, 1, 0],
+                                             [0, 0, (1 - poisson) / 2]])
+    ke = np.zeros((8, 8))
+    for xi in QUAD_GAUSS:
+        gr = quad_ref_grads(xi)
+        jac = x.T @ gr
+        grad = gr @ np.linalg.inv(jac)
+        b = np.zeros((3, 8))
+        b[0, 0::2], b[1, 1::2] = grad[:, 0], grad[:, 1]
+        b[2, 0::2], b[2, 1::2] = grad[:, 1], grad[:, 0]
+        ke += b.T @ d @ b * thickness * abs(np.linalg.det(jac))
+    return ke
