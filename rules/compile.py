@@ -148,6 +148,7 @@ class _Hoister:
         self.invariant = invariant
         self.hoisted: list[ir.Node] = []
         self.let_invariant: list[bool] = []
+        self.let_reads: list[bool] = []  # per let: its value reads embeddings (via lets too)
 
     def is_invariant(self, node: ir.Node) -> bool:
         for n in ir.walk(node):
@@ -157,14 +158,21 @@ class _Hoister:
                 return False
         return True
 
-    @staticmethod
-    def worth_hoisting(node: ir.Node) -> bool:
-        """Hoist real computations that read embeddings; never a bare read or a constant."""
+    def reads_embeddings(self, node: ir.Node) -> bool:
+        """Whether ``node`` reads an embedding, directly or through the lets it uses."""
+        return any(isinstance(n, ir.Read | ir.Reduce)
+                   or (isinstance(n, ir.LetRef) and self.let_reads[n.index])
+                   for n in ir.walk(node))
+
+    def worth_hoisting(self, node: ir.Node) -> bool:
+        """Hoist real computations that read embeddings, directly or through invariant lets
+        (``let Jit = transpose(inv(J))`` with J from rest); never a bare read, a let or a
+        constant."""
         if isinstance(node, ir.Read | ir.Const | ir.ParamRef | ir.LetRef | ir.HoistRef):
             return False
-        if isinstance(node, ir.Component) and isinstance(node.arg, ir.Read):
+        if isinstance(node, ir.Component) and isinstance(node.arg, ir.Read | ir.LetRef):
             return False
-        return any(isinstance(n, ir.Read | ir.Reduce) for n in ir.walk(node))
+        return self.reads_embeddings(node)
 
     def transform(self, node: ir.Node) -> ir.Node:
         if self.is_invariant(node):
@@ -205,9 +213,11 @@ def hoist(kernel: ir.KernelIR, invariant: frozenset[str]) -> ir.KernelIR:
     lets: list[ir.Node] = []
     for value in kernel.lets:
         h.let_invariant.append(False)
+        h.let_reads.append(False)
         invariant_let = h.is_invariant(value)
+        reads = h.reads_embeddings(value)
         lets.append(h.transform(value))
-        h.let_invariant[-1] = invariant_let
+        h.let_invariant[-1], h.let_reads[-1] = invariant_let, reads
     # A hoisted expression may use an invariant let: it refers to the transformed let, whose
     # own hoisted parts come earlier in ``hoisted``, so evaluating in order works.
     guard = None if kernel.guard is None else h.transform(kernel.guard)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gmrules.engine.compile.kernels import evaluate
+from gmrules.engine.compile.kernels import build_kernel, evaluate
 from gmrules.engine.mesh.generators import grid
 from gmrules.rules import ir
 from gmrules.rules.compile import hoist, lower_attribute, lower_expression, lower_whole_assign
@@ -127,3 +127,38 @@ def test_hoist_marks_rest_geometry(symbols: Symbols) -> None:
     assert h.reads == k.reads
     # written embeddings are never invariant; bare reads are not hoisted
     assert hoist(k, frozenset({"force", "k"})).hoisted == ()
+
+
+def test_hoist_follows_invariant_lets() -> None:
+    """A computation on invariant lets is hoisted even where it reads no embedding itself
+    (``inv(J)`` of a ``J`` built from rest); one on constant lets only is not."""
+    s = collect([parse(
+        "gmap 2\nembedding rest : vec3 on vertex\nembedding pos : vec3 on vertex\n"
+        "embedding f : vec3 on vertex\n"
+        "attribute r(v: vertex) {\n"
+        "  let g = vec3(1, 2, 3)\n"
+        "  let J = outer(v.a0.rest - v.rest, g) + I3\n"
+        "  let Ji = inv(J)\n"
+        "  let n = mul(Ji, g)\n"
+        "  let c = mul(I3, g) * 2\n"
+        "  v.f = dot(n, v.pos) * n + c\n"
+        "}")])
+    k = lower_attribute(s.attributes["r"], s)
+    h = hoist(k, frozenset({"rest"}))
+    assert [type(x).__name__ for x in h.lets] == ["Call", "HoistRef", "HoistRef", "HoistRef",
+                                                  "Binary"]
+    funcs = [x.func for x in h.hoisted if isinstance(x, ir.Call)]
+    assert funcs == ["inv", "mul"]  # J is a sum (Binary), then inv(J), then mul(Ji, g)
+    g = grid(2, 1)
+    rng = np.random.default_rng(0)
+    n = g.count_cells("vertex")
+    g.add_embedding("rest", "vec3", "vertex", values=rng.standard_normal((n, 3)))
+    g.set_values("pos", rng.standard_normal((n, 3)))
+    g.add_embedding("f", "vec3", "vertex", values=np.zeros((n, 3)))
+    out = []
+    for backend in ("numpy", "numba"):
+        for inv in (frozenset(), frozenset({"rest"})):
+            build_kernel(k, backend, invariant=inv).run(g)
+            out.append(g.values("f").copy())
+    for got in out[1:]:
+        np.testing.assert_allclose(got, out[0], rtol=1e-13, atol=0)
