@@ -14,7 +14,10 @@ checked to give the same forces (1e-12 relative):
   (8 vec3 + 1 float per corner), and the step rule reads them;
 - **stored J**: an init rule writes J⁻ᵀ and |det J| (a mat3 + 1 float per corner), and the
   step rule computes the n_b from them each step (compiled with only ``rest`` invariant, so
-  that nothing is hoisted from the stored values): fewer bytes per row, more arithmetic.
+  that nothing is hoisted from the stored values): fewer bytes per row, more arithmetic;
+- **per volume**: one row per hexahedron with its 8 Gauss points written out (generated
+  here), hoisted like ``hex_linear``: 8 gathers of ``pos``/``rest`` and 8 force
+  contributions per hexahedron instead of 64, a kernel 8 times longer.
 
 Reported: the medians of one kernel call and the ratios to **hoisted**.
 
@@ -24,6 +27,7 @@ Run:  python benchmarks/bench_fem_hex.py [--n 20] [--repeat 15] [--threads N]
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import statistics
 import tempfile
@@ -84,9 +88,38 @@ attribute hex_linear_stored(c: <a1,a2>) {{
 """
 
 
+def _vec(a: np.ndarray) -> str:
+    return "vec3(" + ", ".join(repr(float(x)) for x in a) + ")"
+
+
+def _per_volume_rule() -> str:
+    """hex_linear with one row per volume: the 8 Gauss points (±s, ±s, ±s) written out."""
+    corners = {b: np.array([2.0 * int(ch) - 1 for ch in b]) for b in PATHS}
+    lines = ["attribute hex_linear_volume(c: volume) {"]
+    lines += [f"    let u{b} = {d}.pos - {d}.rest" for b, d in PATHS.items()]
+    lines += ["    let mu = young / (2 * (1 + poisson))",
+              "    let lam = young * poisson / ((1 + poisson) * (1 - 2 * poisson))"]
+    for k, signs in enumerate(itertools.product((-1.0, 1.0), repeat=3)):
+        xi = np.array(signs) / np.sqrt(3.0)
+        grads = {}
+        for b, xb in corners.items():
+            f = 1 + xb * xi
+            grads[b] = np.array([xb[0] * f[1] * f[2], xb[1] * f[0] * f[2],
+                                 xb[2] * f[0] * f[1]]) / 8
+        jac = " + ".join(f"outer({d}.rest, {_vec(grads[b])})" for b, d in PATHS.items())
+        lines += [f"    let J{k} = {jac}", f"    let Jit{k} = transpose(inv(J{k}))"]
+        lines += [f"    let n{k}_{b} = mul(Jit{k}, {_vec(grads[b])})" for b in PATHS]
+        lines.append(f"    let H{k} = " + " + ".join(f"outer(u{b}, n{k}_{b})" for b in PATHS))
+        lines += [f"    let e{k} = (H{k} + transpose(H{k})) / 2",
+                  f"    let S{k} = abs(det(J{k})) * (2 * mu * e{k} + lam * trace(e{k}) * I3)"]
+    lines += [f"    {d}.force -= " + " + ".join(f"mul(S{k}, n{k}_{b})" for k in range(8))
+              for b, d in PATHS.items()]
+    return "\n".join([*lines, "}"])
+
+
 def build(n: int, folder: Path) -> SceneSetup:
     path = folder / "hex.rules"
-    path.write_text(f'gmap 3\nuse "std/fem_hex"\n{_stored_rules()}\n'
+    path.write_text(f'gmap 3\nuse "std/fem_hex"\n{_stored_rules()}\n{_per_volume_rule()}\n'
                     f"scene s {{ mesh box({n}, {n}, {n}) }}\n")
     s = setup_scene(path)
     g = s.gmap
@@ -108,7 +141,8 @@ def measure(s: SceneSetup, repeat: int, threads: int) -> None:
     ways = {"recompute": kernel(s, "hex_linear", frozenset()),
             "hoisted": kernel(s, "hex_linear", frozenset({"rest"})),
             "stored": kernel(s, "hex_linear_stored", stored_names),
-            "stored J": kernel(s, "hex_linear_stored_j", frozenset({"rest"}))}
+            "stored J": kernel(s, "hex_linear_stored_j", frozenset({"rest"})),
+            "per volume": kernel(s, "hex_linear_volume", frozenset({"rest"}))}
     zero = np.zeros_like(np.asarray(g.values("force")))
 
     def call(k: bridge.ItemKernel) -> np.ndarray:
@@ -133,7 +167,7 @@ def measure(s: SceneSetup, repeat: int, threads: int) -> None:
           f"{os.cpu_count()} CPUs, {threads} thread(s), numba; medians of {repeat} "
           "interleaved calls")
     for name, v in med.items():
-        print(f"{name:10s}: {1e3 * v:8.2f} ms   ({v / med['hoisted']:5.2f}× hoisted)")
+        print(f"{name:11s}: {1e3 * v:8.2f} ms   ({v / med['hoisted']:5.2f}× hoisted)")
 
 
 def main() -> None:
