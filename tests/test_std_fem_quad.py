@@ -2,7 +2,7 @@
 independent numpy implementation (tests/fem_cases.py): the textbook 2D plane-stress
 Ke = Σ_g Bᵀ D B t |det J| in the plane of the rest grid, which is tilted in space, with the
 displacement taken in that plane (a membrane has no out-of-plane stiffness); the
-co-rotational force −R Ke (Rᵀ x − X)."""
+co-rotational force −R Ke (Rᵀ x − X); the StVK membrane P = F S at each Gauss point."""
 
 from __future__ import annotations
 
@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 from fem_cases import (
     BACKENDS,
+    QUAD_GAUSS,
     assemble_forces,
     forces,
     qr_q,
+    quad_ref_grads,
     quad_stiffness,
     rotation,
     setup,
@@ -82,7 +84,27 @@ def _ref_corotational(rest, plane, cells, pos):
     return assemble_forces(rest, cells, element)
 
 
-REFERENCES = {"quad_linear": _ref_linear, "quad_corotational": _ref_corotational}
+def _ref_stvk(rest, plane, cells, pos):
+    """Per Gauss point in the plane's 2D coordinates: F (3, 2) = Σ x_b ⊗ ∇N_b,
+    E = (FᵀF − I)/2, plane-stress S, f_b = −t |det J| F S ∇N_b."""
+    k = E / (1 - NU**2)
+
+    def element(c):
+        f = np.zeros((4, 3))
+        for xi in QUAD_GAUSS:
+            gr = quad_ref_grads(xi)
+            jac = plane[c].T @ gr
+            grad = gr @ np.linalg.inv(jac)  # (4, 2)
+            fg = pos[c].T @ grad  # (3, 2)
+            green = (fg.T @ fg - np.eye(2)) / 2
+            stress = k * ((1 - NU) * green + NU * np.trace(green) * np.eye(2))
+            f -= T * abs(np.linalg.det(jac)) * grad @ (fg @ stress).T
+        return f
+    return assemble_forces(rest, cells, element)
+
+
+REFERENCES = {"quad_linear": _ref_linear, "quad_corotational": _ref_corotational,
+              "quad_stvk": _ref_stvk}
 RULES = tuple(REFERENCES)
 
 
@@ -144,7 +166,7 @@ def test_patch_test_affine_displacement(tmp_path, rule):
 
 
 def test_rigid_rotation(tmp_path):
-    """A rigid 3D rotation: no co-rotational force; a spurious linear one."""
+    """A rigid 3D rotation: no co-rotational or StVK force; a spurious linear one."""
     s, rest, plane, cells, vid = _case(tmp_path)
     rot = rotation([0.3, -1, 0.5], 1.1)
     pos = rest @ rot.T + np.array([1.0, -2.0, 0.5])
@@ -152,8 +174,9 @@ def test_rigid_rotation(tmp_path):
     _assert_close(lin, _ref_linear(rest, plane, cells, pos))
     scale = np.abs(lin).max()
     assert scale > 0.05 * E * T * 0.1  # E t h × O(rotation) (N)
-    cor = _gmrules(s, "quad_corotational", "numba", vid, rest, pos)
-    assert np.abs(cor).max() <= RTOL * scale
+    for rule in ("quad_corotational", "quad_stvk"):
+        f = _gmrules(s, rule, "numba", vid, rest, pos)
+        assert np.abs(f).max() <= RTOL * scale, rule
 
 
 SCENE = """gmap 2
