@@ -141,7 +141,9 @@ def hex_stiffness(x: np.ndarray, young: float, poisson: float) -> np.ndarray:
 
 
 def assemble_forces(points: np.ndarray, cells: np.ndarray, element) -> np.ndarray:
-    """Σ over cells of ``element(rest corners, corner indices) -> (k, 3)`` forces: (P, 3)."""
+    """The forces (P, 3) of all cells: ``element(cell)`` gives the (k, 3) forces on the k
+    corners of ``cell`` (an int array (k,) of point indices), added into ``points``'
+    rows (``points`` gives only the shape)."""
     f = np.zeros_like(points)
     for cell in cells:
         np.add.at(f, cell, element(cell))
@@ -185,3 +187,28 @@ def quad_stiffness(x: np.ndarray, young: float, poisson: float, thickness: float
         b[2, 0::2], b[2, 1::2] = grad[:, 1], grad[:, 0]
         ke += b.T @ d @ b * thickness * abs(np.linalg.det(jac))
     return ke
+
+
+def shuffled(gmap: GMap, names: tuple[str, ...], seed: int
+             ) -> tuple[GMap, np.ndarray, np.ndarray]:
+    """The same G-map with its darts renumbered at random (so most cells have another
+    smallest dart, the representative a rule's row runs at), the vertex embeddings
+    ``names`` (vec3) copied: (the new G-map, old vertex id of each new vertex (V,), old
+    dart of each new dart (D,))."""
+    n = gmap.n_darts
+    perm = np.random.default_rng(seed).permutation(n)  # old dart -> new dart
+    alphas = np.empty_like(gmap.alphas[:, :n])
+    alphas[:, perm] = perm[gmap.alphas[:, :n]]
+    new = GMap.from_alphas(alphas)
+    inv = np.argsort(perm)  # new dart -> old dart
+    old_vertex = gmap.cell_index("vertex").labels[inv[new.cell_index("vertex").reps]]
+    for name in names:
+        new.add_embedding(name, "vec3", "vertex",
+                          values=np.asarray(gmap.values(name))[old_vertex].copy())
+    return new, old_vertex.astype(np.int64), inv
+
+
+def run_rule_on(s: SceneSetup, name: str, backend: str, gmap: GMap) -> None:
+    """Compile attribute rule ``name`` of ``s`` and run it once on another G-map."""
+    low = bridge.lower_item(s.symbols.attributes[name], s.symbols)
+    bridge.compile_item(low, backend).run(gmap, s.params)

@@ -21,7 +21,9 @@ from fem_cases import (
     lame,
     qr_q,
     rotation,
+    run_rule_on,
     setup,
+    shuffled,
     vertex_of_point,
 )
 from gmrules.engine.cli.main import main
@@ -205,3 +207,19 @@ def test_a_scene_runs_with_numba(tmp_path, rule, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", str(path), "--backend", "numba"]) == 0
     assert (tmp_path / "out" / "beam.pvd").is_file()
+
+
+@pytest.mark.parametrize("rule", RULES)
+def test_any_dart_of_a_corner_gives_the_same_forces(tmp_path, rule):
+    """Rows run at the smallest dart of each corner; renumbering the darts at random moves
+    them to other darts (other axis orders and cube frames): the forces do not change."""
+    s, rest, _, vid = _case(tmp_path)
+    pos = rest @ rotation([1, 1, 0], 0.4).T + 0.005 * np.random.default_rng(5).standard_normal(
+        rest.shape)
+    want = forces(s, rule, "numpy", _on_vertices(vid, rest), _on_vertices(vid, pos))
+    g2, old, old_dart = shuffled(s.gmap, ("pos", "rest", "force"), seed=6)
+    g2.set_values("force", np.zeros_like(want))
+    moved = ~np.isin(old_dart[g2.cell_index((1, 2)).reps], s.gmap.cell_index((1, 2)).reps)
+    assert moved.mean() > 0.7  # most corners run at another of their 6 darts
+    run_rule_on(s, rule, "numpy", g2)
+    _assert_close(np.asarray(g2.values("force")), want[old])

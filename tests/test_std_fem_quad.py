@@ -19,7 +19,9 @@ from fem_cases import (
     quad_ref_grads,
     quad_stiffness,
     rotation,
+    run_rule_on,
     setup,
+    shuffled,
     vertex_of_point,
 )
 from gmrules.engine.cli.main import main
@@ -203,3 +205,22 @@ def test_a_scene_runs_with_numba(tmp_path, rule, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", str(path), "--backend", "numba"]) == 0
     assert (tmp_path / "out" / "sheet.pvd").is_file()
+
+
+@pytest.mark.parametrize("rule", RULES)
+def test_either_dart_of_a_corner_gives_the_same_forces(tmp_path, rule):
+    """Renumbering the darts at random moves most rows to the other dart of their corner
+    (ξ and η swapped): the forces do not change."""
+    s, rest, _, _, vid = _case(tmp_path)
+    pos = rest + 0.005 * np.random.default_rng(7).standard_normal(rest.shape)
+    want = _gmrules(s, rule, "numpy", vid, rest, pos)  # per point; the G-map keeps them
+    g2, old, old_dart = shuffled(s.gmap, ("pos", "rest", "force"), seed=8)
+    g2.set_values("force", np.zeros_like(rest))
+    moved = ~np.isin(old_dart[g2.cell_index((1,)).reps], s.gmap.cell_index((1,)).reps)
+    assert moved.mean() > 0.3
+    run_rule_on(s, rule, "numpy", g2)
+    point_of_vertex = np.empty(vid.size, dtype=np.int64)
+    point_of_vertex[vid] = np.arange(vid.size)
+    got = np.zeros_like(rest)
+    got[point_of_vertex[old]] = np.asarray(g2.values("force"))
+    _assert_close(got, want)
