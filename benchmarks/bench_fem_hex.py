@@ -19,7 +19,8 @@ checked to give the same forces (1e-12 relative):
   here), hoisted like ``hex_linear``: 8 gathers of ``pos``/``rest`` and 8 force
   contributions per hexahedron instead of 64, a kernel 8 times longer.
 
-Reported: the medians of one kernel call and the ratios to **hoisted**.
+Reported: the medians and minima of one kernel call and their ratios to **hoisted** (on a
+machine shared with other jobs the minimum is the uncontended cost).
 
 Run:  python benchmarks/bench_fem_hex.py [--n 20] [--repeat 15] [--threads N]
 """
@@ -166,8 +167,10 @@ def measure(s: SceneSetup, repeat: int, threads: int) -> None:
     print(f"std/fem_hex hex_linear, {g.count_cells('volume')} hexahedra, {rows} corner rows; "
           f"{os.cpu_count()} CPUs, {threads} thread(s), numba; medians of {repeat} "
           "interleaved calls")
+    low = {name: min(v) for name, v in times.items()}
     for name, v in med.items():
-        print(f"{name:11s}: {1e3 * v:8.2f} ms   ({v / med['hoisted']:5.2f}× hoisted)")
+        print(f"{name:11s}: median {1e3 * v:8.2f} ms ({v / med['hoisted']:5.2f}× hoisted), "
+              f"min {1e3 * low[name]:8.2f} ms ({low[name] / low['hoisted']:5.2f}×)")
 
 
 def main() -> None:
