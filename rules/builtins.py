@@ -12,9 +12,11 @@ Typing decisions (see also :mod:`gmrules.rules.types`):
   (alias ``matmul``), defined for mat3·vec3, mat3·mat3 and vec3·mat3; ``dot`` is the vec3
   inner product (and, like numpy's ``dot``, also the matrix product on matrices).
 - ``eigvalsh(m)`` gives the eigenvalues of a symmetric matrix, ascending, as a vec3;
-  ``eigh(m)`` the matching unit eigenvectors as the columns of a mat3; ``polar(m)`` the rotation
-  R of the polar decomposition m = R S; ``qr_rotation(m)`` the Q of m = Q R with a positive
-  diagonal of R (Gram–Schmidt on the columns).
+  ``eigh(m)`` the matching unit eigenvectors as the columns of a mat3, each with its component
+  of largest magnitude positive (both read the lower triangle of m); ``polar(m)`` the rotation
+  R of the polar decomposition m = R S (det R = +1: for det m < 0, R = U diag(1, 1, -1) Vᵀ);
+  their numba expansions are in :mod:`gmrules.rules.spectral`; ``qr_rotation(m)`` the Q of
+  m = Q R with a positive diagonal of R (Gram–Schmidt on the columns).
 - ``mat3(r0, r1, r2)`` builds a matrix from three row vectors, ``mat3(9 scalars)`` from its
   entries row by row; ``diag(v)`` a diagonal matrix; ``I3`` is the identity.
 - An int is accepted where a float is expected.
@@ -24,6 +26,8 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+
+from gmrules.rules.spectral import expand_eigh, expand_eigvalsh, expand_polar
 
 __all__ = [
     "BUILTINS",
@@ -258,9 +262,10 @@ _TABLE: list[Builtin] = [
     _b("det", [(((_M,), _F), _x_det)], "det(m)"),
     _b("inv", [(((_M,), _M), _x_inv)], "inv(m): inverse (adjugate over determinant)"),
     _b("transpose", [(((_M,), _M), _x_transpose)], "transpose(m)"),
-    _b("eigvalsh", [(((_M,), _V), None)], "eigvalsh(m): eigenvalues of symmetric m, ascending"),
-    _b("eigh", [(((_M,), _M), None)], "eigh(m): eigenvectors of symmetric m as columns"),
-    _b("polar", [(((_M,), _M), None)], "polar(m): rotation R of m = R S"),
+    _b("eigvalsh", [(((_M,), _V), expand_eigvalsh)],
+       "eigvalsh(m): eigenvalues of symmetric m, ascending"),
+    _b("eigh", [(((_M,), _M), expand_eigh)], "eigh(m): eigenvectors of symmetric m as columns"),
+    _b("polar", [(((_M,), _M), expand_polar)], "polar(m): rotation R of m = R S"),
     _b("qr_rotation", [(((_M,), _M), _x_qr_rotation)], "qr_rotation(m): Q of m = Q R"),
     _elementwise("sqrt", "math.sqrt", "sqrt(x)"),
     _elementwise("exp", "math.exp", "exp(x)"),

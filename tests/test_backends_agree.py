@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 from gmrules.engine.compile.backend_numba import UnsupportedError
 from gmrules.engine.compile.kernels import Kernel, KernelError, build_kernel
+from gmrules.rules import builtins
 from gmrules.rules.compile import lower_attribute
 from gmrules.rules.parser import parse
 from gmrules.rules.symbols import Symbols, collect
@@ -99,7 +101,11 @@ def test_hoisted_numba_agrees(syms: Symbols) -> None:
     assert "h0[i]" in (hoisted.source or "")
 
 
-def test_unsupported_is_a_clean_error() -> None:
+def test_unsupported_is_a_clean_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A built-in without a numba expansion (none today: one is made so) is a KernelError."""
+    b = builtins.BUILTINS["eigvalsh"]
+    monkeypatch.setitem(builtins.BUILTINS, "eigvalsh",
+                        dataclasses.replace(b, numba=False, expand=(None,)))
     s = collect([parse("gmap 2\nembedding F : mat3 on face\nembedding w : vec3 on face\n"
                        "attribute r(f: face) { f.w = eigvalsh(f.F) }")])
     ir = lower_attribute(s.attributes["r"], s)

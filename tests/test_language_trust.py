@@ -4,13 +4,15 @@ chains of lets."""
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.runner import Runner, setup_scene
-from gmrules.rules import ast
+from gmrules.rules import ast, builtins, check_values
 from gmrules.rules.check import check_files, check_text
 from gmrules.rules.errors import RulesSyntaxError
 from gmrules.rules.parser import parse
@@ -139,10 +141,26 @@ def test_forces_without_integrate_warn() -> None:
                                                                "warning")]
 
 
-def test_a_builtin_numba_cannot_run_warns() -> None:
-    text = ("gmap 2\nembedding m : mat3 on face\n"
-            "attribute b(f: face) { f.m = eigh(f.m) }\n")
-    assert _codes(text) == [(3, "W-numba-unsupported")]
+@pytest.fixture
+def numba_less_eigvalsh(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """``eigvalsh`` as a built-in without a numba expansion (every built-in has one today),
+    for the tests of what happens to such a built-in."""
+    b = builtins.BUILTINS["eigvalsh"]
+    monkeypatch.setitem(builtins.BUILTINS, "eigvalsh",
+                        dataclasses.replace(b, numba=False, expand=(None,)))
+    check_values._numba_less.cache_clear()
+    yield
+    check_values._numba_less.cache_clear()
+
+
+def test_a_builtin_numba_cannot_run_warns(numba_less_eigvalsh: None) -> None:
+    text = ("gmap 2\nembedding m : mat3 on face\nembedding w : vec3 on face\n"
+            "attribute b(f: face) { f.w = eigvalsh(f.m) }\n")
+    assert _codes(text) == [(4, "W-numba-unsupported")]
+
+
+def test_every_builtin_has_a_numba_version() -> None:
+    assert check_values._numba_less() == frozenset()
 
 
 @pytest.mark.parametrize(("expr", "bad"), [
@@ -232,7 +250,8 @@ def test_a_number_is_spread_over_a_mat3_default() -> None:
     assert _codes(text.format(default="vec3(1, 2, 3)")) == [(2, "E-type")]
 
 
-def test_a_rule_numba_cannot_compile_runs_on_numpy_as_the_warning_says(tmp_path: Path) -> None:
+def test_a_rule_numba_cannot_compile_runs_on_numpy_as_the_warning_says(
+        tmp_path: Path, numba_less_eigvalsh: None) -> None:
     path = tmp_path / "eig.rules"
     path.write_text("""gmap 2
 embedding pos : vec3 on vertex

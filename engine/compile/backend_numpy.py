@@ -185,7 +185,11 @@ def _eigvalsh(m: Comps) -> Comps:
 
 
 def _eigh(m: Comps) -> Comps:
+    """Eigenvectors as columns, each with its component of largest magnitude positive (the
+    first one on a tie), the convention of the numba expansion (gmrules.rules.spectral)."""
     _, v = np.linalg.eigh(_mat_stack(m))
+    big = np.take_along_axis(v, np.argmax(np.abs(v), axis=1)[:, None, :], axis=1)
+    v *= np.where(big < 0.0, -1.0, 1.0)
     return _mat_split(v)
 
 
