@@ -87,22 +87,31 @@ def tet_forces(model: str, rest: np.ndarray, pos: np.ndarray, tets: np.ndarray,
 
 
 def membrane_forces(model: str, rest: np.ndarray, pos: np.ndarray, tris: np.ndarray,
-                    young: float, poisson: float, thickness: float) -> np.ndarray:
+                    young: float, poisson: float, thickness: float,
+                    frame_axis: bool = False) -> np.ndarray:
     """Vertex forces (N, (n, 3)) of plane-stress membrane triangles (T, 3), the textbook
     3×2 formulation: rest edges in an orthonormal frame of the rest triangle, D (2×2);
     F = [x1 - x0, x2 - x0] D⁻¹ (3×2); forces -A t P D⁻ᵀ with P (3×2) the derivative of the
     plane-stress energy density: linear strain of the displacement's tangential part
     ε = sym(Tᵀ F) - I (T the rest frame), co-rotational ε = sym(Rᵀ F) - I with R (3×2) the
     first two columns of Gram–Schmidt on F or F C^(-1/2), Green–Lagrange E = (FᵀF - I)/2,
-    and the 2D stable neo-Hookean energy of J = √det(FᵀF), I_C = tr(FᵀF)."""
+    and the 2D stable neo-Hookean energy of J = √det(FᵀF), I_C = tr(FᵀF).  The rest frame's
+    first axis is the first edge, or with ``frame_axis`` the projection of the world axis
+    least aligned with the normal (what the QR rotation depends on)."""
     mu, lam3 = lame(young, poisson)
     lam = 2 * lam3 * mu / (lam3 + 2 * mu)               # plane stress λ*
     x0 = rest[tris[:, 0]]
     e1r, e2r = rest[tris[:, 1]] - x0, rest[tris[:, 2]] - x0
-    t1 = e1r / np.linalg.norm(e1r, axis=1, keepdims=True)
     nrm = np.cross(e1r, e2r)
     area = np.linalg.norm(nrm, axis=1) / 2
-    t2 = np.cross(nrm / (2 * area[:, None]), t1)
+    n0 = nrm / (2 * area[:, None])
+    if frame_axis:   # the world axis least aligned with the normal, projected on the plane
+        ax = np.eye(3)[np.argmin(np.abs(n0), axis=1)]
+        t1 = ax - np.sum(ax * n0, axis=1, keepdims=True) * n0
+    else:            # along the first edge
+        t1 = e1r
+    t1 = t1 / np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(n0, t1)
     frame = np.stack([t1, t2], axis=2)                  # (T, 3, 2): T
     d = np.swapaxes(frame, 1, 2) @ np.stack([e1r, e2r], axis=2)   # (T, 2, 2)
     dinv = np.linalg.inv(d)
