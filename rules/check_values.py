@@ -4,7 +4,7 @@ default (numba) back end cannot run.
 - ``E-int-overflow``: ``+ - *`` of integer literals whose exact value is outside the 64-bit
   range that both back ends compute in (``3037000500 * 3037000500`` would wrap to a
   negative number);
-- ``W-numba-unsupported``: a call of a built-in without a numba version (``eigh``...): a run
+- ``W-numba-unsupported``: a call of a built-in without a numba version (none today): a run
   with the default back end stops at that rule; ``--backend numpy`` runs it.
 """
 

@@ -61,6 +61,14 @@ attribute faces(f: face) {
     f.area = norm(cross(e1, e2)) / 2 + det(M) + trace(mul(transpose(R), R)) + norm(M)
     f.F = inv(M + I3 * 4) + outer(e1, e2) - diag(e1) + mul(f.F, M) / 10 - M * M
 }
+attribute spectral(f: face) {
+    let e1 = f.a0.pos - f.pos
+    let e2 = f.a1.a0.pos - f.pos
+    let M = diag(vec3(1, 2, 3)) + (mat3(e1, e2, cross(e1, e2)) + f.F) * 0.05
+    let S = M + transpose(M)
+    f.area = dot(eigvalsh(S), vec3(1, 2, 3)) + trace(polar(M))
+    f.F = eigh(S) + polar(M) * 2 + polar(-M)
+}
 attribute features(v: vertex) when v.mass > 0.2 or v.fixed {
     let c = sum(v.<a1,a2>.k)
     let m = mean(v.<a0,a1>.pos)
@@ -92,7 +100,7 @@ scene sc {
 """
 
 NUMBA_RULES = ("spring", "rest_spring", "symplectic_euler", "swap", "extremes", "corner",
-               "faces", "features", "centred")
+               "faces", "spectral", "features", "centred")
 
 
 def symbols() -> Symbols:

@@ -9,15 +9,19 @@ largest force; patch test and rigid motions 1e-12; uniaxial stretch at ε = 1e-6
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fem_reference import membrane_forces
+from gmrules.engine.cli import main
 from gmrules.engine.compile.threads import run_threads
 from gmrules.engine.mesh.generators import grid_cells
 from gmrules.engine.run import bridge
+from gmrules.engine.run.options import RunOptions
+from gmrules.engine.run.runner import Runner
 from gmrules.engine.run.scene import SceneSetup, setup_scene
 
 E, NU, T = 3.0e4, 0.3, 2e-3
@@ -174,3 +178,33 @@ def test_uniaxial_stretch_recovers_young_and_poisson(sheets, model: str) -> None
     pa, pb = -edge_sum(a, 1) / (T * SIZE[0]), -edge_sum(b, 1) / (T * SIZE[0])
     assert young == pytest.approx(E, rel=1e-4)
     assert pb * NU / (pb - pa) == pytest.approx(NU, abs=2e-4)
+
+
+def test_a_scene_runs_on_numba(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`gmrules run` of a hanging sheet with every membrane model: every kernel numba."""
+    scene = tmp_path / "sheet.rules"
+    scene.write_text("""gmap 2
+use "std/fem_tri"
+use "std/mass2d"
+param corot_polar = 1, dt = 1e-4
+scene sheet {
+    mesh grid(4, 3, size=(0.4, 0.3), tri="alternate")
+    init { rest_state; tri_rest; corner_mass; lump_mass }
+    fix v.pos.y > 0.299
+    step {
+        force = vec3(gx, gy, gz) * mass
+        tri_linear; tri_corotational; tri_stvk; tri_neohookean
+        integrate symplectic_euler
+    }
+    run 5 steps
+}
+""")
+    assert main(["run", str(scene), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["steps"] == 5 and report["backend"] == "numba"
+    runner = Runner(setup_scene(scene), RunOptions(backend="numba", out_dir=tmp_path / "o"))
+    runner.run()
+    backends = {i.name: i.kernel.backend for i in (*runner.plan.init, *runner.plan.step)
+                if i.kernel}
+    assert {"tri_corotational", "tri_neohookean", "tri_rest"} <= set(backends)
+    assert set(backends.values()) == {"numba"}

@@ -8,7 +8,10 @@ do.  Embedding reads gather by fancy indexing (``values[cell_of_row]``), reducti
 orbit use sorted segments (``np.add.reduceat``), and reductions into shared cells use
 ``np.add.at`` / ``np.minimum.at`` in slot order, which is the order the numba back end's CSR
 pass sums in.  Spectral built-ins (``eigvalsh``, ``eigh``, ``polar``) stack the components into
-(rows, 3, 3) arrays for ``np.linalg``.
+(rows, 3, 3) arrays for ``np.linalg`` (LAPACK); the numba back end expands them into unrolled
+Jacobi sweeps (``gmrules.rules.spectral``), so these two agree to rounding (a few ulps of the
+matrix), not to the bit, and ``eigh``'s columns are signed alike in both (largest component
+positive).
 """
 
 from __future__ import annotations
