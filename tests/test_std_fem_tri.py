@@ -13,6 +13,7 @@ import json
 from collections.abc import Iterator
 from pathlib import Path
 
+import meshio
 import numpy as np
 import pytest
 from fem_reference import membrane_forces
@@ -208,3 +209,32 @@ scene sheet {
                 if i.kernel}
     assert {"tri_corotational", "tri_neohookean", "tri_rest"} <= set(backends)
     assert set(backends.values()) == {"numba"}
+
+
+def test_any_corner_order(tmp_path: Path) -> None:
+    """Triangles listed in random corner orders (both orientations) give the same forces."""
+    flat, cells = grid_cells(3, 2, (0.6, 0.3), "right")
+    rng = np.random.default_rng(6)
+    tris = np.array([t[rng.permutation(3)] for t in cells["triangle"]])
+    rest = flat @ TILT.T
+    meshio.write(tmp_path / "perm.vtu", meshio.Mesh(rest, {"triangle": tris}))
+    path = tmp_path / "perm.rules"
+    path.write_text(f'gmap 2\nuse "std/fem_tri"\nparam young = {E}, poisson = {NU}, '
+                    f'thickness = {T}\nscene t {{ mesh "perm.vtu" }}\n')
+    setup = setup_scene(path)
+    for rule in ("rest_state", "tri_rest"):
+        _kernel(setup, rule, "numpy").run(setup.gmap, setup.params)
+    pos = np.asarray(setup.gmap.values("pos")).copy()
+    normals = np.asarray(setup.gmap.values("frame"))[:, 2] @ TILT[:, 2]
+    assert np.any(normals > 0) and np.any(normals < 0)
+    key = {tuple(np.round(p, 9)): c for c, p in enumerate(pos)}
+    vid = np.array([key[tuple(np.round(p, 9))] for p in rest])
+    x = pos + 0.02 * rng.standard_normal(pos.shape)
+    setup.gmap.set_values("pos", x)
+    for model in ("corot_qr", "snh"):
+        setup.gmap.set_values("force", np.zeros_like(x))
+        _kernel(setup, MODELS[model][0], "numba").run(setup.gmap, setup.params)
+        got = np.asarray(setup.gmap.values("force"))[vid]
+        want = membrane_forces(model, rest, x[vid], cells["triangle"], E, NU, T,
+                               frame_axis=True)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
