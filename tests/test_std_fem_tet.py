@@ -250,3 +250,34 @@ def test_a_scene_runs_on_numba(tmp_path: Path, capsys: pytest.CaptureFixture[str
                 if i.kernel}
     assert {"tet_corotational", "tet_neohookean", "tet_rest", "corner_mass"} <= set(backends)
     assert set(backends.values()) == {"numba"}
+
+
+def test_a_split_in_a_run_gets_rest_data_and_mass(tmp_path: Path) -> None:
+    """`apply tet_1to4 once` in the step: init reruns on the touched cells, so the new
+    tets have their rest volumes (summing to the box's) and masses (ρ V exactly), and the
+    body at rest stays at rest (forces at the rounding level)."""
+    scene = tmp_path / "split.rules"
+    scene.write_text("""gmap 3
+use "std/fem_tet"
+use "std/mass3d"
+use "std/topology3d"
+param dt = 1e-5, gy = 0
+scene s {
+    mesh box(2, 1, 1, size=(0.2, 0.1, 0.1), kind="tet")
+    init { rest_state; tet_rest; corner_mass; lump_mass }
+    step {
+        apply tet_1to4 once
+        force = vec3(gx, gy, gz) * mass
+        tet_neohookean
+        integrate symplectic_euler
+    }
+    run 3 steps
+}
+""")
+    setup = setup_scene(scene)
+    Runner(setup, RunOptions(backend="numba", out_dir=tmp_path / "o")).run()
+    g = setup.gmap
+    assert g.count_cells("volume") == 12 + 3 * 3
+    assert np.asarray(g.values("vol")).sum() == pytest.approx(0.002, rel=1e-13)
+    assert np.asarray(g.values("mass")).sum() == pytest.approx(1000.0 * 0.002, rel=1e-13)
+    assert np.abs(g.values("force")).max() <= 1e-12 * E * 0.05 ** 2
