@@ -9,8 +9,10 @@ det = +1.  Tolerances (relative to the largest entry of m, ``s``):
 - eigenvalues: 1e-14 s (measured: 3.0e-15 s, rules/spectral.py);
 - eigenvectors of well separated eigenvalues (relative gap ≥ 1e-3): 1e-11 (the eigenvector
   condition number is s / gap); any eigenvectors: V diag(w) Vᵀ = m and Vᵀ V = I to 1e-14;
-- polar: 1e-12 for random F; 1e-8 for σ3 / σ1 = 1e-6 (the factor is then determined to
-  about ε σ1 / σ3 and the mᵀm route squares that).
+- polar: 1e-14 for rotations and stretched rotations, 1e-13 for reflections, 1e-12 for
+  random F, 1e-10 for rank 2 (σ3 = 0), 1e-8 for σ3 / σ1 = 1e-6 (the factor is then
+  determined to about ε σ1 / σ3 and the mᵀm route squares that); rank 1: R is a rotation
+  taking b to a (1e-12).
 """
 
 from __future__ import annotations
