@@ -28,7 +28,11 @@ Conventions, shared with the numpy back end (``gmrules.engine.compile.backend_nu
 largest eigenvalues, u1 and u2 the Gram–Schmidt orthonormalisation of m v1, m v2, and
 R = [u1, u2, u1 × u2] [v1, v2, v1 × v2]ᵀ.  This is U diag(1, 1, ±1) Vᵀ of the SVD with the
 sign that makes det R = +1, the numpy back end's convention (the singular direction of the
-smallest singular value is flipped when det m < 0).  Rank-deficient m: a zero column image
+smallest singular value is flipped when det m < 0).  Measured against the SVD: 1.0e-13 on
+100,000 random m, 1.1e-14 whatever σ3 (1e-2 to 1e-8 of σ1: u3 = u1 × u2 never divides by
+σ3), but 8e-9 for σ2 = 1e-4 σ1, σ3 = σ2 / 2 and 8e-5 for σ2 = 1e-6 σ1: going through mᵀm
+squares the conditioning σ1 / (σ2 - σ3) of v2 (the factor itself is known to about
+ε σ1 / (σ2 + σ3)).  Rank-deficient m: a zero column image
 falls back on v1 (m = 0 gives I) and a zero second one on a unit vector orthogonal to u1.
 """
 

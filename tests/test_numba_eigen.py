@@ -10,9 +10,10 @@ det = +1.  Tolerances (relative to the largest entry of m, ``s``):
 - eigenvectors of well separated eigenvalues (relative gap ≥ 1e-3): 1e-11 (the eigenvector
   condition number is s / gap); any eigenvectors: V diag(w) Vᵀ = m and Vᵀ V = I to 1e-14;
 - polar: 1e-14 for rotations and stretched rotations, 1e-13 for reflections, 1e-12 for
-  random F, 1e-10 for rank 2 (σ3 = 0), 1e-8 for σ3 / σ1 = 1e-6 (the factor is then
-  determined to about ε σ1 / σ3 and the mᵀm route squares that); rank 1: R is a rotation
-  taking b to a (1e-12).
+  random F, for σ3 / σ1 = 1e-6 and for rank 2 (σ3 = 0: u3 = u1 × u2 never divides by σ3);
+  1e-7 when σ2 and σ3 are both small (σ = 1, 1e-4, 5e-5: the rotation in the (u2, u3)
+  plane is then known to ε σ1 / (σ2 + σ3) at best, and the mᵀm route squares that ratio);
+  rank 1: R is a rotation taking b to a (1e-12).
 """
 
 from __future__ import annotations
@@ -161,8 +162,11 @@ def _polar_cases(rng: np.random.Generator) -> dict[str, tuple[np.ndarray, float]
         "random": (f, 1e-12),
         "rotations": (q, 1e-14),
         "reflected": (refl, 1e-13),
-        "near_singular": (near, 1e-8),
-        "rank2": (near * np.array([1.0, 1.0, 0.0]), 1e-10),
+        "near_singular": (near, 1e-12),
+        "rank2": (near * np.array([1.0, 1.0, 0.0]), 1e-12),
+        "two_small": (np.einsum("nij,nj,nkj->nik", _rotations(rng, 40),
+                                np.repeat([[1.0, 1e-4, 5e-5]], 40, axis=0),
+                                _rotations(rng, 40)), 1e-7),
         "stretch": (q[:20] @ np.diag([1.1, 0.9, 0.95]), 1e-14),
         "identity": (np.eye(3)[None], 0.0),
         "zero": (np.zeros((1, 3, 3)), 0.0),
