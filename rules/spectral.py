@@ -1,8 +1,8 @@
 """Scalar expansions of the spectral built-ins (``eigvalsh``, ``eigh``, ``polar``) for numba.
 
 Each expansion is straight-line code: a fixed number of emitted ``tN = <expression>`` lines
-with no loop (conditional expressions only), so that the scalar-coded form can be
-differentiated line by line.
+with no loop and no conditional expression, so that the scalar-coded form can be
+differentiated line by line (a comparison only ever appears as a 0/1 factor).
 
 Eigenvalues and eigenvectors of a symmetric 3×3 matrix come from :data:`SWEEPS` unrolled
 cyclic Jacobi sweeps (Golub & Van Loan, *Matrix Computations*, 4th ed., Alg. 8.5.2 and the
@@ -30,10 +30,10 @@ R = [u1, u2, u1 × u2] [v1, v2, v1 × v2]ᵀ.  This is U diag(1, 1, ±1) Vᵀ of
 sign that makes det R = +1, the numpy back end's convention (the singular direction of the
 smallest singular value is flipped when det m < 0).  Measured against the SVD: 1.0e-13 on
 100,000 random m, 1.1e-14 whatever σ3 (1e-2 to 1e-8 of σ1: u3 = u1 × u2 never divides by
-σ3), but 8e-9 for σ2 = 1e-4 σ1, σ3 = σ2 / 2 and 8e-5 for σ2 = 1e-6 σ1: going through mᵀm
-squares the conditioning σ1 / (σ2 - σ3) of v2 (the factor itself is known to about
-ε σ1 / (σ2 + σ3)).  Rank-deficient m: a zero column image
-falls back on v1 (m = 0 gives I) and a zero second one on a unit vector orthogonal to u1.
+σ3), but 8e-9 for σ2 = 1e-4 σ1 and 8e-5 for σ2 = 1e-6 σ1 (σ3 = σ2 / 2): going through
+mᵀm squares the conditioning σ1 / (σ2 - σ3) of v2, where the factor itself is known to
+about ε σ1 / (σ2 + σ3).  Rank-deficient m: a zero image m v1 falls back on v1 (m = 0
+gives I) and a zero second one on a unit vector orthogonal to u1.
 """
 
 from __future__ import annotations
