@@ -8,7 +8,10 @@ do.  Embedding reads gather by fancy indexing (``values[cell_of_row]``), reducti
 orbit use sorted segments (``np.add.reduceat``), and reductions into shared cells use
 ``np.add.at`` / ``np.minimum.at`` in slot order, which is the order the numba back end's CSR
 pass sums in.  Spectral built-ins (``eigvalsh``, ``eigh``, ``polar``) stack the components into
-(rows, 3, 3) arrays for ``np.linalg``.
+(rows, 3, 3) arrays for ``np.linalg`` (LAPACK); the numba back end expands them into unrolled
+Jacobi sweeps (``gmrules.rules.spectral``), so these two agree to rounding (a few ulps of the
+matrix), not to the bit, and ``eigh``'s columns are signed alike in both (largest component
+positive).
 """
 
 from __future__ import annotations
@@ -185,7 +188,11 @@ def _eigvalsh(m: Comps) -> Comps:
 
 
 def _eigh(m: Comps) -> Comps:
+    """Eigenvectors as columns, each with its component of largest magnitude positive (the
+    first one on a tie), the convention of the numba expansion (gmrules.rules.spectral)."""
     _, v = np.linalg.eigh(_mat_stack(m))
+    big = np.take_along_axis(v, np.argmax(np.abs(v), axis=1)[:, None, :], axis=1)
+    v *= np.where(big < 0.0, -1.0, 1.0)
     return _mat_split(v)
 
 
