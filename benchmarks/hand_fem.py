@@ -1,4 +1,4 @@
-"""Hand-written references for the FEM benchmark (``bench_fem.py``): what a user would write
+"""Hand-written references for the FEM benchmark (``bench_fem.py``); the tests have their own numpy references (``tests/fem_reference.py``): what a user would write
 without gmrules.
 
 - :func:`corot_step`: one symplectic Euler step of co-rotational P1 tetrahedra (rotation by
