@@ -1,5 +1,5 @@
-"""Hand-written references for the FEM benchmark (``bench_fem.py``); the tests have their own numpy references (``tests/fem_reference.py``): what a user would write
-without gmrules.
+"""Hand-written references for the FEM benchmark (``bench_fem.py``): what a user would write
+without gmrules (the tests have their own numpy references, ``tests/fem_reference.py``).
 
 - :func:`corot_step`: one symplectic Euler step of co-rotational P1 tetrahedra (rotation by
   Gram–Schmidt on the columns of F, Nesme et al. 2005), scalar-coded numba: a parallel loop
