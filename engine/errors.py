@@ -21,6 +21,7 @@ __all__ = [
     "OutputError",
     "SceneError",
     "SewError",
+    "SolverError",
     "ThreadsError",
 ]
 
@@ -173,6 +174,25 @@ class DivergenceError(GmrulesError):
         self.cells = None if cells is None else np.asarray(cells, dtype=np.int64)
         self.last_good = last_good
         super().__init__(message)
+
+
+class SolverError(DivergenceError):
+    """The Newton solve of a Jacobian-based integrator (``static``, ``implicit_euler``)
+    failed; like any divergence, the state at the start of the step is written.
+
+    Attributes:
+        reason: ``"singular"``, ``"no-free"``, ``"not-converged"``, ``"diverged"`` or
+            ``"nonfinite"`` (:class:`gmrules.physics.solvers.SolveError`).
+        iterations: the Newton iterations done in the failing step.
+        residual: the last residual norm (N static, N·s implicit).
+    """
+
+    def __init__(self, message: str, step: int, rule: str, reason: str, iterations: int,
+                 residual: float, t: float | None = None) -> None:
+        self.reason = reason
+        self.iterations = iterations
+        self.residual = residual
+        super().__init__(message, step, rule, "pos", np.empty(0, dtype=np.int64), t=t)
 
 
 class CacheError(GmrulesError):

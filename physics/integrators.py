@@ -1,10 +1,15 @@
-"""Explicit time integrators for second-order systems x'' = a(x, v, t) on arrays.
+"""Time integrators for second-order systems x'' = a(x, v, t) on arrays.
 
 Every stepper has the signature ``step(x, v, t, dt, accel, fixed=None) -> (x_new, v_new)``
 where ``x`` (m) and ``v`` (m/s) have shape (N, 3), ``t`` and ``dt`` are in s, ``accel(x, v,
 t)`` returns accelerations of shape (N, 3) in m/s², and ``fixed`` is an optional boolean mask
 of shape (N,): fixed vertices keep their position and velocity (they are also frozen inside
 the stages of multi-stage schemes).  Inputs are never modified.
+
+Schemes that solve with the forces' Jacobian (``static``, ``implicit_euler``) have no such
+``step``: their :attr:`Integrator.solve` is ``solve(x, v, t, dt, system, **options) -> (x_new,
+v_new, stats)`` on a :class:`gmrules.physics.solvers.System` (forces, Jacobian, masses,
+fixed vertices), with the keyword options of :attr:`Integrator.options`.
 
 :data:`INTEGRATORS` maps names to :class:`Integrator` records (meshio-style registry; add
 your own with :func:`register_integrator`).  ``stability_factor`` is the largest stable
@@ -15,19 +20,20 @@ no dt is stable (the scheme's stability region misses the imaginary axis).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from gmrules.physics.fused import explicit_euler_inplace, symplectic_euler_inplace
+from gmrules.physics.solvers import DIRECT_MAX, MAXITER, TOL, backward_euler, static_solve
 
 __all__ = [
     "INTEGRATORS",
     "Accel",
     "Integrator",
     "explicit_euler",
-    "implicit_euler",
     "register_integrator",
     "rk2",
     "rk4",
@@ -140,82 +146,39 @@ def rk4(
     )
 
 
-def _directional(fn: Callable[[ArrayF], ArrayF], at: ArrayF, u: ArrayF) -> ArrayF:
-    """Central finite difference of ``fn`` at ``at`` in direction ``u``.
-
-    The step is ε^(1/3) relative to |at| (the optimum for a central difference: rounding
-    error ε/h and truncation error h² balance)."""
-    norm_u = float(np.max(np.abs(u)))  # max-norms: no underflow on tiny states
-    if norm_u == 0.0:
-        return np.zeros_like(u)
-    h = np.finfo(np.float64).eps ** (1 / 3) * (1.0 + float(np.max(np.abs(at)))) / norm_u
-    return (fn(at + h * u) - fn(at - h * u)) / (2.0 * h)
-
-
-def implicit_euler(
-    x: ArrayF, v: ArrayF, t: float, dt: float, accel: Accel, fixed: Mask = None,
-    rtol: float = 1e-6, maxiter: int = 200,
-) -> tuple[ArrayF, ArrayF]:
-    """Linearised backward Euler (Baraff & Witkin 1998, "Large steps in cloth simulation",
-    eq. 16, with M⁻¹ folded into the accelerations).  Order 1; unconditionally stable on
-    linear damped oscillators.
-
-    Solves (I − dt J_v − dt² J_x) Δv = dt (a0 + dt J_x v) with J_x = ∂a/∂x, J_v = ∂a/∂v
-    applied matrix-free as central finite differences of ``accel`` (so any force rules
-    work), by GMRES (scipy); then v' = v + Δv, x' = x + dt v'.
-
-    Raises:
-        ValueError: if GMRES does not converge to ``rtol`` in ``maxiter`` iterations.
-    """
-    x, v = _check(x, v, dt)
-    free = _free(fixed, len(x))
-    mask = np.ones((len(x), 1)) if free is None else free
-    _, a0 = _rates(x, v, t, accel, free)
-
-    def jx(u: ArrayF) -> ArrayF:
-        return _directional(lambda y: np.asarray(accel(y, v, t)), x, u) * mask
-
-    def jv(u: ArrayF) -> ArrayF:
-        return _directional(lambda w: np.asarray(accel(x, w, t)), v, u) * mask
-
-    def matvec(flat: ArrayF) -> ArrayF:
-        u = flat.reshape(x.shape) * mask
-        return (u - dt * jv(u) - dt * dt * jx(u)).ravel()
-
-    import scipy.sparse.linalg as spla  # here: importing scipy costs ~0.2 s at start-up
-
-    op = spla.LinearOperator((x.size, x.size), matvec=matvec, dtype=np.float64)
-    rhs = (dt * (a0 + dt * jx(v * mask))).ravel()
-    dv, info = spla.gmres(op, rhs, rtol=rtol, atol=0.0, restart=min(50, x.size),
-                          maxiter=maxiter)
-    if info != 0:
-        raise ValueError(f"implicit Euler: GMRES did not converge (info {info}); try a "
-                         "smaller dt")
-    v1 = v + dv.reshape(x.shape) * mask
-    return x + dt * v1 * mask, v1
-
-
 @dataclass(frozen=True)
 class Integrator:
     """A registered time integrator.
 
     Attributes:
         name: Registry key, as written after ``integrate`` in a scene.
-        step: ``step(x, v, t, dt, accel, fixed=None) -> (x, v)``.
-        order: Global order of accuracy.
-        stages: Calls to ``accel`` per step.
+        step: ``step(x, v, t, dt, accel, fixed=None) -> (x, v)``; None for a scheme that
+            solves with the Jacobian (``solve``).
+        order: Global order of accuracy (0: no time accuracy, the static solve).
+        stages: Calls to ``accel`` per step (Newton iterations vary: 0 for ``solve``).
         stability_factor: Largest stable ω dt for x'' = −ω² x (0: none is stable).
         fused: for a single-stage scheme, ``fused(x, v, f, m, fixed, dt) -> kinetic energy``
             updating x and v in place from the force f at the start of the step
             (:mod:`gmrules.physics.fused`); None otherwise.
+        solve: ``solve(x, v, t, dt, system, **options) -> (x, v, stats)`` for a scheme that
+            needs the forces' Jacobian (:mod:`gmrules.physics.solvers`); None otherwise.
+        options: the keyword options of ``solve`` and their defaults (``integrate
+            NAME(key=value, ...)`` in a scene).
     """
 
     name: str
-    step: Step
+    step: Step | None
     order: int
     stages: int
     stability_factor: float
     fused: Callable[..., float] | None = None
+    solve: Callable[..., tuple[ArrayF, ArrayF, Any]] | None = None
+    options: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def needs_jacobian(self) -> bool:
+        """Whether the scheme solves with the Jacobian of the forces (``solve``)."""
+        return self.solve is not None
 
 
 INTEGRATORS: dict[str, Integrator] = {}
@@ -233,14 +196,18 @@ def register_integrator(integrator: Integrator, replace: bool = False) -> Integr
 #   explicit Euler |1 + z| > 1 and RK2 |1 + z + z²/2| = sqrt(1 + (ωdt)⁴/4) > 1 for all ωdt > 0;
 #   symplectic Euler and Verlet: |trace| of the step matrix, |2 − (ωdt)²| ≤ 2 ⇔ ωdt ≤ 2;
 #   RK4: |1 + z + z²/2 + z³/6 + z⁴/24| ≤ 1 on the imaginary axis ⇔ ωdt ≤ 2√2;
-#   implicit Euler: |1/(1 − z)| ≤ 1 on the whole imaginary axis (no limit: factor inf).
+#   implicit Euler: |1/(1 − z)| ≤ 1 on the whole imaginary axis (no limit: factor inf);
+#   the static solve has no time step to limit (factor inf).
+_NEWTON = {"tol": TOL, "maxiter": MAXITER}
 for _integ in (
     Integrator("explicit_euler", explicit_euler, 1, 1, 0.0, explicit_euler_inplace),
     Integrator("symplectic_euler", symplectic_euler, 1, 1, 2.0, symplectic_euler_inplace),
     Integrator("verlet", velocity_verlet, 2, 2, 2.0),
     Integrator("rk2", rk2, 2, 2, 0.0),
     Integrator("rk4", rk4, 4, 4, 2.0 * math.sqrt(2.0)),
-    Integrator("implicit_euler", implicit_euler, 1, 1, math.inf),
+    Integrator("implicit_euler", None, 1, 0, math.inf, solve=backward_euler,
+               options={**_NEWTON, "direct_max": DIRECT_MAX}),
+    Integrator("static", None, 0, 0, math.inf, solve=static_solve, options=dict(_NEWTON)),
 ):
     register_integrator(_integ)
 del _integ

@@ -438,9 +438,11 @@ class WholeAssign:
 
 @dataclass(frozen=True)
 class Integrate:
-    """``integrate symplectic_euler``."""
+    """``integrate symplectic_euler``, or ``integrate static(tol=1e-10, maxiter=30)``:
+    ``options`` are the solver's keyword options (name, value expression), in order."""
 
     name: str
+    options: tuple[tuple[str, Expr], ...] = ()
     span: Span = field(default=NOSPAN, compare=False, repr=False)
 
 

@@ -8,7 +8,8 @@ argument *values* the checker cannot see (parameters) are left to the generator 
 
 Codes: ``E-scene-no-mesh``, ``E-scene-duplicate-item``, ``E-unknown-generator``,
 ``E-mesh-dimension``, ``E-generator-args``, ``E-mesh-missing``, ``E-unknown-rule``,
-``E-call-topological``, ``E-apply-attribute``, ``E-unknown-integrator``, ``E-type`` (``fix``,
+``E-call-topological``, ``E-apply-attribute``, ``E-unknown-integrator``,
+``E-integrate-option`` (an unknown option or a bad value), ``E-type`` (``fix``,
 ``apply ... at``), ``E-run-steps``, ``E-run-every``, ``E-unknown-embedding`` (``write``),
 ``W-write-without-output``; whole-embedding assignments are checked by
 :func:`gmrules.rules.types.check_whole_assign`.
@@ -26,8 +27,17 @@ from gmrules.rules.symbols import Symbols
 
 __all__ = ["GENERATORS", "INTEGRATORS", "Generator", "check_scene"]
 
-INTEGRATORS = ("explicit_euler", "symplectic_euler", "verlet", "rk2", "rk4", "implicit_euler")
+INTEGRATORS = ("explicit_euler", "symplectic_euler", "verlet", "rk2", "rk4", "implicit_euler",
+               "static")
 """The built-in integrators of ``integrate`` (a user attribute rule may be named too)."""
+
+INTEGRATOR_OPTIONS: dict[str, dict[str, str]] = {
+    "static": {"tol": "tol", "maxiter": "count"},
+    "implicit_euler": {"tol": "tol", "maxiter": "count", "direct_max": "size"},
+}
+"""The keyword options of ``integrate NAME(key=value)`` and the kind of each value (``tol``:
+a number in (0, 1); ``count``: an integer ≥ 1; ``size``: an integer ≥ 0); they mirror
+:attr:`gmrules.physics.integrators.Integrator.options` (a test keeps the two in step)."""
 
 
 @dataclass(frozen=True)
@@ -245,10 +255,44 @@ class _SceneChecker:
 
     def integrate(self, item: ast.Integrate) -> None:
         if item.name in INTEGRATORS or item.name in self.symbols.attributes:
+            self.integrate_options(item)
             return
         self.error(item.span, "E-unknown-integrator", f"unknown integrator '{item.name}'",
                    did_you_mean(item.name, [*INTEGRATORS, *self.symbols.attributes])
                    or "the integrators are " + ", ".join(INTEGRATORS))
+
+    def integrate_options(self, item: ast.Integrate) -> None:
+        """``integrate NAME(key=value)``: known keys, each a number or a parameter."""
+        known = INTEGRATOR_OPTIONS.get(item.name, {})
+        seen: set[str] = set()
+        for key, value in item.options:
+            span = getattr(value, "span", item.span)
+            if key not in known:
+                self.error(span, "E-integrate-option",
+                           f"'{item.name}' has no option '{key}'",
+                           "its options are " + ", ".join(known) if known else
+                           f"'{item.name}' takes no options: write integrate {item.name}")
+                continue
+            if key in seen:
+                self.error(span, "E-integrate-option", f"option '{key}' is given twice")
+            seen.add(key)
+            self.option_value(item.name, key, known[key], value, span)
+
+    def option_value(self, name: str, key: str, kind: str, value: ast.Expr,
+                     span: ast.Span) -> None:
+        if isinstance(value, ast.Name) and value.id in self.symbols.params:
+            return  # checked against its value when the run starts
+        number = value.value if isinstance(value, ast.Num) else None
+        ok = {"tol": lambda x: 0 < x < 1,
+              "count": lambda x: float(x).is_integer() and x >= 1,
+              "size": lambda x: float(x).is_integer() and x >= 0}[kind]
+        if number is None or not ok(number):
+            want = {"tol": "a number between 0 and 1", "count": "an integer >= 1",
+                    "size": "an integer >= 0"}[kind]
+            self.error(span, "E-integrate-option",
+                       f"option '{key}' of '{name}' must be {want} (a number or a parameter)",
+                       f"for example: integrate {name}({key}="
+                       f"{ {'tol': '1e-10', 'count': '30', 'size': '1000'}[kind]})")
 
     def apply(self, item: ast.Apply) -> None:
         rule = self.symbols.rules.get(item.rule)

@@ -343,7 +343,8 @@ class _ToAst(Transformer_NonRecursive):
         return ast.WholeAssign(str(items[0]), items[1], items[2], span=self._span(meta))
 
     def integrate(self, meta: Any, items: list[Any]) -> ast.Integrate:
-        return ast.Integrate(str(items[0]), span=self._span(meta))
+        options = tuple((k.name, k.value) for k in items[1:] if isinstance(k, _Kwarg))
+        return ast.Integrate(str(items[0]), options, span=self._span(meta))
 
     def apply_all(self, meta: Any, items: list[Any]) -> ast.Apply:
         return ast.Apply(str(items[0]), "all", span=self._span(meta))

@@ -168,7 +168,10 @@ def _step_item(item: ast.StepItem) -> str:
     if isinstance(item, ast.WholeAssign):
         return f"{item.embedding} {item.op} {format_expr(item.value)}"
     if isinstance(item, ast.Integrate):
-        return f"integrate {item.name}"
+        if not item.options:
+            return f"integrate {item.name}"
+        opts = ", ".join(f"{k}={format_expr(v)}" for k, v in item.options)
+        return f"integrate {item.name}({opts})"
     if isinstance(item, ast.Apply):
         if item.mode == "once":
             at = "" if item.at is None else f" at {format_expr(item.at)}"

@@ -225,6 +225,10 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "scene s { mesh grid(2, 2); step { integrate symplectic } }\n",
         "an integrator that does not exist"),
     SemanticMistake(
+        "E-integrate-option", "'static' has no option 'tolerance'",
+        "scene s { mesh grid(2, 2); step { integrate static(tolerance=1e-9) } }\n",
+        "an option a solver does not have"),
+    SemanticMistake(
         "E-unknown-generator", "unknown mesh generator 'grd'",
         "scene s { mesh grd(2, 2) }\n",
         "a mesh generator that does not exist"),

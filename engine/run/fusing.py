@@ -1,6 +1,7 @@
 """The fusion state of a run: which parts of the step run as fused functions, and when.
 
-Consecutive numba items of the step, with a single-stage integrator right after them, run
+A step whose integrator solves with the Jacobian (``static``, ``implicit_euler``) is not
+fused.  Consecutive numba items of the step, with a single-stage integrator right after them, run
 as one generated function (:mod:`gmrules.engine.compile.fused_step`), bit for bit the same
 as running them one by one.  One step in
 :data:`~gmrules.engine.run.options.TIMED_EVERY` (and the first) still runs them one by one,
@@ -20,6 +21,7 @@ from gmrules.engine.gmap import GMap
 from gmrules.engine.run.options import FUSE_MIN_STEPS
 from gmrules.engine.run.report import RuleStats
 from gmrules.engine.run.scheduler import Plan
+from gmrules.physics.integrators import INTEGRATORS
 
 __all__ = ["Fusion"]
 
@@ -56,7 +58,7 @@ class Fusion:
         background = fuse is None
         if fuse is None:
             fuse = steps_left >= FUSE_MIN_STEPS
-        if not (fuse and plan.backend == "numba"):
+        if not (fuse and plan.backend == "numba") or _solves(plan):
             return []
         segments = fused_runs(plan.active, gmap, keep)
         runs = [s for s in segments if isinstance(s, FusedRun)]
@@ -124,6 +126,13 @@ class Fusion:
     def compile_s(self) -> float:
         """Seconds spent compiling the fused functions."""
         return sum(s.program.compile_s for s in self.runs)
+
+
+def _solves(plan: Plan) -> bool:
+    """Whether the step's integrator solves with the Jacobian (never fused: it runs the
+    force items at states of its own)."""
+    integ = INTEGRATORS.get(plan.integrator or "")
+    return integ is not None and integ.needs_jacobian
 
 
 def _keeper(runs: list[FusedRun], keep: tuple[str, ...], plan: Plan) -> FusedRun | None:

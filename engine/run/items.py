@@ -10,6 +10,8 @@ plan's items on it (DESIGN.md §3.3, §4.3):
   ``integrate``) and returns ``force / mass``, zero on ``fixed`` vertices.  The first stage at
   the step's own state reuses the forces the step has just computed.  Force items must
   therefore *set* ``force`` (``force = ...`` first, then ``+=``), not only accumulate it;
+- ``integrate static`` and ``integrate implicit_euler`` (integrators that ``needs_jacobian``)
+  solve with the Jacobian of the force items (:mod:`~gmrules.engine.run.solve`);
 - ``integrate RULE`` (an attribute rule) simply runs that rule;
 - ``apply RULE`` rewrites the topology, re-runs the ``init`` items on the touched cells and
   re-estimates the stable time step;
@@ -37,6 +39,7 @@ from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
 from gmrules.engine.run.scene import SceneSetup
 from gmrules.engine.run.scheduler import PlanItem, build_plan
+from gmrules.engine.run.solve import JacobianStep
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
 from gmrules.physics.integrators import INTEGRATORS
 
@@ -76,6 +79,7 @@ class StepItems:
         self._no_match_settled: set[int] = set()  # warned, or known to match
         self._warm = WarmStart()  # the last stability estimate's vectors
         self._counted_s = 0.0  # time counted in the report by items, s
+        self.jacobian_step: JacobianStep | None = None  # a Jacobian-based integrator's
 
     def _kept_names(self) -> tuple[str, ...]:
         run = self.setup.run
@@ -160,7 +164,13 @@ class StepItems:
         integ = INTEGRATORS[item.name]
         inner0 = self._inner_s()
         t0 = time.perf_counter()
-        if integ.fused is not None and self._force_fresh and fusable(self.gmap):
+        if integ.needs_jacobian:
+            if self.jacobian_step is None:
+                self.jacobian_step = JacobianStep(integ, item, self.plan.force_items,
+                                                  self.run_kernel)
+            rows = self.jacobian_step.run(self.gmap, self.params, self.step, self.t, self.dt)
+            self._force_fresh = False
+        elif integ.fused is not None and self._force_fresh and fusable(self.gmap):
             # the forces of this very state: one in-place pass, which gives the energy too
             self._ke = integrate_in_place(self.gmap, integ.fused, self.dt)
             self._force_fresh = False

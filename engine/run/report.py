@@ -87,7 +87,10 @@ class RunReport:
         fused_calls: calls of the fused functions.
         solver: the time integrator's statistics: ``integrator``, ``order``, ``stages``
             (force evaluations per step) and ``force_evaluations`` (in all); empty
-            without a built-in integrator.
+            without a built-in integrator.  A Jacobian-based one (``static``,
+            ``implicit_euler``) adds ``iterations`` (Newton, all steps), ``residual`` (the
+            last step's final residual norm), ``linear_solves`` (all steps),
+            ``max_iterations_per_step`` and ``linear_solver`` (``direct``, ``cg``...).
         diverged: what stopped a diverging run (see :meth:`set_diverged`), else None.
     """
 

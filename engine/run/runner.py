@@ -193,8 +193,11 @@ class Runner(StepItems):
         forces = self.plan.force_items
         evaluations = self.report.rules[forces[0].name].calls \
             if forces and forces[0].name in self.report.rules else 0
-        return {"integrator": integ.name, "order": integ.order, "stages": integ.stages,
-                "force_evaluations": evaluations}
+        out: dict[str, object] = {"integrator": integ.name, "order": integ.order,
+                                  "stages": integ.stages, "force_evaluations": evaluations}
+        if self.jacobian_step is not None:
+            out.update(self.jacobian_step.totals.as_dict())
+        return out
 
     def _cache_repairs(self) -> None:
         """One warning for the corrupt cache entries deleted since the last call, and one for

@@ -20,6 +20,7 @@ from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.run.scene import FIXED
 from gmrules.engine.run.scheduler import Plan, PlanItem
+from gmrules.physics.integrators import INTEGRATORS
 from gmrules.physics.stability import critical_dt, fd_matvec, lanczos, power_iteration
 
 __all__ = ["AUTO_DT_FRACTION", "Stability", "WarmStart", "choose_dt", "estimate_stability",
@@ -27,6 +28,12 @@ __all__ = ["AUTO_DT_FRACTION", "Stability", "WarmStart", "choose_dt", "estimate_
 
 AUTO_DT_FRACTION = 0.9
 """``dt="auto"`` picks this fraction of the estimated stability limit."""
+
+STATIC = "static"
+"""The integrator whose steps are load steps: dt only advances the clock."""
+
+STATIC_DT = 1.0
+"""The time step (s) of a static scene that declares none (one load step per second)."""
 
 WARM_ITERS = 20
 """Most products of a warm-started estimate (Lanczos from the previous vectors; the cold
@@ -156,6 +163,10 @@ def estimate_stability(plan: Plan, gmap: GMap, params: dict[str, float], dt: flo
     if name is None:
         note = "the step has no built-in integrator"
         return Stability(None, None, None, dt, step, note)
+    if INTEGRATORS[name].needs_jacobian:
+        what = "a static solve has no time step" if name == STATIC else \
+            f"{name} is stable at any time step"
+        return Stability(name, None, None, dt, step, f"{what} (solved with the Jacobian)")
     items = plan.force_items
     inv_mass = inverse_masses(gmap)
     if not items or not np.any(inv_mass > 0):
@@ -205,12 +216,23 @@ def choose_dt(want: float | str | None, plan: Plan, gmap: GMap, params: dict[str
             limit) or None (``param dt``).
         plan, gmap, params, probe: as for :func:`estimate_stability`.
 
+    A static scene needs no time step: without one (or with ``"auto"``) its steps are
+    :data:`STATIC_DT` apart.
+
     Raises:
         SceneError: no time step for a scene that integrates, a time step that is not a
-            positive number, or ``"auto"`` without an estimate.
+            positive number, or ``"auto"`` without an estimate (``implicit_euler``: any
+            step is stable, so there is nothing to pick).
     """
     if isinstance(want, int | float) and not isinstance(want, bool):
         params["dt"] = float(want)
+    if plan.integrator == STATIC and (want == "auto" or "dt" not in params):
+        params["dt"] = STATIC_DT
+    elif want == "auto" and plan.integrator is not None and \
+            INTEGRATORS[plan.integrator].needs_jacobian:
+        raise SceneError(f"--dt auto cannot pick a time step: {plan.integrator} is stable at "
+                         "any time step; give one (--dt SECONDS or param dt), chosen for "
+                         "accuracy")
     if want == "auto":
         est = estimate_stability(plan, gmap, params, params.get("dt", 0.0), probe)
         if est.dt_limit is None or est.dt_limit == 0.0 or not math.isfinite(est.dt_limit):
