@@ -89,7 +89,6 @@ DT_SERIES = {
     "verlet": [1 / 100, 1 / 200, 1 / 400],
     "rk2": [1 / 100, 1 / 200, 1 / 400],
     "rk4": [1 / 25, 1 / 50, 1 / 100],
-    "implicit_euler": [1 / 800, 1 / 1600, 1 / 3200],
 }
 
 
@@ -170,27 +169,10 @@ def test_bad_arguments():
         step(x, x, 0.0, 0.1, lambda x, v, t: x[:1])
 
 
-@pytest.mark.parametrize("c", [0.0, 0.8], ids=["undamped", "damped"])
-def test_implicit_euler_order_one(c):
-    assert abs(observed_order("implicit_euler", c) - 1.0) < 0.2
-
-
-@pytest.mark.parametrize("factor", [1.5, 10.0, 100.0])
-def test_implicit_euler_is_stable_far_above_the_explicit_limit(factor):
-    dt = factor * 2.0 / OMEGA  # symplectic Euler would blow up
-    xs, vs = simulate("implicit_euler", dt, 40)
-    e = energy(xs, vs)
-    assert np.all(np.isfinite(e)) and np.all(np.diff(e) <= 1e-12 * e[0])  # it only dissipates
-    assert INTEGRATORS["implicit_euler"].stability_factor == math.inf
-
-
-def test_implicit_euler_matches_backward_euler_on_a_linear_system():
-    """On x'' = −ω² x − c x' the linearisation is exact: one step equals the backward Euler
-    solution of the 2×2 system (to the finite-difference and GMRES tolerances)."""
-    c, dt = 0.8, 0.05
-    x, v = np.array([[1.0, 0.0, 0.0]]), np.array([[0.3, 0.0, 0.0]])
-    x1, v1 = INTEGRATORS["implicit_euler"].step(x, v, 0.0, dt, oscillator(c))
-    a = np.array([[1.0, -dt], [dt * K / M, 1.0 + dt * c / M]])
-    ref = np.linalg.solve(a, [1.0, 0.3])
-    assert x1[0, 0] == pytest.approx(ref[0], rel=1e-6)
-    assert v1[0, 0] == pytest.approx(ref[1], rel=1e-6)
+def test_jacobian_schemes_are_registered_with_a_solve_and_no_step():
+    """static and implicit_euler solve with the Jacobian (tests/test_solvers.py)."""
+    for name in ("static", "implicit_euler"):
+        integ = INTEGRATORS[name]
+        assert integ.needs_jacobian and integ.step is None and integ.fused is None
+        assert integ.stability_factor == math.inf and {"tol", "maxiter"} <= set(integ.options)
+    assert not any(INTEGRATORS[n].needs_jacobian for n in NAMES)

@@ -200,6 +200,8 @@ def test_implicit_euler_runs_far_above_the_explicit_limit(tmp_path: Path) -> Non
                     RunOptions(backend="numpy"))
     report = runner.run()
     assert report.steps == 50 and not report.warnings
-    assert report.stability[0].dt_limit == math.inf
+    assert report.stability[0].dt_limit is None  # no limit to estimate, nor to warn about
+    assert "stable at any time step" in report.stability[0].note
+    assert report.solver["iterations"] >= 50 and report.solver["linear_solves"] >= 50
     x = runner.gmap.values("pos")[1, 0]
     assert math.isfinite(x) and abs(x - 1.0) < 0.1 * 0.1  # decays towards the rest length

@@ -91,6 +91,7 @@ class SolverTotals:
         residual: the last step's final residual norm (N static, N·s implicit).
         max_iterations: the most Newton iterations of one step.
         methods: the linear solvers used.
+        last_residuals: the residual norms of the last step's iterates, the start first.
     """
 
     iterations: int = 0
@@ -98,12 +99,14 @@ class SolverTotals:
     residual: float = 0.0
     max_iterations: int = 0
     methods: set[str] = field(default_factory=set)
+    last_residuals: list[float] = field(default_factory=list)
 
     def add(self, stats: SolveStats) -> None:
         """Count one step's solve."""
         self.iterations += stats.iterations
         self.linear_solves += stats.linear_solves
         self.residual = stats.residual
+        self.last_residuals = list(stats.residuals)
         self.max_iterations = max(self.max_iterations, stats.iterations)
         if stats.method:
             self.methods.add(stats.method)

@@ -1,0 +1,235 @@
+"""``integrate static`` and ``integrate implicit_euler`` in scenes: tet bars against elasticity,
+Newton's convergence on a St Venant–Kirchhoff beam, the large-dt limit, the report, and every
+failure as a ``gmrules: error:`` with exit status 1."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gmrules.engine.cli.main import main
+from gmrules.engine.errors import SolverError
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.scene import setup_scene
+from gmrules.physics.integrators import INTEGRATORS
+from gmrules.rules.check_scene import INTEGRATOR_OPTIONS
+from gmrules.rules.check_scene import INTEGRATORS as CHECKED
+
+RULES = """gmap 3
+use "std/mass_spring"
+param young = 1e5, poisson = 0.3, sigma = 100, load = 2000, g = 0, dt = 1e-4
+embedding dminv : mat3 on volume new default
+embedding vol : float on volume new default
+
+attribute tet_rest(t: volume) {
+    let x0 = t.rest
+    let dm = transpose(mat3(t.a0.rest - x0, t.a1.a0.rest - x0, t.a2.a1.a0.rest - x0))
+    t.dminv = inv(dm)
+    t.vol = abs(det(dm)) / 6
+}
+
+# linear elasticity: eps = (F + F^T)/2 - I, P = 2 mu eps + lam tr(eps) I
+attribute tet_linear(t: volume) {
+    let x0 = t.pos
+    let ds = transpose(mat3(t.a0.pos - x0, t.a1.a0.pos - x0, t.a2.a1.a0.pos - x0))
+    let F = mul(ds, t.dminv)
+    let eps = (F + transpose(F)) / 2 - I3
+    let mu = young / (2 * (1 + poisson))
+    let lam = young * poisson / ((1 + poisson) * (1 - 2 * poisson))
+    let H = -t.vol * mul(2 * mu * eps + lam * trace(eps) * I3, transpose(t.dminv))
+    let h0 = mul(H, vec3(1, 0, 0))
+    let h1 = mul(H, vec3(0, 1, 0))
+    let h2 = mul(H, vec3(0, 0, 1))
+    t.a0.force += h0
+    t.a1.a0.force += h1
+    t.a2.a1.a0.force += h2
+    t.force -= h0 + h1 + h2
+}
+
+# St Venant-Kirchhoff: E = (F^T F - I)/2, P = F (2 mu E + lam tr(E) I)
+attribute tet_svk(t: volume) {
+    let x0 = t.pos
+    let ds = transpose(mat3(t.a0.pos - x0, t.a1.a0.pos - x0, t.a2.a1.a0.pos - x0))
+    let F = mul(ds, t.dminv)
+    let E = (mul(transpose(F), F) - I3) / 2
+    let mu = young / (2 * (1 + poisson))
+    let lam = young * poisson / ((1 + poisson) * (1 - 2 * poisson))
+    let H = -t.vol * mul(mul(F, 2 * mu * E + lam * trace(E) * I3), transpose(t.dminv))
+    let h0 = mul(H, vec3(1, 0, 0))
+    let h1 = mul(H, vec3(0, 1, 0))
+    let h2 = mul(H, vec3(0, 0, 1))
+    t.a0.force += h0
+    t.a1.a0.force += h1
+    t.a2.a1.a0.force += h2
+    t.force -= h0 + h1 + h2
+}
+
+# a uniform traction sigma (Pa) along x on the end face x = 0.8: a third of each triangle's
+# area to each of its corners (consistent loads of linear triangles)
+attribute end_traction(f: face) when f.rest.x > 0.799 and f.a0.rest.x > 0.799
+                                     and f.a1.a0.rest.x > 0.799 {
+    let area = norm(cross(f.a0.rest - f.rest, f.a1.a0.rest - f.rest)) / 2
+    let share = vec3(sigma * area / 3, 0, 0)
+    f.force += share
+    f.a0.force += share
+    f.a1.a0.force += share
+}
+
+# the clamped end x = 0 held where the uniaxial solution has it: u = -nu eps (0, y - c, z - c)
+attribute clamp(v: vertex) when v.rest.x < 0.001 {
+    let e = -poisson * sigma / young
+    v.pos = v.rest + vec3(0, e * (v.rest.y - 0.1), e * (v.rest.z - 0.1))
+}
+
+attribute tip(v: vertex) when v.rest.x > 0.799 {
+    v.force += vec3(0, -load, 0) * 0.01
+}
+
+"""
+
+SCENE = """scene bar {{
+    mesh box({n}, 2, 2, size=(0.8, 0.2, 0.2), kind="tet")
+    init {{ rest_state; tet_rest; clamp }}
+    fix {fix}
+    step {{
+        force = vec3(0, -g, 0) * mass
+        {forces}
+        integrate {integrator}
+    }}
+    run {steps} steps
+}}
+"""
+
+
+def scene(tmp_path: Path, integrator: str = "static", forces: str = "tet_linear",
+          fix: str = "v.pos.x < 0.001", n: int = 4, steps: int = 1,
+          name: str = "bar") -> Path:
+    path = tmp_path / f"{name}.rules"
+    path.write_text(RULES + SCENE.format(integrator=integrator, forces=forces, fix=fix, n=n,
+                                         steps=steps))
+    return path
+
+
+def run(path: Path, **params: float) -> Runner:
+    runner = Runner(setup_scene(path, overrides=params), RunOptions())
+    runner.run()
+    return runner
+
+
+def test_the_registries_agree():
+    """The checker's integrators and options mirror the physics registry."""
+    assert set(CHECKED) == set(INTEGRATORS)
+    for name, integ in INTEGRATORS.items():
+        assert set(INTEGRATOR_OPTIONS.get(name, {})) == set(integ.options)
+
+
+def test_a_linear_tet_bar_under_end_traction_has_the_uniaxial_solution(tmp_path: Path):
+    """Constant-strain tets hold the uniform state exactly: u = ε (x, −ν (y − c), −ν (z − c))
+    with ε = σ/E; the clamped end sits on that state, so the static solve must land on it,
+    and the reactions there balance the traction, σ A."""
+    young, nu, sigma = 1e5, 0.3, 100.0
+    runner = run(scene(tmp_path, forces="tet_linear\n        end_traction"))
+    rest, pos = runner.gmap.values("rest"), runner.gmap.values("pos")
+    eps = sigma / young
+    exact = rest + eps * np.stack([rest[:, 0], -nu * (rest[:, 1] - 0.1),
+                                   -nu * (rest[:, 2] - 0.1)], axis=1)
+    np.testing.assert_allclose(pos, exact, rtol=0, atol=1e-9 * eps * 0.8)
+    fixed = runner.gmap.values("fixed").astype(bool)
+    reaction = runner.gmap.values("force")[fixed].sum(axis=0)
+    np.testing.assert_allclose(reaction, [sigma * 0.2 * 0.2, 0, 0], atol=1e-6 * sigma * 0.04)
+    assert runner.report.solver["iterations"] == 1  # linear: one Newton step
+
+
+def test_newton_converges_quadratically_on_a_st_venant_kirchhoff_beam(tmp_path: Path):
+    """A tip load bending the beam by a quarter of its length (a large rotation).  The rate is
+    read above 1e-10 of the first residual: below, the finite-difference Jacobian's own
+    error (about 1e-9 relative) sets the rate."""
+    path = scene(tmp_path, forces="tet_svk\n        tip",
+                 integrator="static(tol=1e-13, maxiter=60)", n=4)
+    runner = run(path, load=500)
+    tip = runner.gmap.values("pos")[:, 1] - runner.gmap.values("rest")[:, 1]
+    assert tip.min() < -0.15
+    r = np.array(runner.jacobian_step.totals.last_residuals)
+    r = r / r[0]
+    pairs = [(a, b) for a, b in zip(r[:-1], r[1:], strict=True) if 1e-10 < b < 1e-2]
+    assert len(pairs) >= 2, r
+    assert all(math.log(b) / math.log(a) >= 1.8 for a, b in pairs[-2:]), r
+
+
+def test_a_huge_implicit_step_from_rest_is_the_static_solution(tmp_path: Path):
+    static = run(scene(tmp_path, integrator="static(tol=1e-12)"), g=9.81)
+    big = run(scene(tmp_path, integrator="implicit_euler(tol=1e-12)", name="big"), g=9.81,
+              dt=1e6)
+    rest = static.gmap.values("rest")
+    u_s, u_b = static.gmap.values("pos") - rest, big.gmap.values("pos") - rest
+    assert np.linalg.norm(u_b - u_s) <= 1e-6 * np.linalg.norm(u_s)
+
+
+def test_implicit_euler_at_1000_times_the_explicit_limit(tmp_path: Path):
+    """The tet beam under gravity: symplectic Euler's limit is about 0.0068 s; 1000 times
+    that is stable, converges each step, and settles towards the static sag."""
+    path = scene(tmp_path, integrator="implicit_euler", steps=5)
+    limit = 2.0 / 293.3  # s, 2 / ω_max (gmrules explain of the symplectic scene)
+    runner = run(path, g=9.81, dt=1000 * limit)
+    rep = runner.report
+    assert not rep.warnings and rep.stability[0].dt_limit is None
+    static = run(scene(tmp_path, name="st"), g=9.81)
+    rest = static.gmap.values("rest")
+    u_s, u_i = static.gmap.values("pos") - rest, runner.gmap.values("pos") - rest
+    assert np.linalg.norm(u_i - u_s) <= 1e-3 * np.linalg.norm(u_s)
+    assert rep.solver["max_iterations_per_step"] <= 3 and rep.solver["linear_solves"] >= 5
+
+
+def test_json_and_report_carry_the_solver_statistics(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]):
+    path = scene(tmp_path, integrator="implicit_euler", steps=2)
+    assert main(["run", str(path), "--json", "--dt", "1"]) == 0
+    solver = json.loads(capsys.readouterr().out)["solver"]
+    assert solver["integrator"] == "implicit_euler"
+    assert solver["iterations"] >= 2 and solver["linear_solves"] >= 2
+    assert 0 <= solver["residual"] < 1e-3 and solver["linear_solver"] == "direct"
+    assert main(["run", str(path), "--report", "--dt", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "iterations" in out and "linear_solves" in out and "residual" in out
+
+
+def test_static_needs_no_time_step_and_is_not_fused(tmp_path: Path):
+    path = scene(tmp_path, steps=2)
+    text = path.read_text().replace(", dt = 1e-4", "")
+    path.write_text(text)
+    runner = Runner(setup_scene(path), RunOptions(fuse=True))
+    rep = runner.run()
+    assert rep.dt == 1.0 and rep.t == 2.0 and not rep.fused and not rep.warnings
+    assert "no time step" in rep.stability[0].note
+
+
+FAILURES = {
+    "singular": ({"fix": "v.pos.x < -1"}, {}, "nothing is fixed, so rigid motions are free"),
+    "no-free": ({"fix": "v.pos.x < 10"}, {}, "every vertex is fixed"),
+    "not-converged": ({"forces": "tet_svk\n        tip", "integrator": "static(maxiter=2)"},
+                      {}, "did not converge in 2 iterations"),
+    "nonfinite": ({"forces": "tet_linear\n        force += vec3(sqrt(0.0001 - "
+                   "norm(pos - rest)), 0, 0)"}, {"g": 9.81}, "NaN"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FAILURES))
+def test_solver_failures_are_user_errors(case: str, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]):
+    kwargs, params, words = FAILURES[case]
+    path = scene(tmp_path, **kwargs)
+    argv = ["run", str(path)] + [a for k, v in params.items() for a in ("-p", f"{k}={v}")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "gmrules: error:" in err and words in err and "Traceback" not in err
+    assert "last good state (step 0" in err
+    assert (tmp_path / "bar_last_good.vtu").is_file()
+
+
+def test_a_solver_error_names_its_reason(tmp_path: Path):
+    with pytest.raises(SolverError) as exc:
+        run(scene(tmp_path, fix="v.pos.x < -1"))
+    assert exc.value.reason == "singular" and exc.value.step == 0
