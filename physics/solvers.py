@@ -43,7 +43,7 @@ TOL = 1e-8
 MAXITER = 30
 """Default most Newton iterations per step."""
 
-DIRECT_MAX = 60_000
+DIRECT_MAX = 1000
 """Default most free dofs solved directly by :func:`backward_euler` (CG above); measured
 by ``benchmarks/bench_linear_solve.py`` (README, "Static and implicit solves")."""
 

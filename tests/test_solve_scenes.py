@@ -233,3 +233,26 @@ def test_a_solver_error_names_its_reason(tmp_path: Path):
     with pytest.raises(SolverError) as exc:
         run(scene(tmp_path, fix="v.pos.x < -1"))
     assert exc.value.reason == "singular" and exc.value.step == 0
+
+
+def test_cg_above_direct_max_gives_the_direct_answer(tmp_path: Path):
+    """``direct_max=0`` sends every Newton system to CG (Jacobi-preconditioned)."""
+    cg = run(scene(tmp_path, integrator="implicit_euler(direct_max=0, tol=1e-12)", steps=2,
+                   name="cg"), g=9.81, dt=1.0)
+    direct = run(scene(tmp_path, integrator="implicit_euler(tol=1e-12)", steps=2), g=9.81,
+                 dt=1.0)
+    assert cg.report.solver["linear_solver"] == "cg"
+    assert direct.report.solver["linear_solver"] == "direct"
+    u_c = cg.gmap.values("pos") - cg.gmap.values("rest")
+    u_d = direct.gmap.values("pos") - direct.gmap.values("rest")
+    assert np.linalg.norm(u_c - u_d) <= 1e-8 * np.linalg.norm(u_d)
+
+
+def test_explain_and_dt_auto(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    path = scene(tmp_path, integrator="implicit_euler")
+    assert main(["explain", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "Newton on the Jacobian" in out and "fused step: off (implicit_euler" in out
+    assert main(["run", str(path), "--dt", "auto"]) == 1
+    assert "implicit_euler is stable at any time step" in capsys.readouterr().err
+    assert main(["run", str(scene(tmp_path, name="st")), "--dt", "auto"]) == 0

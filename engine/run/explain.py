@@ -32,7 +32,9 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
         rows = gmap.count_cells(item.lowered.orbit)
     elif item.kind == "integrate":
         integ = INTEGRATORS[item.name]
-        what = f"integrate (built-in, order {integ.order}, {integ.stages} stage(s))"
+        what = (f"integrate (built-in, Newton on the Jacobian, order {integ.order})"
+                if integ.needs_jacobian else
+                f"integrate (built-in, order {integ.order}, {integ.stages} stage(s))")
         rows = gmap.count_cells("vertex")
     elif item.kind == "apply" and item.rule is not None:
         hook = item.rule.hooks[0].orbit if item.rule.hooks else None
@@ -65,6 +67,9 @@ def _fusion_lines(runner: Runner) -> list[str]:
         f"(on from {FUSE_MIN_STEPS})")
     if fuse is False or runner.plan.backend != "numba":
         return [f"fused step: off ({'--fuse off' if fuse is False else 'numpy back end'})"]
+    integ = INTEGRATORS.get(runner.plan.integrator or "")
+    if integ is not None and integ.needs_jacobian:
+        return [f"fused step: off ({integ.name} runs the force items at states of its own)"]
     runs = [s for s in fused_runs(runner.plan.active, runner.gmap) if isinstance(s, FusedRun)]
     if not runs:
         return ["fused step: nothing to fuse (no numba kernels in the step)"]

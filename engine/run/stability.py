@@ -227,7 +227,7 @@ def choose_dt(want: float | str | None, plan: Plan, gmap: GMap, params: dict[str
     if isinstance(want, int | float) and not isinstance(want, bool):
         params["dt"] = float(want)
     if plan.integrator == STATIC and (want == "auto" or "dt" not in params):
-        params["dt"] = STATIC_DT
+        params["dt"], want = STATIC_DT, None
     elif want == "auto" and plan.integrator is not None and \
             INTEGRATORS[plan.integrator].needs_jacobian:
         raise SceneError(f"--dt auto cannot pick a time step: {plan.integrator} is stable at "
