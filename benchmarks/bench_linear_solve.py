@@ -2,12 +2,12 @@
 
 A linear tet beam (``box(4k, k, k)``, 0.8 × 0.2 × 0.2 m, E = 1e5 Pa, ν = 0.3, the std
 lumped masses, clamped at x = 0, under gravity) is assembled once per size with the run's
-Jacobian provider; the Newton matrix G = M − dt ∂f/∂v − dt² ∂f/∂x of its free dofs at dt = ``--factor`` times
-symplectic Euler's limit 2/ω_max (ω_max from ``gmrules.engine.run.stability``) is then solved
-for the first Newton step's right-hand side dt f by SuperLU (``splu``, what ``direct_max``
-selects) and by Jacobi-preconditioned CG to the tolerance a Newton step asks for
-(1e-9 of ‖b‖), interleaved, best of ``--repeats``.  It prints the time of each, CG's
-iterations, and the size above which CG wins: what
+Jacobian provider; the Newton matrix G = M − dt ∂f/∂v − dt² ∂f/∂x of its free dofs at
+dt = ``--factor`` times symplectic Euler's limit 2/ω_max (ω_max from
+``gmrules.engine.run.stability``) is then solved for the first Newton step's right-hand side
+dt f by SuperLU (``splu``, what ``direct_max`` selects) and by Jacobi-preconditioned CG to
+the tolerance a Newton step asks for (1e-9 of ‖b‖), interleaved, best of ``--repeats``.  It
+prints the time of each, CG's iterations, and the size from which CG wins: what
 :data:`gmrules.physics.solvers.DIRECT_MAX` is chosen from.
 
 Run:  python benchmarks/bench_linear_solve.py [--sizes 2,4,6,8,10] [--factor 1000]

@@ -11,10 +11,11 @@ Example:
     [10.0, 0.0, 0.0]
 """
 
-from gmrules.physics import integrators, mass, materials, springs, stability
+from gmrules.physics import integrators, mass, materials, solvers, springs, stability
 from gmrules.physics.integrators import *  # noqa: F403 - the module's __all__ is the API
 from gmrules.physics.mass import *  # noqa: F403
 from gmrules.physics.materials import *  # noqa: F403
+from gmrules.physics.solvers import *  # noqa: F403
 from gmrules.physics.springs import *  # noqa: F403
 from gmrules.physics.stability import *  # noqa: F403
 
@@ -22,6 +23,7 @@ __all__ = [
     *integrators.__all__,
     *mass.__all__,
     *materials.__all__,
+    *solvers.__all__,
     *springs.__all__,
     *stability.__all__,
 ]

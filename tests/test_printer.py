@@ -89,3 +89,14 @@ def test_expression_round_trip(e: ast.Expr) -> None:
 @given(files)
 def test_file_round_trip(f: ast.File) -> None:
     assert parse(format_file(f)) == f
+
+
+def test_integrate_options_round_trip() -> None:
+    text = ("gmap 1\nparam k = 3\nscene s {\n    mesh polyline(2)\n    step {\n"
+            "        integrate static(tol=1e-10, maxiter=k)\n    }\n}\n")
+    f = parse(text)
+    printed = format_file(f)
+    assert "integrate static(tol=1e-10, maxiter=k)" in printed
+    assert parse(printed) == f
+    step = f.decls[-1].items[1]
+    assert [k for k, _ in step.items[0].options] == ["tol", "maxiter"]

@@ -4,6 +4,7 @@ failure as a ``gmrules: error:`` with exit status 1."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -154,7 +155,7 @@ def test_newton_converges_quadratically_on_a_st_venant_kirchhoff_beam(tmp_path: 
     assert tip.min() < -0.15
     r = np.array(runner.jacobian_step.totals.last_residuals)
     r = r / r[0]
-    pairs = [(a, b) for a, b in zip(r[:-1], r[1:], strict=True) if 1e-10 < b < 1e-2]
+    pairs = [(a, b) for a, b in itertools.pairwise(r) if 1e-10 < b < 1e-2]
     assert len(pairs) >= 2, r
     assert all(math.log(b) / math.log(a) >= 1.8 for a, b in pairs[-2:]), r
 
@@ -256,3 +257,47 @@ def test_explain_and_dt_auto(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["run", str(path), "--dt", "auto"]) == 1
     assert "implicit_euler is stable at any time step" in capsys.readouterr().err
     assert main(["run", str(scene(tmp_path, name="st")), "--dt", "auto"]) == 0
+
+
+SOFT = """gmap 1
+param k = 100, load = 80
+embedding pos : vec3 on vertex
+embedding vel : vec3 on vertex = 0
+embedding force : vec3 on vertex = 0
+embedding mass : float on vertex = 1
+
+# a spring that softens: its tension k s / (1 + s^2) peaks at k / 2 (s = 1)
+attribute soft(e: edge) {
+    let d = e.a0.pos - e.pos
+    let s = norm(d) - 1
+    let f = k * s / (1 + s * s) * d / norm(d)
+    e.force += f
+    e.a0.force -= f
+}
+
+scene pull {
+    mesh polyline(1, length=1.1)
+    fix v.pos.x < 0.5
+    step {
+        force = vec3(load, 0, 0)
+        soft
+        integrate static
+    }
+    run 1 steps
+}
+"""
+
+
+def test_a_load_beyond_the_peak_has_no_equilibrium(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]):
+    """Below the peak k/2 the spring settles where k s / (1 + s²) = F (s = 0.5 for F = 40);
+    above it, Newton's line search finds no decrease: a user error, last state written."""
+    path = tmp_path / "soft.rules"
+    path.write_text(SOFT)
+    runner = run(path, load=40.0)
+    assert runner.gmap.values("pos")[1, 0] == pytest.approx(1.5, rel=1e-9)
+    assert main(["run", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "gmrules: error: integrate static failed at step 0" in err
+    assert "line search found no decrease" in err and "no equilibrium" in err
+    assert "Traceback" not in err and (tmp_path / "pull_last_good.vtu").is_file()

@@ -3,6 +3,7 @@ finite-difference Jacobian provider against analytic Jacobians."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -12,7 +13,6 @@ from gmrules.engine.run.fd_jacobian import FDJacobian, color_distance2
 from gmrules.engine.run.jacobian import StepJacobian
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.physics.solvers import SolveError, System, backward_euler, static_solve
-
 
 # --------------------------------------------------------------- analytic force models
 
@@ -97,7 +97,7 @@ def test_newton_converges_quadratically_under_a_large_rotation():
     x1, _, stats = static_solve(x, np.zeros_like(x), 0.0, 1.0, sys_, tol=1e-14, maxiter=50)
     np.testing.assert_allclose(x1[1], [0.0, 1.3, 0.0], atol=1e-12)
     r = np.array(stats.residuals) / stats.residuals[0]
-    tail = [(a, b) for a, b in zip(r[:-1], r[1:], strict=True) if 1e-13 < b < 1e-1]
+    tail = [(a, b) for a, b in itertools.pairwise(r) if 1e-13 < b < 1e-1]
     assert tail, r
     a, b = tail[-1]  # the last pair above rounding: r_{k+1} ≈ C r_k²
     assert math.log(b) / math.log(a) >= 1.8, r
@@ -199,8 +199,8 @@ def test_cg_and_the_direct_solve_agree():
     v = rng.normal(size=x.shape)
     load = rng.normal(size=x.shape)
     sys_ = spring_system(edges, 1e4, 1.0, load, fixed, c=2.0)
-    xd, vd, sd = backward_euler(x, v, 0.0, 0.1, sys_, tol=1e-12, direct_max=10**9)
-    xc, vc, sc = backward_euler(x, v, 0.0, 0.1, sys_, tol=1e-12, direct_max=0)
+    _, vd, sd = backward_euler(x, v, 0.0, 0.1, sys_, tol=1e-12, direct_max=10**9)
+    _, vc, sc = backward_euler(x, v, 0.0, 0.1, sys_, tol=1e-12, direct_max=0)
     assert sd.method == "direct" and sc.method == "cg"
     np.testing.assert_allclose(vc, vd, rtol=1e-7, atol=1e-9)
 
