@@ -60,7 +60,7 @@ def newton_matrix(path: Path, factor: float) -> tuple[sp.csr_matrix, np.ndarray,
                         runner.plan.force_items, runner.run_kernel)
     x, v = runner.gmap.values("pos").copy(), np.zeros_like(runner.gmap.values("pos"))
     t0 = time.perf_counter()
-    jac = step.provider(runner.gmap)(x, v)
+    jac = step.provider(runner.gmap, runner.params)(x, v)
     seconds = time.perf_counter() - t0
     mass, fixed = vertex_arrays(runner.gmap)
     dofs = free_dofs(fixed)

@@ -301,3 +301,12 @@ def test_a_load_beyond_the_peak_has_no_equilibrium(tmp_path: Path,
     assert "gmrules: error: integrate static failed at step 0" in err
     assert "line search found no decrease" in err and "no equilibrium" in err
     assert "Traceback" not in err and (tmp_path / "pull_last_good.vtu").is_file()
+
+
+def test_an_option_from_a_parameter_is_checked_when_the_run_starts(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    path = scene(tmp_path, integrator="static(maxiter=young)")
+    assert main(["run", str(path), "-p", "young=2.5"]) == 1
+    err = capsys.readouterr().err
+    assert "gmrules: error: integrate static: option maxiter = 2.5 is out of range" in err
+    assert "Traceback" not in err

@@ -238,3 +238,66 @@ def test_fd_jacobian_matches_the_analytic_spring_jacobian():
     np.testing.assert_allclose(got.dfdx.toarray(), ref.dfdx.toarray(), rtol=1e-7, atol=1e-7)
     np.testing.assert_allclose(got.dfdv.toarray(), ref.dfdv.toarray(), rtol=1e-7, atol=1e-8)
     assert fd.evaluations == 2 * 2 * 3 * fd.n_colors + 1  # ± h, x and v, 3 components
+
+
+PULL = """gmap 2
+embedding pos : vec3 on vertex
+embedding vel : vec3 on vertex = 0
+embedding force : vec3 on vertex = 0
+embedding mass : float on vertex = 1
+
+# each face pulls the vertex of its row dart towards the face's centroid (a reduction)
+attribute pull(f: face) {
+    f.force += mean(f.<a0,a1>.pos) - f.pos
+}
+
+scene s {
+    mesh grid(3, 2, size=(3, 2))
+    fix v.pos.x < 0.5
+    step { force = vec3(0, 0, 0); pull; integrate implicit_euler }
+    run 1 steps
+}
+"""
+
+
+def test_the_pattern_covers_the_vertices_of_orbit_reductions(tmp_path):
+    """Vertices share a row of ``pull`` exactly when they share a quad: on a unit grid,
+    when their coordinates differ by at most 1 in x and in y."""
+    from gmrules.engine.run import Runner, RunOptions
+    from gmrules.engine.run.fd_jacobian import vertex_pattern
+    from gmrules.engine.run.scene import setup_scene
+
+    path = tmp_path / "pull.rules"
+    path.write_text(PULL)
+    runner = Runner(setup_scene(path), RunOptions(backend="numpy"))
+    kernels = [i.kernel.impl for i in runner.plan.force_items]
+    got = vertex_pattern(runner.gmap, kernels).toarray()
+    p = runner.gmap.values("pos")
+    near = (np.abs(p[:, None, :2] - p[None, :, :2]) <= 1 + 1e-9).all(axis=2)
+    np.testing.assert_array_equal(got, near)
+
+
+def test_the_pattern_of_a_tet_rule_is_the_tets_vertex_adjacency(tmp_path):
+    """Against the G-map's own cells: two vertices are adjacent when darts of both lie in
+    one volume."""
+    import sys
+    from pathlib import Path
+
+    from gmrules.engine.run import Runner, RunOptions
+    from gmrules.engine.run.fd_jacobian import vertex_pattern
+    from gmrules.engine.run.scene import setup_scene
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_solve_scenes import scene
+
+    runner = Runner(setup_scene(scene(tmp_path)), RunOptions(backend="numpy"))
+    kernels = [i.kernel.impl for i in runner.plan.force_items]
+    got = vertex_pattern(runner.gmap, kernels).toarray()
+    g = runner.gmap
+    vol = g.cell_index("volume").labels
+    ver = g.cell_index(g.orbit_type("vertex")).labels
+    alive = (vol >= 0) & (ver >= 0)
+    inc = sp.csr_matrix((np.ones(int(alive.sum())), (vol[alive], ver[alive])))
+    inc.data[:] = 1.0
+    ref = ((inc.T @ inc).toarray() > 0) | np.eye(got.shape[0], dtype=bool)
+    np.testing.assert_array_equal(got, ref)

@@ -185,7 +185,9 @@ class RunReport:
             lines.append(f"  hoisted (invariant): {', '.join(self.hoisted)}")
         lines.extend(f"  fused {line}" for line in self.fused)
         if self.solver:
-            lines.append("  solver: " + ", ".join(f"{k} {v}" for k, v in self.solver.items()))
+            lines.append("  solver: " + ", ".join(
+                f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                for k, v in self.solver.items()))
         for st in self.stability:
             lines.append(f"  stability at step {st.step}: {st.describe()}")
         lines.extend(f"  output {p}" for p in self.outputs)

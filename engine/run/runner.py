@@ -99,9 +99,12 @@ class Runner(StepItems):
         self.outputs.write_frame(self.t, self.gmap)
 
     def _warn_massless(self) -> None:
-        """Warn when an integrator will leave free vertices still: mass ≤ 0 after init."""
+        """Warn when an integrator will leave free vertices still: mass ≤ 0 after init (a
+        Jacobian-based one moves them: their forces are balanced, not divided by m)."""
+        integ = INTEGRATORS.get(self.plan.integrator or "")
         if not any(i.kind == "integrate" for i in self.plan.step) \
-                or "mass" not in self.gmap.embeddings:
+                or "mass" not in self.gmap.embeddings \
+                or (integ is not None and integ.needs_jacobian):
             return
         mass, fixed = vertex_arrays(self.gmap)
         bad = np.flatnonzero((mass <= 0) & ~fixed)

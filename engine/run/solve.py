@@ -45,8 +45,11 @@ HINTS = {
 """The hint of each :attr:`gmrules.physics.solvers.SolveError.reason`."""
 
 
-def provider_for(gmap: GMap, items: Sequence[PlanItem], force: Force) -> JacobianProvider:
-    """The Jacobian provider of the step's force ``items`` (the finite-difference one)."""
+def provider_for(gmap: GMap, items: Sequence[PlanItem], force: Force,
+                 params: dict[str, float]) -> JacobianProvider:
+    """The Jacobian provider of the step's force ``items`` on ``gmap`` (the finite-difference
+    one, which only needs ``force``: the items run at a state; ``params`` is the run's live
+    parameter dict, for a provider that runs kernels of its own)."""
     kernels = [i.kernel.impl for i in items if i.kernel is not None]
     reads_vel = any("vel" in i.reads for i in items)
     return FDJacobian(force, vertex_pattern(gmap, kernels), reads_vel)
@@ -148,10 +151,10 @@ class JacobianStep:
             return np.array(gmap.values("force"), dtype=np.float64)
         return force
 
-    def provider(self, gmap: GMap) -> JacobianProvider:
+    def provider(self, gmap: GMap, params: dict[str, float]) -> JacobianProvider:
         """The provider for the current topology (built again after a rewrite)."""
         if self._provider is None or self._version != gmap.version:
-            self._provider = provider_for(gmap, self.items, self._force(gmap))
+            self._provider = provider_for(gmap, self.items, self._force(gmap), params)
             self._version = gmap.version
         return self._provider
 
@@ -167,7 +170,7 @@ class JacobianStep:
         mass, fixed = vertex_arrays(gmap)
         x0 = np.array(gmap.values("pos"), dtype=np.float64)
         v0 = np.array(gmap.values("vel"), dtype=np.float64)
-        system = System(self._force(gmap), self.provider(gmap), mass, fixed)
+        system = System(self._force(gmap), self.provider(gmap, params), mass, fixed)
         try:
             with np.errstate(all="ignore"):
                 x1, v1, stats = self.integ.solve(x0, v0, t, dt, system, **options)
