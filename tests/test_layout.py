@@ -87,8 +87,8 @@ def test_importing_the_engine_is_cheap() -> None:
 
 def test_the_run_command_imports_only_what_it_needs(tmp_path: Path) -> None:
     """``gmrules run`` of the README's scene (3 steps) imports neither ``explain`` nor the
-    printer, nor scipy.sparse (implicit Euler only), networkx or hypothesis (numba itself
-    loads scipy.linalg for its BLAS)."""
+    printer, nor scipy.sparse (static and implicit solves only), networkx or hypothesis
+    (numba itself loads scipy.linalg for its BLAS)."""
     scene = ROOT / "examples" / "tearing_cloth.rules"
     code = ("import sys; from gmrules.engine.cli.main import main; "
             f"code = main(['run', {str(scene)!r}, '--steps', '3', '--out', {str(tmp_path)!r}]); "
