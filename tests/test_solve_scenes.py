@@ -310,3 +310,16 @@ def test_an_option_from_a_parameter_is_checked_when_the_run_starts(
     err = capsys.readouterr().err
     assert "gmrules: error: integrate static: option maxiter = 2.5 is out of range" in err
     assert "Traceback" not in err
+
+
+def test_static_needs_no_velocities_implicit_euler_does(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]):
+    path = tmp_path / "novel.rules"
+    path.write_text(SOFT.replace("embedding vel : vec3 on vertex = 0\n", ""))
+    runner = run(path, load=40.0)
+    assert runner.gmap.values("pos")[1, 0] == pytest.approx(1.5, rel=1e-9)
+    path.write_text(path.read_text().replace("integrate static", "integrate implicit_euler"))
+    assert main(["run", str(path), "-p", "dt=0.01"]) == 1
+    err = capsys.readouterr().err
+    assert "gmrules: error: integrate implicit_euler needs velocities" in err
+    assert "Traceback" not in err

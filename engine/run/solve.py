@@ -143,9 +143,12 @@ class JacobianStep:
         self._version: int | None = None
 
     def _force(self, gmap: GMap) -> Force:
+        has_vel = "vel" in gmap.embeddings
+
         def force(x: np.ndarray, v: np.ndarray) -> np.ndarray:
             gmap.set_values("pos", x)
-            gmap.set_values("vel", v)
+            if has_vel:
+                gmap.set_values("vel", v)
             for item in self.items:
                 self.run_kernel(item)
             return np.array(gmap.values("force"), dtype=np.float64)
@@ -169,19 +172,28 @@ class JacobianStep:
         options = resolve_options(self.integ, self.item.node, params)
         mass, fixed = vertex_arrays(gmap)
         x0 = np.array(gmap.values("pos"), dtype=np.float64)
-        v0 = np.array(gmap.values("vel"), dtype=np.float64)
+        v0 = self._velocities(gmap, x0)
         system = System(self._force(gmap), self.provider(gmap, params), mass, fixed)
         try:
             with np.errstate(all="ignore"):
                 x1, v1, stats = self.integ.solve(x0, v0, t, dt, system, **options)
         except SolveError as exc:
-            gmap.set_values("pos", x0)
-            gmap.set_values("vel", v0)
+            self._force(gmap)(x0, v0)  # the state (and forces) at the start of the step
             self.totals.add(exc.stats)
             raise self._error(exc, options, fixed, step, t) from None
         self.totals.add(stats)
         system.force(x1, v1)  # ``force`` at the solution: reactions on fixed vertices
         return x1.shape[0]
+
+    def _velocities(self, gmap: GMap, x0: np.ndarray) -> np.ndarray:
+        """The velocities (N, 3) m/s; zero without a ``vel`` embedding, which only the
+        static solve (order 0) may lack."""
+        if "vel" in gmap.embeddings:
+            return np.array(gmap.values("vel"), dtype=np.float64)
+        if self.integ.order > 0:
+            raise SceneError(f"integrate {self.integ.name} needs velocities: declare "
+                             "'embedding vel : vec3 on vertex = 0' (std/mass_spring does)")
+        return np.zeros_like(x0)
 
     def _error(self, exc: SolveError, options: dict[str, Any], fixed: np.ndarray,
                step: int, t: float) -> SolverError:
