@@ -254,6 +254,7 @@ def test_explain_and_dt_auto(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["explain", str(path)]) == 0
     out = capsys.readouterr().out
     assert "Newton on the Jacobian" in out and "fused step: off (implicit_euler" in out
+    assert "options: tol = 1e-08, maxiter = 30, direct_max = 1000" in out
     assert main(["run", str(path), "--dt", "auto"]) == 1
     assert "implicit_euler is stable at any time step" in capsys.readouterr().err
     assert main(["run", str(scene(tmp_path, name="st")), "--dt", "auto"]) == 0

@@ -16,6 +16,7 @@ from gmrules.engine.run.options import FUSE_MIN_STEPS, RunOptions
 from gmrules.engine.run.runner import Runner
 from gmrules.engine.run.scene import FIXED, SceneSetup
 from gmrules.engine.run.scheduler import PlanItem
+from gmrules.engine.run.solve import resolve_options
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules import ast
 
@@ -55,6 +56,16 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
     if item.why:
         notes.append(f"kept: {item.why}")
     return head + "".join(f"\n       {n}" for n in notes)
+
+
+def _options_line(item: PlanItem, params: dict[str, float]) -> str:
+    """The options of a Newton integrator (``integrate NAME(key=value)`` over its defaults),
+    as a note line; empty for other items."""
+    integ = INTEGRATORS.get(item.name) if item.kind == "integrate" else None
+    if integ is None or not integ.needs_jacobian:
+        return ""
+    options = resolve_options(integ, item.node, params)
+    return "\n       options: " + ", ".join(f"{k} = {v:g}" for k, v in options.items())
 
 
 def _fusion_lines(runner: Runner) -> list[str]:
@@ -117,7 +128,8 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
     if not plan.init:
         lines.append("  (none)")
     lines.append("step:")
-    lines += [_item_line(k, i, gmap) for k, i in enumerate(plan.step, 1)] or ["  (none)"]
+    lines += [_item_line(k, i, gmap) + _options_line(i, runner.params)
+              for k, i in enumerate(plan.step, 1)] or ["  (none)"]
     lines.append("hoisted (invariant during a step, computed once per topology): "
                  + (_names(plan.hoisted)))
     lines += _fusion_lines(runner)
