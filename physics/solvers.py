@@ -139,8 +139,14 @@ def _direct(a: Any, b: ArrayF, stats: SolveStats) -> ArrayF:
     except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
         raise SolveError(f"the matrix is singular ({exc})", "singular", stats) from None
     x = lu.solve(b)
-    bad = not np.all(np.isfinite(x))
-    if bad or np.linalg.norm(a @ x - b) > 1e-6 * max(np.linalg.norm(b), 1e-300):
+    if not np.all(np.isfinite(x)):
+        raise SolveError("the matrix is singular (its solution is not finite)", "singular",
+                         stats)
+    # the backward error of the solve (Higham 2002, eq. 7.23, in ∞-norms): large only when
+    # the factorisation broke down, however ill-conditioned the matrix
+    norm_a = float(abs(a).sum(axis=1).max()) if a.nnz else 0.0
+    scale = norm_a * float(np.max(np.abs(x))) + float(np.max(np.abs(b)))
+    if float(np.max(np.abs(a @ x - b))) > 1e-8 * scale:
         raise SolveError("the matrix is singular (the direct solve does not satisfy the "
                          "system)", "singular", stats)
     return x

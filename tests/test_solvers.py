@@ -113,6 +113,12 @@ def test_static_failures_have_a_reason():
     with pytest.raises(SolveError) as exc:
         static_solve(x, x * 0, 0.0, 1.0, spring_system(edges, 10.0, 1.0, load, fixed | True))
     assert exc.value.reason == "no-free"
+    # a free vertex that no spring holds: its rows of K are zero (SuperLU: exactly singular)
+    lone = np.vstack([x, [[9.0, 9.0, 9.0]]])
+    with pytest.raises(SolveError, match="singular") as exc:
+        static_solve(lone, lone * 0, 0.0, 1.0, spring_system(
+            edges, 10.0, 1.0, np.vstack([load, [[0, 0, 0]]]), np.r_[fixed, False]))
+    assert exc.value.reason == "singular"
     xr, sys_ = rotated_spring()
     with pytest.raises(SolveError) as exc:
         static_solve(xr, xr * 0, 0.0, 1.0, sys_, maxiter=2)
