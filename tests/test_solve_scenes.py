@@ -324,3 +324,20 @@ def test_static_needs_no_velocities_implicit_euler_does(tmp_path: Path,
     err = capsys.readouterr().err
     assert "gmrules: error: integrate implicit_euler needs velocities" in err
     assert "Traceback" not in err
+
+
+def test_a_resumed_implicit_run_is_bit_for_bit(tmp_path: Path):
+    from gmrules.engine.run import run_scene
+    from gmrules.engine.run.checkpoint import load_checkpoint
+
+    path = scene(tmp_path, integrator="implicit_euler", steps=4)
+    params = {"g": 9.81, "dt": 1.0}
+    run_scene(path, overrides=params, options=RunOptions(checkpoint=tmp_path / "a.npz"))
+    run_scene(path, overrides=params, options=RunOptions(steps=2,
+                                                         checkpoint=tmp_path / "b.npz"))
+    run_scene(path, overrides=params, options=RunOptions(resume=tmp_path / "b.npz",
+                                                         checkpoint=tmp_path / "b.npz"))
+    a, b = load_checkpoint(tmp_path / "a.npz"), load_checkpoint(tmp_path / "b.npz")
+    assert a.step == b.step == 4
+    for name in ("pos", "vel", "force"):
+        assert np.array_equal(a.gmap.values(name), b.gmap.values(name)), name

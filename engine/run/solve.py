@@ -140,7 +140,7 @@ class JacobianStep:
         self.run_kernel = run_kernel
         self.totals = SolverTotals()
         self._provider: JacobianProvider | None = None
-        self._version: int | None = None
+        self._built_for: tuple[GMap, int] | None = None  # the G-map and its version
 
     def _force(self, gmap: GMap) -> Force:
         has_vel = "vel" in gmap.embeddings
@@ -156,9 +156,11 @@ class JacobianStep:
 
     def provider(self, gmap: GMap, params: dict[str, float]) -> JacobianProvider:
         """The provider for the current topology (built again after a rewrite)."""
-        if self._provider is None or self._version != gmap.version:
+        built = self._built_for
+        if self._provider is None or built is None or built[0] is not gmap \
+                or built[1] != gmap.version:
             self._provider = provider_for(gmap, self.items, self._force(gmap), params)
-            self._version = gmap.version
+            self._built_for = (gmap, gmap.version)
         return self._provider
 
     def run(self, gmap: GMap, params: dict[str, float], step: int, t: float, dt: float
