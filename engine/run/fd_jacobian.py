@@ -112,14 +112,16 @@ def color_distance2(adjacency: sp.csr_matrix, seed: int = 0) -> np.ndarray:
     i, j = a2.row[keep].astype(np.int64), a2.col[keep].astype(np.int64)
     prio = np.random.default_rng(seed).permutation(n)
     color = np.full(n, -1, dtype=np.int64)
-    while (color < 0).any():
+    while i.size or (color < 0).any():
         unc = color < 0
-        beaten = unc[i] & unc[j] & (prio[j] > prio[i])
+        beaten = unc[j] & (prio[j] > prio[i])  # every i here is uncolored
         pick = unc.copy()
         pick[i[beaten]] = False
-        e = pick[i] & (color[j] >= 0)
+        e = pick[i] & ~unc[j]
         mex = _mex(i[e], color[j[e]], n)
         color[pick] = mex[pick]
+        keep = ~pick[i]  # edges of the vertices still to color
+        i, j = i[keep], j[keep]
     return color
 
 
