@@ -16,6 +16,7 @@ from gmrules.engine.run.options import FUSE_MIN_STEPS, RunOptions
 from gmrules.engine.run.runner import Runner
 from gmrules.engine.run.scene import FIXED, SceneSetup
 from gmrules.engine.run.scheduler import PlanItem
+from gmrules.engine.run.solve import resolve_options
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules import ast
 
@@ -32,7 +33,9 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
         rows = gmap.count_cells(item.lowered.orbit)
     elif item.kind == "integrate":
         integ = INTEGRATORS[item.name]
-        what = f"integrate (built-in, order {integ.order}, {integ.stages} stage(s))"
+        what = (f"integrate (built-in, Newton on the Jacobian, order {integ.order})"
+                if integ.needs_jacobian else
+                f"integrate (built-in, order {integ.order}, {integ.stages} stage(s))")
         rows = gmap.count_cells("vertex")
     elif item.kind == "apply" and item.rule is not None:
         hook = item.rule.hooks[0].orbit if item.rule.hooks else None
@@ -55,6 +58,16 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
     return head + "".join(f"\n       {n}" for n in notes)
 
 
+def _options_line(item: PlanItem, params: dict[str, float]) -> str:
+    """The options of a Newton integrator (``integrate NAME(key=value)`` over its defaults),
+    as a note line; empty for other items."""
+    integ = INTEGRATORS.get(item.name) if item.kind == "integrate" else None
+    if integ is None or not integ.needs_jacobian:
+        return ""
+    options = resolve_options(integ, item.node, params)
+    return "\n       options: " + ", ".join(f"{k} = {v:g}" for k, v in options.items())
+
+
 def _fusion_lines(runner: Runner) -> list[str]:
     """How the step's loops are fused (``explain``)."""
     run = runner.setup.run
@@ -65,6 +78,9 @@ def _fusion_lines(runner: Runner) -> list[str]:
         f"(on from {FUSE_MIN_STEPS})")
     if fuse is False or runner.plan.backend != "numba":
         return [f"fused step: off ({'--fuse off' if fuse is False else 'numpy back end'})"]
+    integ = INTEGRATORS.get(runner.plan.integrator or "")
+    if integ is not None and integ.needs_jacobian:
+        return [f"fused step: off ({integ.name} runs the force items at states of its own)"]
     runs = [s for s in fused_runs(runner.plan.active, runner.gmap) if isinstance(s, FusedRun)]
     if not runs:
         return ["fused step: nothing to fuse (no numba kernels in the step)"]
@@ -112,7 +128,8 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
     if not plan.init:
         lines.append("  (none)")
     lines.append("step:")
-    lines += [_item_line(k, i, gmap) for k, i in enumerate(plan.step, 1)] or ["  (none)"]
+    lines += [_item_line(k, i, gmap) + _options_line(i, runner.params)
+              for k, i in enumerate(plan.step, 1)] or ["  (none)"]
     lines.append("hoisted (invariant during a step, computed once per topology): "
                  + (_names(plan.hoisted)))
     lines += _fusion_lines(runner)

@@ -87,7 +87,10 @@ class RunReport:
         fused_calls: calls of the fused functions.
         solver: the time integrator's statistics: ``integrator``, ``order``, ``stages``
             (force evaluations per step) and ``force_evaluations`` (in all); empty
-            without a built-in integrator.
+            without a built-in integrator.  A Jacobian-based one (``static``,
+            ``implicit_euler``) adds ``iterations`` (Newton, all steps), ``residual`` (the
+            last step's final residual norm), ``linear_solves`` (all steps),
+            ``max_iterations_per_step`` and ``linear_solver`` (``direct``, ``cg``...).
         diverged: what stopped a diverging run (see :meth:`set_diverged`), else None.
     """
 
@@ -182,7 +185,9 @@ class RunReport:
             lines.append(f"  hoisted (invariant): {', '.join(self.hoisted)}")
         lines.extend(f"  fused {line}" for line in self.fused)
         if self.solver:
-            lines.append("  solver: " + ", ".join(f"{k} {v}" for k, v in self.solver.items()))
+            lines.append("  solver: " + ", ".join(
+                f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                for k, v in self.solver.items()))
         for st in self.stability:
             lines.append(f"  stability at step {st.step}: {st.describe()}")
         lines.extend(f"  output {p}" for p in self.outputs)

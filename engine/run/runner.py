@@ -99,9 +99,12 @@ class Runner(StepItems):
         self.outputs.write_frame(self.t, self.gmap)
 
     def _warn_massless(self) -> None:
-        """Warn when an integrator will leave free vertices still: mass ≤ 0 after init."""
+        """Warn when an integrator will leave free vertices still: mass ≤ 0 after init (a
+        Jacobian-based one moves them: their forces are balanced, not divided by m)."""
+        integ = INTEGRATORS.get(self.plan.integrator or "")
         if not any(i.kind == "integrate" for i in self.plan.step) \
-                or "mass" not in self.gmap.embeddings:
+                or "mass" not in self.gmap.embeddings \
+                or (integ is not None and integ.needs_jacobian):
             return
         mass, fixed = vertex_arrays(self.gmap)
         bad = np.flatnonzero((mass <= 0) & ~fixed)
@@ -193,8 +196,11 @@ class Runner(StepItems):
         forces = self.plan.force_items
         evaluations = self.report.rules[forces[0].name].calls \
             if forces and forces[0].name in self.report.rules else 0
-        return {"integrator": integ.name, "order": integ.order, "stages": integ.stages,
-                "force_evaluations": evaluations}
+        out: dict[str, object] = {"integrator": integ.name, "order": integ.order,
+                                  "stages": integ.stages, "force_evaluations": evaluations}
+        if self.jacobian_step is not None:
+            out.update(self.jacobian_step.totals.as_dict())
+        return out
 
     def _cache_repairs(self) -> None:
         """One warning for the corrupt cache entries deleted since the last call, and one for
