@@ -208,6 +208,9 @@ class Integrator:
         fused: for a single-stage scheme, ``fused(x, v, f, m, fixed, dt) -> kinetic energy``
             updating x and v in place from the force f at the start of the step
             (:mod:`gmrules.physics.fused`); None otherwise.
+        jacobian: whether the scheme solves with the Jacobians of the force (∂f/∂x, ∂f/∂v),
+            which a scene then gets from the compiler: its force rules must have derivatives
+            (``gmrules.rules.check_jacobian`` mirrors the names of these integrators).
     """
 
     name: str
@@ -216,6 +219,7 @@ class Integrator:
     stages: int
     stability_factor: float
     fused: Callable[..., float] | None = None
+    jacobian: bool = False
 
 
 INTEGRATORS: dict[str, Integrator] = {}
@@ -240,7 +244,7 @@ for _integ in (
     Integrator("verlet", velocity_verlet, 2, 2, 2.0),
     Integrator("rk2", rk2, 2, 2, 0.0),
     Integrator("rk4", rk4, 4, 4, 2.0 * math.sqrt(2.0)),
-    Integrator("implicit_euler", implicit_euler, 1, 1, math.inf),
+    Integrator("implicit_euler", implicit_euler, 1, 1, math.inf, jacobian=True),
 ):
     register_integrator(_integ)
 del _integ

@@ -10,8 +10,8 @@ Codes: ``E-scene-no-mesh``, ``E-scene-duplicate-item``, ``E-unknown-generator``,
 ``E-mesh-dimension``, ``E-generator-args``, ``E-mesh-missing``, ``E-unknown-rule``,
 ``E-call-topological``, ``E-apply-attribute``, ``E-unknown-integrator``, ``E-type`` (``fix``,
 ``apply ... at``), ``E-run-steps``, ``E-run-every``, ``E-unknown-embedding`` (``write``),
-``W-write-without-output``; whole-embedding assignments are checked by
-:func:`gmrules.rules.types.check_whole_assign`.
+``W-write-without-output``, ``E-no-derivative`` (:mod:`gmrules.rules.check_jacobian`);
+whole-embedding assignments are checked by :func:`gmrules.rules.types.check_whole_assign`.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 
 from gmrules.rules import ast, types
 from gmrules.rules.check_common import did_you_mean, expression_type, orbit_text
+from gmrules.rules.check_jacobian import check_jacobian
 from gmrules.rules.check_new_cells import check_new_cells
 from gmrules.rules.symbols import Symbols
 
@@ -94,6 +95,7 @@ class _SceneChecker:
                     self.init_items(item)
                 else:
                     self.integrated(item)
+                    check_jacobian(item, self.symbols, self.scene.name)
             elif isinstance(item, ast.Fix):
                 self.fix(item)
             elif isinstance(item, ast.Run):

@@ -347,6 +347,16 @@ class Kernel:
             self.hoist_evaluations += 1
         return self._hoisted
 
+    def inputs(self, gmap: GMap, params: Mapping[str, float] | None = None
+               ) -> tuple[Topology, dict[str, np.ndarray], np.ndarray, list[np.ndarray]]:
+        """What a run reads: the gathered topology, the embedding arrays, the parameter
+        values (float64 (params,)) and the hoisted values, for the G-map's current state (a
+        derivative kernel of the rule runs on the same)."""
+        topo = self.topology(gmap)
+        values = self._values(gmap)
+        prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
+        return topo, values, prm, self._hoisted_values(topo, values, prm)
+
     def run(self, gmap: GMap, params: Mapping[str, float] | None = None,
             rows: np.ndarray | None = None,
             admit: Sequence[np.ndarray | None] | None = None) -> KernelStats:
@@ -363,10 +373,7 @@ class Kernel:
                 target cells that store may write (see :mod:`.dirty`).
         """
         t0 = time.perf_counter()
-        topo = self.topology(gmap)
-        values = self._values(gmap)
-        prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
-        hoisted = self._hoisted_values(topo, values, prm)
+        topo, values, prm, hoisted = self.inputs(gmap, params)
         nonfinite = None
         if rows is not None:
             sel = np.asarray(rows, dtype=np.int64).ravel()

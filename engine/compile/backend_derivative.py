@@ -1,0 +1,260 @@
+"""Derivative kernels: the Jacobian blocks of a rule's writes, by forward-mode differentiation
+of the numba back end's scalar code.
+
+The numba back end (:mod:`.backend_numba`) expands a rule into straight-line scalar statements
+``tN = <expression>``.  A derivative kernel generates the same statements and, after each, its
+tangents ``tN_d = <expression>`` (:func:`gmrules.rules.derivatives.derive`), one per input
+direction the value depends on.  The directions are the components of the input embedding
+``wrt`` (``pos`` or ``vel``, a vec3 on vertices) at each distinct cell the rule reads it from:
+for K such cells (path, orbit) there are 3K directions, direction ``3 k + b`` being component
+b of cell k.  Every built-in whose expansion is made of differentiable elementary operations
+gets a derivative this way; a conditional takes the tangent of its branch.
+
+For the S stores of a row into the output embedding (``force``), the kernel writes
+``jac[row, s, a, k, b]`` = ∂(component a of store s's value)/∂(component b of ``wrt`` at read
+cell k), negated for ``-=``: 3×3 blocks per (written cell, read cell) pair of the row.  A
+guarded rule's masked rows are left as the caller filled them (zero).  Assembling the blocks
+into a matrix is the caller's (:mod:`gmrules.engine.run.derived_jacobian`).
+
+The kernel is generated code like any other: validated by :func:`validate_source`, cached on
+disk under its hash, compiled by numba.  It runs whatever back end runs the rule itself (the
+numpy back end's rules get the same derivative kernels, which need only the IR).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+import numba
+import numpy as np
+from gmrules.engine.compile.backend_numba import (
+    _Codegen,
+    header,
+    is_row_cell,
+    load_source,
+    plan_layout,
+    source_path,
+)
+from gmrules.engine.compile.cache import compile_cached
+from gmrules.engine.compile.kernels import KernelError
+from gmrules.engine.compile.threads import parallel_loops
+from gmrules.rules import ir
+from gmrules.rules.builtins import BUILTINS
+from gmrules.rules.derivatives import NotDifferentiable, Tangent, derive
+
+if TYPE_CHECKING:
+    from gmrules.engine.compile.kernels import Kernel, Topology
+    from gmrules.engine.gmap import GMap
+
+__all__ = ["DerivativeProgram", "NoDerivativeError"]
+
+
+class NoDerivativeError(KernelError):
+    """A rule's writes have no derivative the compiler can derive (a built-in without a
+    differentiable expansion, a reduction of the input, a ``min=``/``max=`` write).
+
+    Attributes:
+        feature: what has no derivative.
+    """
+
+    def __init__(self, rule: str, feature: str) -> None:
+        self.feature = feature
+        super().__init__(f"{feature} has no derivative: the rule's force Jacobian cannot be "
+                         "derived", rule, "no-derivative")
+
+
+def _simple(text: str) -> bool:
+    """A name or a number: used as it is, with no statement of its own."""
+    return text.replace("_", "").replace(".", "").lstrip("-").isalnum()
+
+
+class _DerivCodegen(_Codegen):
+    """The numba codegen, each emitted statement followed by its tangents."""
+
+    def __init__(self, k: ir.KernelIR, wrt: str, cells: list[tuple[int, tuple[int, ...]]]
+                 ) -> None:
+        super().__init__(k, plan_layout(k))
+        self.wrt = wrt
+        self.wrt_cells = cells
+        self.tan: dict[str, Tangent] = {}
+
+    def cell(self, path: int, orbit: tuple[int, ...]) -> str:
+        name = super().cell(path, orbit)
+        if (path, orbit) in self.wrt_cells:
+            kc = self.wrt_cells.index((path, orbit))
+            v = self.emb(self.wrt)
+            for b in range(3):
+                self.tan[f"{v}[{name}, {b}]"] = {3 * kc + b: "1.0"}
+        return name
+
+    def emit(self, expr: str) -> str:
+        name = super().emit(expr)
+        try:
+            tangent = derive(expr, self.tan.get)
+        except NotDifferentiable as exc:
+            raise NoDerivativeError(self.k.name, f"the operation {exc}") from None
+        out: Tangent = {}
+        for d, e in tangent.items():
+            if _simple(e):
+                out[d] = e
+            else:
+                out[d] = f"{name}_{d}"
+                self.line(f"{out[d]} = {e}")
+        if out:
+            self.tan[name] = out
+        return name
+
+    def _node(self, node: ir.Node) -> list[str]:
+        if isinstance(node, ir.Call) and BUILTINS[node.func].expand[node.sig] is None:
+            raise NoDerivativeError(self.k.name, f"{node.func}()")
+        return super()._node(node)
+
+    def _reduce(self, node: ir.Reduce) -> list[str]:
+        if node.emb == self.wrt:
+            raise NoDerivativeError(self.k.name, f"a reduction of {self.wrt} ({node.kind})")
+        return super()._reduce(node)
+
+    def body(self, stores: tuple[int, ...]) -> list[str]:
+        """The row loop's body: guard, values and the blocks of ``stores``."""
+        k = self.k
+        self.lines, self.depth, self.memo, self.loaded = [], 2, {}, {}
+        if k.guard is not None:
+            g = self.comps(k.guard)[0]
+            self.line(f"if {g}:")
+            self.depth = 3
+        kk = len(self.wrt_cells)
+        for s, si in enumerate(stores):
+            w = k.stores[si]
+            if w.op not in ("=", "+=", "-="):
+                raise NoDerivativeError(k.name, f"'{w.op}' into {w.emb}")
+            for a, x in enumerate(self.comps(w.value)):
+                tangent = self.tan.get(x, {})
+                for d in range(3 * kk):
+                    e = tangent.get(d, "0.0")
+                    e = f"-({e})" if w.op == "-=" and e != "0.0" else e
+                    self.line(f"jac[i, {s}, {a}, {d // 3}, {d % 3}] = {e}")
+        if not self.lines or self.lines[-1].endswith(":"):
+            self.line("pass")
+        return self.lines
+
+
+def wrt_cells(k: ir.KernelIR, wrt: str) -> list[tuple[int, tuple[int, ...]]]:
+    """The distinct (path, orbit) cells whose ``wrt`` a rule reads, in order of appearance."""
+    out: list[tuple[int, tuple[int, ...]]] = []
+    orbit_of = {n: o for n, _, o in k.embeddings}
+    for e in k.expressions():
+        for n in ir.walk(e):
+            if isinstance(n, ir.Read) and n.emb == wrt and (n.path, orbit_of[wrt]) not in out:
+                out.append((n.path, orbit_of[wrt]))
+    return out
+
+
+class DerivativeProgram:
+    """The derivative kernel of a rule's stores into ``target`` with respect to ``wrt``.
+
+    Args:
+        k: the rule's IR (hoisted as the rule's kernel runs it: hoisted values are invariant,
+            so they have no tangent).
+        wrt: the input embedding (a vec3 on vertices: ``pos`` or ``vel``).
+        target: the output embedding (``force``).
+
+    Attributes:
+        stores: indices of the IR's stores into ``target`` (S).
+        cells: the (path, orbit) cells whose ``wrt`` is read (K); 0 when the rule does not
+            read ``wrt``: no kernel, the derivative is 0.
+        source: the generated source (None when K = 0).
+
+    Raises:
+        NoDerivativeError: the stores have no derivative (see the class).
+    """
+
+    def __init__(self, k: ir.KernelIR, wrt: str, target: str = "force") -> None:
+        self.ir = k
+        self.wrt = wrt
+        self.target = target
+        self.stores = tuple(i for i, w in enumerate(k.stores) if w.emb == target)
+        self.cells = wrt_cells(k, wrt) if self.stores else []
+        for h in k.hoisted:
+            if any(isinstance(n, ir.Read | ir.Reduce) and n.emb == wrt for n in ir.walk(h)):
+                raise NoDerivativeError(k.name, f"a hoisted value of {wrt}")
+        self.source: str | None = None
+        self._fns: dict[bool, Any] = {}
+        self._sources: dict[bool, str] = {}
+        self.compile_s = 0.0
+        if self.cells:
+            self.source = self._generate(True)
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        """The item shape of the blocks of one row: (S, 3, K, 3)."""
+        return (len(self.stores), 3, len(self.cells), 3)
+
+    def _generate(self, parallel: bool) -> str:
+        got = self._sources.get(parallel)
+        if got is not None:
+            return got
+        gen = _DerivCodegen(self.ir, self.wrt, self.cells)
+        body = gen.body(self.stores)
+        lay = gen.layout
+        names = ["n", *(f"c{j}" for j in range(len(lay.cids)))]
+        for m in range(len(lay.reds)):
+            names += [f"ro{m}", f"ri{m}"]
+        names += ["prm", *(f"v{j}" for j in range(len(lay.embs)))]
+        names += [f"h{j}" for j in range(lay.n_hoisted)]
+        names.append("jac")
+        src = "\n".join([*header(parallel), f"def kernel({', '.join(names)}):",
+                         "    for i in prange(n):", *body, "    return 0", ""])
+        self.layout = lay
+        self._sources[parallel] = src
+        return src
+
+    def _static(self, topo: Topology) -> tuple[Any, ...]:
+        key = ("derivative-static", id(self))
+        got = topo.cache.get(key)
+        if got is None:
+            args: list[Any] = [topo.n, *(topo.cid(p, o) for p, o in self.layout.cids)]
+            for o, e in self.layout.reds:
+                args += list(topo.red(o, e))
+            got = topo.cache[key] = tuple(args)
+        return got
+
+    def cell_ids(self, topo: Topology) -> tuple[np.ndarray, np.ndarray]:
+        """The written and read cells of every row: int64 (S, n) targets, (K, n) reads."""
+        orbit = self.ir.emb_type(self.target)[1]
+        rows = np.arange(topo.n, dtype=np.int64)
+
+        def ids(path: int, orb: tuple[int, ...]) -> np.ndarray:
+            return rows if is_row_cell(self.ir, path, orb) else topo.cid(path, orb)
+
+        targets = [ids(self.ir.stores[s].path, orbit) for s in self.stores]
+        reads = [ids(p, o) for p, o in self.cells]
+        return (np.array(targets, dtype=np.int64).reshape(len(targets), topo.n),
+                np.array(reads, dtype=np.int64).reshape(len(reads), topo.n))
+
+    def run(self, kernel: Kernel, gmap: GMap, params: dict[str, float] | None,
+            out: np.ndarray | None = None) -> np.ndarray:
+        """The blocks of every row, float64 (n, S, 3, K, 3), at the G-map's current values
+        (``kernel``: the rule's compiled kernel, whose gathered topology, parameters and
+        hoisted values are used)."""
+        topo, values, prm, hoisted = kernel.inputs(gmap, params)
+        shape = (topo.n, *self.shape)
+        if out is None or out.shape != shape:
+            out = np.zeros(shape)
+        elif self.ir.guard is not None:
+            out.fill(0.0)
+        if not self.cells or topo.n == 0:
+            return out
+        args = (*self._static(topo), prm, *(values[e] for e in self.layout.embs), *hoisted,
+                out)
+        parallel = parallel_loops()
+        fn = self._fns.get(parallel)
+        if fn is None:
+            t0 = time.perf_counter()
+            src = self._generate(parallel)
+            fn = load_source(src)
+            compile_cached(fn, [numba.typeof(a) for a in args], source_path(src), "kernel")
+            self.compile_s += time.perf_counter() - t0
+            self._fns[parallel] = fn
+        fn(*args)
+        return out
