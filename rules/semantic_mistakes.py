@@ -295,5 +295,13 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "2-G-map",
         'use "std/topology3d"\n',
         "a library of another dimension"),
+    SemanticMistake(
+        "E-no-derivative", "eigvalsh() has no derivative, and 'integrate implicit_euler' needs "
+        "the Jacobian of the force of stiff",
+        "attribute stiff(e: <a0>) {\n"
+        "  let s = eigvalsh(outer(e.a0.pos - e.pos, e.a0.pos - e.pos))\n"
+        "  e.force += s.z * (e.a0.pos - e.pos)\n}\n"
+        "scene s { mesh grid(2, 2); step { stiff; integrate implicit_euler } }\n",
+        "a force without a derivative, for an integrator that needs the Jacobian"),
 )
 """Every known semantic mistake; an empty message is that of the module that reports it."""
