@@ -70,6 +70,7 @@ def assert_matches_fd(st: StepItems, seed: int = 0, dx: float = 0.02,
     says whether dfdx, dfdv must be nonzero (so that the comparison means something)."""
     x, v = perturbed(st, seed, dx)
     prov = derived_jacobian(st)
+    prov(*perturbed(st, seed + 100, dx))  # a first call elsewhere: buffers are reused
     jac = prov(x, v)
     n = x.shape[0]
     np.testing.assert_array_equal(jac.force, prov.force(x, v))
@@ -198,15 +199,19 @@ attribute contact(v: vertex) {
     v.force += vec3(side * kc * depth * v.vel.x, kc * depth * depth, 0)
     v.force += clamp(v.vel, -0.1, 0.1) * abs(v.pos.x - 0.5)
 }
+attribute lift(v: vertex) when v.pos.x + 0.2 * v.vel.y > 0.5 {
+    v.force += vec3(0, 2, 0) * v.pos.y * v.pos.y
+}
 scene s {
     mesh grid(3, 3)
     init { rest_state }
-    step { force = vec3(gx, gy, gz) * mass; contact; integrate implicit_euler }
+    step { force = vec3(gx, gy, gz) * mass; contact; lift; integrate implicit_euler }
 }
 """
 
 
 def test_if_and_max_take_the_branch(tmp_path: Path) -> None:
+    """``max``, ``if``, ``clamp``, ``abs`` and a guard that reads pos and vel."""
     st = state(tmp_path, BRANCHES)
     assert_matches_fd(st, seed=3, dx=0.05)
 

@@ -47,7 +47,15 @@ if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel, Topology
     from gmrules.engine.gmap import GMap
 
-__all__ = ["DerivativeProgram", "NoDerivativeError"]
+__all__ = ["DerivativeProgram", "NoDerivativeError", "scatter_add"]
+
+
+@numba.njit(cache=True, nogil=True)
+def scatter_add(data: np.ndarray, where: np.ndarray, values: np.ndarray) -> None:
+    """``data[where[j]] += values[j]`` for every j, in order (float64 data, int64 where,
+    float64 values of where's size): the assembly of blocks into a matrix's data."""
+    for j in range(where.size):
+        data[where[j]] += values[j]
 
 
 class NoDerivativeError(KernelError):

@@ -22,8 +22,9 @@ contribution to a cell a later ``=`` overwrites are dropped.
 Sparsity.  The pattern (the distinct (written vertex, read vertex) pairs of every row) and
 the map from every block entry of every row to its CSR data position are built once,
 vectorised, and rebuilt only when the G-map's topology version changes (the kernels' own
-gathered cell ids are rebuilt then too).  Assembly is one ``np.bincount`` per matrix over
-that map: no Python loop over rows or cells.
+gathered cell ids are rebuilt then too).  Assembly is one numba loop per derivative kernel
+over that map (:func:`~gmrules.engine.compile.backend_derivative.scatter_add`): no Python
+loop over rows or cells.
 
 Back ends.  The derivative kernels are numba kernels generated from the IR whatever back
 end runs the force rules: with ``--backend numpy`` the force comes from the numpy kernels
@@ -40,7 +41,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
-from gmrules.engine.compile.backend_derivative import DerivativeProgram, NoDerivativeError
+from gmrules.engine.compile.backend_derivative import (
+    DerivativeProgram,
+    NoDerivativeError,
+    scatter_add,
+)
 from gmrules.engine.errors import SceneError
 from gmrules.engine.run.jacobian import StepJacobian
 
@@ -179,7 +184,8 @@ class DerivedJacobian:
             keys.append((p * n + q).transpose(2, 0, 1).ravel())  # (n, S, K)
             keep.append(np.broadcast_to(stores >= overwrite[p], p.shape)
                         .transpose(2, 0, 1).ravel())
-        return self._build(wrt, n, keys, keep)
+        got = self._patterns[wrt] = self._build(wrt, n, keys, keep)
+        return got
 
     def _build(self, wrt: str, n: int, keys: list[np.ndarray], keep: list[np.ndarray]
                ) -> _Pattern:
@@ -218,7 +224,9 @@ class DerivedJacobian:
             at[u < 0] = nnz
             blockpos = at.reshape(rows, s, k, 3, 3).transpose(0, 1, 3, 2, 4)
             where.append(np.ascontiguousarray(blockpos).ravel())
-        return _Pattern(self.state.gmap.version, n, indptr, indices, where)
+        index = np.int32 if 3 * n < 2**31 and nnz < 2**31 else np.int64  # scipy's own choice
+        return _Pattern(self.state.gmap.version, n, indptr.astype(index),
+                        indices.astype(index), where)
 
     # --------------------------------------------------------------- calls
 
@@ -236,7 +244,7 @@ class DerivedJacobian:
             key = (id(part), wrt)
             blocks = prog.run(part.kernel, gmap, params, self._blocks.get(key))
             self._blocks[key] = blocks
-            data += np.bincount(pat.where[j], weights=blocks.ravel(), minlength=pat.nnz + 1)
+            scatter_add(data, pat.where[j], blocks.reshape(-1))
             j += 1
         size = 3 * pat.n
         return sp.csr_matrix((data[:pat.nnz], pat.indices.copy(), pat.indptr.copy()),
@@ -252,10 +260,15 @@ class DerivedJacobian:
             item.kernel.run(gmap, self.state.params)
         return np.array(gmap.values("force"), dtype=np.float64)
 
+    def jacobians(self) -> tuple[Any, Any]:
+        """(dfdx, dfdv), CSR (3N, 3N), at the G-map's current ``pos`` and ``vel``: the
+        derivative kernels and the assembly, not the force."""
+        return self._matrix("pos"), self._matrix("vel")
+
     def __call__(self, x: np.ndarray, v: np.ndarray) -> StepJacobian:
         """The force and its Jacobians at x (m), v (m/s), both (N, 3)."""
         force = self.force(x, v)
-        return StepJacobian(force, self._matrix("pos"), self._matrix("vel"))
+        return StepJacobian(force, *self.jacobians())
 
 
 def derived_jacobian(state: RunState) -> DerivedJacobian:
