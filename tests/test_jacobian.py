@@ -294,6 +294,10 @@ scene s""")
     st = state(tmp_path, text)
     with pytest.raises(SceneError, match="pull reads st, which the force item stretch"):
         derived_jacobian(st)
+    text = WHOLE.format(step="force = -c * pos; halve").replace(
+        "scene s", "attribute halve(v: vertex) { v.force += -0.5 * v.force }\nscene s")
+    with pytest.raises(SceneError, match="halve reads force"):
+        derived_jacobian(state(tmp_path, text))
 
 
 # ------------------------------------------------------------------------- the check

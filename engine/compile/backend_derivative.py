@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel, Topology
     from gmrules.engine.gmap import GMap
 
-__all__ = ["DerivativeProgram", "NoDerivativeError", "scatter_add"]
+__all__ = ["DerivativeProgram", "NoDerivativeError", "scatter_add", "store_cells", "wrt_cells"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -229,16 +229,8 @@ class DerivativeProgram:
 
     def cell_ids(self, topo: Topology) -> tuple[np.ndarray, np.ndarray]:
         """The written and read cells of every row: int64 (S, n) targets, (K, n) reads."""
-        orbit = self.ir.emb_type(self.target)[1]
-        rows = np.arange(topo.n, dtype=np.int64)
+        return store_cells(self.ir, self.target, topo), _ids(self.ir, self.cells, topo)
 
-        def ids(path: int, orb: tuple[int, ...]) -> np.ndarray:
-            return rows if is_row_cell(self.ir, path, orb) else topo.cid(path, orb)
-
-        targets = [ids(self.ir.stores[s].path, orbit) for s in self.stores]
-        reads = [ids(p, o) for p, o in self.cells]
-        return (np.array(targets, dtype=np.int64).reshape(len(targets), topo.n),
-                np.array(reads, dtype=np.int64).reshape(len(reads), topo.n))
 
     def run(self, kernel: Kernel, gmap: GMap, params: dict[str, float] | None,
             out: np.ndarray | None = None) -> np.ndarray:
@@ -266,3 +258,20 @@ class DerivativeProgram:
             self._fns[parallel] = fn
         fn(*args)
         return out
+
+
+def _ids(k: ir.KernelIR, cells: list[tuple[int, tuple[int, ...]]], topo: Topology
+         ) -> np.ndarray:
+    """The cell ids of (path, orbit) pairs for every row, int64 (len(cells), n)."""
+    rows = np.arange(topo.n, dtype=np.int64)
+    out = np.empty((len(cells), topo.n), dtype=np.int64)
+    for j, (path, orbit) in enumerate(cells):
+        out[j] = rows if is_row_cell(k, path, orbit) else topo.cid(path, orbit)
+    return out
+
+
+def store_cells(k: ir.KernelIR, target: str, topo: Topology) -> np.ndarray:
+    """The cell each row's stores into embedding ``target`` write, in store order, int64
+    (S, n)."""
+    orbit = k.emb_type(target)[1]
+    return _ids(k, [(w.path, orbit) for w in k.stores if w.emb == target], topo)

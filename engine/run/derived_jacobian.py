@@ -45,6 +45,7 @@ from gmrules.engine.compile.backend_derivative import (
     DerivativeProgram,
     NoDerivativeError,
     scatter_add,
+    store_cells,
 )
 from gmrules.engine.errors import SceneError
 from gmrules.engine.run.jacobian import StepJacobian
@@ -122,6 +123,9 @@ class DerivedJacobian:
         kernel = item.kernel.impl
         k = kernel.ir
         ops = tuple(w.op for w in k.stores if w.emb == "force")
+        if "force" in k.reads:
+            raise SceneError(f"rule {item.name} reads force, which the force items before "
+                             "it write: the derived Jacobian does not follow it yet")
         if k.guard is not None and "=" in ops:
             raise SceneError(f"rule {item.name}: a guarded '=' into force has no derived "
                              "Jacobian yet; write force with += under the guard")
@@ -146,16 +150,6 @@ class DerivedJacobian:
 
     # -------------------------------------------------------------- pattern
 
-    def _cells(self, gmap: GMap) -> list[tuple[_Part, np.ndarray]]:
-        """The written vertex of every store of every part, int64 (S, n)."""
-        out = []
-        for part in self.parts:
-            topo = part.kernel.topology(gmap)
-            prog = next(iter(part.programs.values()), None) or DerivativeProgram(
-                part.kernel.ir, "pos")
-            out.append((part, prog.cell_ids(topo)[0]))
-        return out
-
     def _pattern(self, wrt: str) -> _Pattern:
         gmap = self.state.gmap
         got = self._patterns.get(wrt)
@@ -165,7 +159,8 @@ class DerivedJacobian:
         overwrite = np.full(n, -1, dtype=np.int64)  # the last '=' store into each vertex
         seq = 0
         firsts: list[int] = []
-        for part, targets in self._cells(gmap):
+        for part in self.parts:
+            targets = store_cells(part.kernel.ir, "force", part.kernel.topology(gmap))
             firsts.append(seq)
             for s, op in enumerate(part.ops):
                 if op == "=":
