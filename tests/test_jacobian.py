@@ -80,7 +80,7 @@ def assert_matches_fd(st: StepItems, seed: int = 0, dx: float = 0.02,
         scale = np.abs(fd).max()
         assert (scale > 0) == must, (wrt, scale)
         err = np.abs(matrix.toarray() - fd).max()
-        assert err <= RTOL * max(scale, 1.0), (wrt, err, scale)
+        assert err <= RTOL * scale, (wrt, err, scale)  # 0 for a force that ignores wrt
 
 
 GRID = """gmap 2

@@ -88,7 +88,7 @@ class _Pattern:
     (n, S, 3, K, 3)) is the data position of that entry, ``nnz`` for a dropped one.
     """
 
-    version: int
+    version: tuple[int, int]  # (id of the G-map, its topology version)
     n: int
     indptr: np.ndarray
     indices: np.ndarray
@@ -151,9 +151,12 @@ class DerivedJacobian:
     # -------------------------------------------------------------- pattern
 
     def _pattern(self, wrt: str) -> _Pattern:
+        """The pattern of the Jacobian with respect to ``wrt``, rebuilt when the G-map or
+        its topology changed: every (row, store, read cell) block, less those a later
+        ``=`` store overwrites."""
         gmap = self.state.gmap
         got = self._patterns.get(wrt)
-        if got is not None and got.version == gmap.version:
+        if got is not None and got.version == (id(gmap), gmap.version):
             return got
         n = gmap.count_cells("vertex")
         overwrite = np.full(n, -1, dtype=np.int64)  # the last '=' store into each vertex
@@ -220,7 +223,8 @@ class DerivedJacobian:
             blockpos = at.reshape(rows, s, k, 3, 3).transpose(0, 1, 3, 2, 4)
             where.append(np.ascontiguousarray(blockpos).ravel())
         index = np.int32 if 3 * n < 2**31 and nnz < 2**31 else np.int64  # scipy's own choice
-        return _Pattern(self.state.gmap.version, n, indptr.astype(index),
+        gmap = self.state.gmap
+        return _Pattern((id(gmap), gmap.version), n, indptr.astype(index),
                         indices.astype(index), where)
 
     # --------------------------------------------------------------- calls
