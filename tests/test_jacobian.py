@@ -256,6 +256,8 @@ def test_pattern_is_rebuilt_after_a_topological_change(tmp_path: Path) -> None:
     x, v = perturbed(st)
     prov = derived_jacobian(st)
     before = prov(x, v)
+    prov(x + 0.01, v)
+    assert prov.builds == 2  # dfdx and dfdv, once
     rule = st.setup.symbols.rules["unsew_faces"]
     rep = bridge.apply_topological(st.gmap, rule, st.setup.symbols, "all", None, st.params)
     assert rep.applied > 0
@@ -263,6 +265,7 @@ def test_pattern_is_rebuilt_after_a_topological_change(tmp_path: Path) -> None:
     assert n > x.shape[0]  # the faces came apart: vertices split
     x2, v2 = perturbed(st, seed=1)
     after = prov(x2, v2)
+    assert prov.builds == 4  # rebuilt after the rewrite
     assert after.dfdx.shape == (3 * n, 3 * n) and after.dfdx.nnz != before.dfdx.nnz
     for wrt, matrix in (("pos", after.dfdx), ("vel", after.dfdv)):
         fd = finite_differences(prov, x2, v2, wrt)

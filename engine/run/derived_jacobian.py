@@ -106,6 +106,10 @@ class DerivedJacobian:
     Args:
         state: the run's state: ``gmap``, ``params`` and ``plan`` (its ``force_items``).
 
+    Attributes:
+        builds: how many patterns were built so far (one per matrix, then one per matrix
+            after each topology change).
+
     Raises:
         SceneError: a force item whose Jacobian cannot be derived (names the rule and why).
     """
@@ -116,6 +120,7 @@ class DerivedJacobian:
         self.parts = [self._part(i) for i in self.items if "force" in i.writes]
         self._chains()
         self._patterns: dict[str, _Pattern] = {}
+        self.builds = 0  # patterns built: one per matrix, and again after a topology change
         self._blocks: dict[tuple[int, str], np.ndarray] = {}
 
     def _part(self, item: PlanItem) -> _Part:
@@ -188,6 +193,7 @@ class DerivedJacobian:
     def _build(self, wrt: str, n: int, keys: list[np.ndarray], keep: list[np.ndarray]
                ) -> _Pattern:
         """The CSR pattern of the kept (row, store, cell) blocks and their data positions."""
+        self.builds += 1
         every = np.concatenate(keys) if keys else np.zeros(0, np.int64)
         kept = np.concatenate(keep) if keep else np.zeros(0, bool)
         blocks, inverse = np.unique(every[kept], return_inverse=True)
