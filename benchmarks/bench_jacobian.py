@@ -11,7 +11,8 @@ derived_jacobian`) at a perturbed state:
 
 Interleaved, ``--repeat`` times each: one force evaluation (write pos and vel, run the force
 items: the cost of one ``accel``) and one Jacobian (both matrices: the derivative kernels and
-the CSR assembly, the pattern already built).  Reported: the medians and their ratio, the
+the CSR assembly, the pattern already built), then the derivative kernels alone.  Reported:
+the medians and their ratio, the split between kernels and assembly, the
 pattern's first build and the derivative kernels' compile time (from the disk cache on a
 second run).  Threads as a run chooses them (``--threads`` to force a count).
 
@@ -102,7 +103,7 @@ def bench(name: str, text: str, folder: Path, backend: str, repeat: int,
         prov(x, v)  # compiles (or loads) the derivative kernels, builds the patterns
         first = time.perf_counter() - t0
         compile_s = sum(p.compile_s for part in prov.parts for p in part.programs.values())
-        force_ms, jac_ms = [], []
+        force_ms, jac_ms, kernel_ms = [], [], []
         for _ in range(repeat):
             t0 = time.perf_counter()
             prov.force(x, v)
@@ -110,11 +111,19 @@ def bench(name: str, text: str, folder: Path, backend: str, repeat: int,
             t0 = time.perf_counter()
             dfdx, dfdv = prov.jacobians()
             jac_ms.append(1e3 * (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            for part in prov.parts:  # the derivative kernels alone
+                for prog in part.programs.values():
+                    prog.run(part.kernel, items.gmap, items.params)
+            kernel_ms.append(1e3 * (time.perf_counter() - t0))
     f, j = statistics.median(force_ms), statistics.median(jac_ms)
+    k = statistics.median(kernel_ms)
     print(f"{name}: {x.shape[0]} vertices, {used} thread(s), nnz dfdx {dfdx.nnz}, "
           f"dfdv {dfdv.nnz}")
     print(f"  force evaluation {f:8.2f} ms   Jacobian (both, kernels + assembly) {j:8.2f} ms"
           f"   ratio {j / f:5.1f}")
+    print(f"  of which derivative kernels about {k:.2f} ms (timed alone, fresh buffers), "
+          f"assembly about {j - k:.2f} ms")
     print(f"  first call {first:.2f} s (kernel compile or cache load {compile_s:.2f} s, "
           "pattern build)")
 

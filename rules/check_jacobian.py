@@ -5,7 +5,9 @@ An integrator that solves with the Jacobians of the force (:data:`JACOBIAN_INTEG
 scalar code (:mod:`gmrules.rules.derivatives`).  A force item (an attribute rule or
 assignment before ``integrate`` that writes ``force``) that calls a built-in without a
 derivative (:func:`gmrules.rules.derivatives.no_derivative`: ``eigh``...) would stop the run,
-so it is an error here: ``E-no-derivative``, at the call.
+so it is an error here: ``E-no-derivative``, at the call; so is a reduction of ``pos`` or
+``vel`` over an orbit (``mean(f.<a0,a1>.pos)``), whose number of input cells is known only
+at run time.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 from gmrules.rules import ast
+from gmrules.rules.builtins import REDUCTIONS
 from gmrules.rules.derivatives import no_derivative
 from gmrules.rules.symbols import Symbols
 
@@ -50,6 +53,18 @@ def _body(item: ast.StepItem, symbols: Symbols) -> tuple[str, object] | None:
     return rule.name, (rule.guard, rule.body)
 
 
+def _reduced_input(call: ast.Call) -> str | None:
+    """``pos`` or ``vel`` when the call reduces it over an orbit (``mean(f.<a0,a1>.pos)``:
+    the number of cells, so of input directions, is known only at run time)."""
+    if call.func not in REDUCTIONS or len(call.args) != 1:
+        return None
+    arg = call.args[0]
+    if isinstance(arg, ast.Attr) and isinstance(arg.base, ast.OrbitSel) \
+            and arg.name in ("pos", "vel"):
+        return arg.name
+    return None
+
+
 def check_jacobian(step: ast.Step, symbols: Symbols, scene: str) -> None:
     """Report the calls without a derivative in the force items of a step whose integrator
     needs the Jacobians; diagnostics go to ``symbols``."""
@@ -65,7 +80,15 @@ def check_jacobian(step: ast.Step, symbols: Symbols, scene: str) -> None:
             continue
         name, body = found
         for call in _calls(body):
-            if call.func in lacking:
+            read = _reduced_input(call)
+            if read is not None:
+                symbols.error(call.span, "E-no-derivative",
+                              f"{call.func}() of {read} over an orbit has no derivative, and "
+                              f"'integrate {integrator}' needs the Jacobian of the force of "
+                              f"{name}",
+                              hint=f"read {read} at named cells (x.{read}, x.a0.{read}, ...) "
+                                   "instead of reducing it", rule=scene)
+            elif call.func in lacking:
                 symbols.error(call.span, "E-no-derivative",
                               f"{call.func}() has no derivative, and 'integrate {integrator}' "
                               f"needs the Jacobian of the force of {name}",

@@ -332,6 +332,14 @@ def test_a_builtin_without_derivative_is_a_check_error() -> None:
     assert "^^^^^^^" in text and "hint: integrate with an explicit integrator" in text
 
 
+def test_a_reduction_of_pos_is_a_check_error() -> None:
+    text = BAD.replace("mul(eigh(m), vec3(1, 0, 0))", "mean(t.<a0,a1,a2>.pos) - t.pos")
+    found = [d for d in check_text(text.replace("INTEGRATOR", "implicit_euler"), "bad.rules")
+             if d.severity == "error"]
+    assert [(d.code, d.line, d.col) for d in found] == [("E-no-derivative", 5, 16)]
+    assert found[0].message.startswith("mean() of pos over an orbit has no derivative")
+
+
 def test_an_explicit_integrator_needs_no_derivative() -> None:
     found = check_text(BAD.replace("INTEGRATOR", "symplectic_euler"), "bad.rules")
     assert not [d for d in found if d.severity == "error"]

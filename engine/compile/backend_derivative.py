@@ -52,7 +52,7 @@ __all__ = ["DerivativeProgram", "NoDerivativeError", "scatter_add", "store_cells
 
 @numba.njit(cache=True, nogil=True)
 def scatter_add(data: np.ndarray, where: np.ndarray, values: np.ndarray) -> None:
-    """``data[where[j]] += values[j]`` for every j, in order (float64 data, int64 where,
+    """``data[where[j]] += values[j]`` for every j, in order (float64 data, integer where,
     float64 values of where's size): the assembly of blocks into a matrix's data."""
     for j in range(where.size):
         data[where[j]] += values[j]

@@ -84,7 +84,7 @@ class _Part:
 class _Pattern:
     """The CSR pattern of one matrix and where every block entry lands in its data.
 
-    ``where[j]`` (one int64 array per derivative kernel, in the kernel's flat block order
+    ``where[j]`` (one int32 or int64 array per derivative kernel, in the kernel's flat block order
     (n, S, 3, K, 3)) is the data position of that entry, ``nnz`` for a dropped one.
     """
 
@@ -227,8 +227,9 @@ class DerivedJacobian:
                                                                          np.int64)
             at[u < 0] = nnz
             blockpos = at.reshape(rows, s, k, 3, 3).transpose(0, 1, 3, 2, 4)
-            where.append(np.ascontiguousarray(blockpos).ravel())
+            where.append(blockpos)
         index = np.int32 if 3 * n < 2**31 and nnz < 2**31 else np.int64  # scipy's own choice
+        where = [np.ascontiguousarray(w, dtype=index).ravel() for w in where]
         gmap = self.state.gmap
         return _Pattern((id(gmap), gmap.version), n, indptr.astype(index),
                         indices.astype(index), where)
