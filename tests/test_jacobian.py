@@ -101,6 +101,36 @@ def test_mass_spring_spring_and_viscosity(tmp_path: Path) -> None:
     assert_matches_fd(st)
 
 
+ONE_SPRING = """gmap 1
+use "std/mass_spring"
+scene s {
+    mesh polyline(1, length=1)
+    init { rest_state; edge_springs_constant }
+    step { force = vec3(gx, gy, gz) * mass; spring; integrate implicit_euler }
+}
+"""
+
+
+def test_one_spring_against_its_formula(tmp_path: Path) -> None:
+    """f0 = (ks (L - l0) + kd (v1 - v0)·u) u with u = (x1 - x0)/L: at rest velocities,
+    ∂f0/∂x1 = ks [(1 - l0/L)(I - u uᵀ) + u uᵀ] = K, ∂f0/∂v1 = kd u uᵀ = C, and the whole
+    matrices are [[-K, K], [K, -K]] and [[-C, C], [C, -C]] (l0 = 1 m)."""
+    ks, kd = 40.0, 0.25
+    st = state(tmp_path, ONE_SPRING, overrides={"ks": ks, "kd": kd})
+    x = np.array([[0.1, -0.2, 0.05], [1.3, 0.4, -0.3]])
+    d = x[1] - x[0]
+    length = np.linalg.norm(d)
+    u = d / length
+    uu = np.outer(u, u)
+    k = ks * ((1 - 1.0 / length) * (np.eye(3) - uu) + uu)
+    c = kd * uu
+    jac = derived_jacobian(st)(x, np.zeros_like(x))
+    np.testing.assert_allclose(jac.dfdx.toarray(), np.block([[-k, k], [k, -k]]), rtol=1e-12,
+                               atol=1e-12)
+    np.testing.assert_allclose(jac.dfdv.toarray(), np.block([[-c, c], [c, -c]]), rtol=1e-12,
+                               atol=1e-15)
+
+
 FACE_REST = """attribute face_rest(e: <a0>) {
     e.lf = norm(e.a0.rest - e.rest)
     e.kf = 40 + 10 * e.rest.x
