@@ -10,9 +10,10 @@ derived_jacobian`) at a perturbed state:
   the linear tet of a user (the rule of ``tests/test_jacobian.py``) after gravity.
 
 Interleaved, ``--repeat`` times each: one force evaluation (write pos and vel, run the force
-items: the cost of one ``accel``) and one Jacobian (both matrices: the derivative kernels and
-the CSR assembly, the pattern already built), then the derivative kernels alone.  Reported:
-the medians and their ratio, the split between kernels and assembly, the
+items: the cost of one ``accel``) and one provider call (the same, each item after its
+derivative kernels, then the CSR assembly of both matrices, the pattern already built).
+Reported: the medians, the Jacobians' share (the call less the force evaluation: derivative
+kernels and assembly) and its ratio to the force evaluation, the
 pattern's first build and the derivative kernels' compile time (from the disk cache on a
 second run).  Threads as a run chooses them (``--threads`` to force a count).
 
@@ -103,27 +104,21 @@ def bench(name: str, text: str, folder: Path, backend: str, repeat: int,
         prov(x, v)  # compiles (or loads) the derivative kernels, builds the patterns
         first = time.perf_counter() - t0
         compile_s = sum(p.compile_s for part in prov.parts for p in part.programs.values())
-        force_ms, jac_ms, kernel_ms = [], [], []
+        force_ms, call_ms = [], []
         for _ in range(repeat):
             t0 = time.perf_counter()
             prov.force(x, v)
             force_ms.append(1e3 * (time.perf_counter() - t0))
             t0 = time.perf_counter()
-            dfdx, dfdv = prov.jacobians()
-            jac_ms.append(1e3 * (time.perf_counter() - t0))
-            t0 = time.perf_counter()
-            for part in prov.parts:  # the derivative kernels alone
-                for prog in part.programs.values():
-                    prog.run(part.kernel, items.gmap, items.params)
-            kernel_ms.append(1e3 * (time.perf_counter() - t0))
-    f, j = statistics.median(force_ms), statistics.median(jac_ms)
-    k = statistics.median(kernel_ms)
+            jac = prov(x, v)
+            call_ms.append(1e3 * (time.perf_counter() - t0))
+        dfdx, dfdv = jac.dfdx, jac.dfdv
+    f, c = statistics.median(force_ms), statistics.median(call_ms)
+    j = c - f
     print(f"{name}: {x.shape[0]} vertices, {used} thread(s), nnz dfdx {dfdx.nnz}, "
           f"dfdv {dfdv.nnz}")
-    print(f"  force evaluation {f:8.2f} ms   Jacobian (both, kernels + assembly) {j:8.2f} ms"
-          f"   ratio {j / f:5.1f}")
-    print(f"  of which derivative kernels about {k:.2f} ms (timed alone, fresh buffers), "
-          f"assembly about {j - k:.2f} ms")
+    print(f"  force evaluation {f:8.2f} ms   provider call {c:8.2f} ms   Jacobians (the "
+          f"difference: derivative kernels + assembly) {j:8.2f} ms   ratio {j / f:5.1f}")
     print(f"  first call {first:.2f} s (kernel compile or cache load {compile_s:.2f} s, "
           "pattern build)")
 

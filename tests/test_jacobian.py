@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from gmrules.engine.errors import SceneError
 from gmrules.engine.run import bridge
 from gmrules.engine.run.derived_jacobian import DerivedJacobian, derived_jacobian
 from gmrules.engine.run.items import StepItems
@@ -318,19 +317,29 @@ def test_both_back_ends_give_the_same_jacobian(tmp_path: Path) -> None:
         np.testing.assert_allclose(m.data, n.data, rtol=1e-12, atol=1e-12)
 
 
-def test_a_value_passed_between_force_items_is_refused(tmp_path: Path) -> None:
-    text = WHOLE.format(step="force = vec3(gx, gy, gz) * mass; stretch; pull").replace(
-        "scene s", """embedding st : float on edge new default
-attribute stretch(e: edge) { e.st = norm(e.a0.pos - e.pos) }
-attribute pull(e: edge) { e.force += e.st * (e.a0.pos - e.pos) }
-scene s""")
-    st = state(tmp_path, text)
-    with pytest.raises(SceneError, match="pull reads st, which the force item stretch"):
-        derived_jacobian(st)
-    text = WHOLE.format(step="force = -c * pos; halve").replace(
-        "scene s", "attribute halve(v: vertex) { v.force += -0.5 * v.force }\nscene s")
-    with pytest.raises(SceneError, match="halve reads force"):
-        derived_jacobian(state(tmp_path, text))
+CHAINS = """embedding st : float on edge new default
+embedding F : mat3 on edge new default
+attribute stretch(e: edge) {
+    e.st = norm(e.a0.pos - e.pos)
+    e.F = outer(e.a0.pos - e.pos, e.a0.vel - e.vel) + I3
+}
+attribute pull(e: edge) {
+    e.force += e.st * mul(e.F, e.a0.pos - e.pos)
+    e.a0.force -= 2 * e.st * (e.a0.pos - e.pos)
+}
+attribute halve(v: vertex) { v.force += -0.5 * v.force + 0.1 * norm(v.force) * v.vel }
+"""
+
+
+def test_values_passed_between_force_items(tmp_path: Path) -> None:
+    """A float and a mat3 computed by one force item from pos and vel and read by the next,
+    and a force item that reads the force the earlier ones wrote."""
+    for step in ("force = -c * pos; stretch; pull; halve",
+                 "stretch; pull; halve; force = -c * pos + norm(vel) * vel; halve"):
+        text = WHOLE.format(step=step)  # the second: '=' drops what came before it
+        st = state(tmp_path, text.replace("scene s", CHAINS + "scene s"))
+        assert derived_jacobian(st).chained
+        assert_matches_fd(st, dx=0.05)
 
 
 # ------------------------------------------------------------------------- the check

@@ -30,6 +30,7 @@ import numba
 import numpy as np
 from gmrules.engine.compile.backend_numba import (
     _Codegen,
+    _suffixes,
     header,
     is_row_cell,
     load_source,
@@ -85,6 +86,7 @@ class _DerivCodegen(_Codegen):
         super().__init__(k, plan_layout(k))
         self.wrt = wrt
         self.wrt_cells = cells
+        self.size = ir.SIZES[k.emb_type(wrt)[0]]
         self.tan: dict[str, Tangent] = {}
 
     def cell(self, path: int, orbit: tuple[int, ...]) -> str:
@@ -92,8 +94,8 @@ class _DerivCodegen(_Codegen):
         if (path, orbit) in self.wrt_cells:
             kc = self.wrt_cells.index((path, orbit))
             v = self.emb(self.wrt)
-            for b in range(3):
-                self.tan[f"{v}[{name}, {b}]"] = {3 * kc + b: "1.0"}
+            for b, sfx in enumerate(_suffixes(self.k.emb_type(self.wrt)[0])):
+                self.tan[f"{v}[{name}{sfx}]"] = {self.size * kc + b: "1.0"}
         return name
 
     def emit(self, expr: str) -> str:
@@ -131,17 +133,17 @@ class _DerivCodegen(_Codegen):
             g = self.comps(k.guard)[0]
             self.line(f"if {g}:")
             self.depth = 3
-        kk = len(self.wrt_cells)
+        kk, m = len(self.wrt_cells), self.size
         for s, si in enumerate(stores):
             w = k.stores[si]
             if w.op not in ("=", "+=", "-="):
                 raise NoDerivativeError(k.name, f"'{w.op}' into {w.emb}")
             for a, x in enumerate(self.comps(w.value)):
                 tangent = self.tan.get(x, {})
-                for d in range(3 * kk):
+                for d in range(m * kk):
                     e = tangent.get(d, "0.0")
                     e = f"-({e})" if w.op == "-=" and e != "0.0" else e
-                    self.line(f"jac[i, {s}, {a}, {d // 3}, {d % 3}] = {e}")
+                    self.line(f"jac[i, {s}, {a}, {d // m}, {d % m}] = {e}")
         if not self.lines or self.lines[-1].endswith(":"):
             self.line("pass")
         return self.lines
@@ -164,8 +166,9 @@ class DerivativeProgram:
     Args:
         k: the rule's IR (hoisted as the rule's kernel runs it: hoisted values are invariant,
             so they have no tangent).
-        wrt: the input embedding (a vec3 on vertices: ``pos`` or ``vel``).
-        target: the output embedding (``force``).
+        wrt: the input embedding (``pos``, ``vel``, or a float, vec3 or mat3 value an earlier
+            rule computed from them), of M components.
+        target: the output embedding (``force``, or such a value), of T components.
 
     Attributes:
         stores: indices of the IR's stores into ``target`` (S).
@@ -183,6 +186,7 @@ class DerivativeProgram:
         self.target = target
         self.stores = tuple(i for i, w in enumerate(k.stores) if w.emb == target)
         self.cells = wrt_cells(k, wrt) if self.stores else []
+        self.sizes = (ir.SIZES[k.emb_type(target)[0]], ir.SIZES[k.emb_type(wrt)[0]])
         for h in k.hoisted:
             if any(isinstance(n, ir.Read | ir.Reduce) and n.emb == wrt for n in ir.walk(h)):
                 raise NoDerivativeError(k.name, f"a hoisted value of {wrt}")
@@ -195,8 +199,8 @@ class DerivativeProgram:
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
-        """The item shape of the blocks of one row: (S, 3, K, 3)."""
-        return (len(self.stores), 3, len(self.cells), 3)
+        """The item shape of the blocks of one row: (S, T, K, M)."""
+        return (len(self.stores), self.sizes[0], len(self.cells), self.sizes[1])
 
     def _generate(self, parallel: bool) -> str:
         got = self._sources.get(parallel)
@@ -234,7 +238,7 @@ class DerivativeProgram:
 
     def run(self, kernel: Kernel, gmap: GMap, params: dict[str, float] | None,
             out: np.ndarray | None = None) -> np.ndarray:
-        """The blocks of every row, float64 (n, S, 3, K, 3), at the G-map's current values
+        """The blocks of every row, float64 (n, S, T, K, M), at the G-map's current values
         (``kernel``: the rule's compiled kernel, whose gathered topology, parameters and
         hoisted values are used)."""
         topo, values, prm, hoisted = kernel.inputs(gmap, params)

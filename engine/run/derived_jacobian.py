@@ -8,16 +8,25 @@ run's state (a :class:`~gmrules.engine.run.items.StepItems`, or anything with ``
     jac = provider(x, v)          # StepJacobian: force (N, 3), dfdx, dfdv CSR (3N, 3N)
 
 A call writes ``x`` and ``v`` into ``pos`` and ``vel`` (as the integrators' ``accel`` does;
-they stay there), runs the force items (the kept items before ``integrate``) for the force,
-then each force item's derivative kernels (:mod:`gmrules.engine.compile.backend_derivative`:
-forward-mode differentiation of its scalar code, with respect to ``pos`` and to ``vel``),
-and assembles their 3×3 blocks into CSR matrices, rows and columns vertex-major (index
+they stay there) and runs the force items (the kept items before ``integrate``) for the
+force, each after its derivative kernels, which so see the state the item sees
+(:mod:`gmrules.engine.compile.backend_derivative`: forward-mode differentiation of its
+scalar code, with respect to ``pos``, ``vel`` and the values earlier items computed), then
+assembles their 3×3 blocks into CSR matrices, rows and columns vertex-major (index
 ``3 i + a``).  A rule that does not read ``pos`` (or ``vel``) contributes no block: gravity,
 ``force = vec3(gx, gy, gz) * mass``, has a zero Jacobian.
 
 The force is the sum of the items' contributions in step order, and an ``=`` store into
 ``force`` replaces what the earlier ones wrote into its cells: the blocks of an earlier
 contribution to a cell a later ``=`` overwrites are dropped.
+
+Chains.  A force item may read a value an earlier one wrote (a deformation gradient stored
+per tet, ``force`` itself): then each written float, vec3 or mat3 value V gets its own
+Jacobian, item by item, J_V = Σ_W (∂V/∂W) J_W over the values W its rule reads (``pos``:
+the identity for dfdx), plus the Jacobian V had before the item on the cells no ``=``
+overwrites; the derivative kernels give each ∂V/∂W, with W of 1, 3 or 9 components.  This
+path multiplies sparse matrices on each call; a step without chains (the usual one)
+assembles every block straight into one matrix.
 
 Sparsity.  The pattern (the distinct (written vertex, read vertex) pairs of every row) and
 the map from every block entry of every row to its CSR data position are built once,
@@ -30,13 +39,16 @@ Back ends.  The derivative kernels are numba kernels generated from the IR whate
 end runs the force rules: with ``--backend numpy`` the force comes from the numpy kernels
 and its Jacobians from the same derivative kernels as with numba.
 
-Not followed: an embedding that an earlier force item writes and a later one reads (a chain
-through an intermediate value), and a guarded rule's ``=`` into ``force``; both are a
-:class:`~gmrules.engine.errors.SceneError` when the provider is made.
+Not followed: a guarded rule's ``=`` (a :class:`~gmrules.engine.errors.SceneError` when the
+provider is made); reductions of ``pos``/``vel`` and built-ins without a derivative are
+check-time errors (:mod:`gmrules.rules.check_jacobian`).
 """
 
 from __future__ import annotations
 
+import functools
+import operator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -44,11 +56,12 @@ import numpy as np
 from gmrules.engine.compile.backend_derivative import (
     DerivativeProgram,
     NoDerivativeError,
-    scatter_add,
     store_cells,
 )
 from gmrules.engine.errors import SceneError
+from gmrules.engine.run.block_csr import BlockPattern, Blocks, assemble, block_pattern
 from gmrules.engine.run.jacobian import StepJacobian
+from gmrules.rules.ir import SIZES
 
 if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel
@@ -59,6 +72,8 @@ __all__ = ["DerivedJacobian", "derived_jacobian"]
 
 INPUTS = ("pos", "vel")
 """The embeddings the Jacobians are taken with respect to: dfdx, then dfdv."""
+
+_FLOAT = ("float", "vec3", "mat3")
 
 
 class RunState(Protocol):
@@ -72,31 +87,13 @@ class RunState(Protocol):
 
 @dataclass
 class _Part:
-    """One force item's derivative kernels and its stores into ``force``."""
+    """One force item: its derivative kernels by (target, input), and the ops of its stores
+    into each target, in order."""
 
     item: PlanItem
     kernel: Kernel
-    programs: dict[str, DerivativeProgram]
-    ops: tuple[str, ...]  # the op of each store into force, in order
-
-
-@dataclass
-class _Pattern:
-    """The CSR pattern of one matrix and where every block entry lands in its data.
-
-    ``where[j]`` (one int32 or int64 array per derivative kernel, in the kernel's flat block order
-    (n, S, 3, K, 3)) is the data position of that entry, ``nnz`` for a dropped one.
-    """
-
-    version: tuple[int, int]  # (id of the G-map, its topology version)
-    n: int
-    indptr: np.ndarray
-    indices: np.ndarray
-    where: list[np.ndarray]
-
-    @property
-    def nnz(self) -> int:
-        return int(self.indices.size)
+    programs: dict[tuple[str, str], DerivativeProgram]
+    ops: dict[str, tuple[str, ...]]
 
 
 class DerivedJacobian:
@@ -107,8 +104,10 @@ class DerivedJacobian:
         state: the run's state: ``gmap``, ``params`` and ``plan`` (its ``force_items``).
 
     Attributes:
-        builds: how many patterns were built so far (one per matrix, then one per matrix
-            after each topology change).
+        chained: whether a force item reads a value an earlier one computed (the Jacobians
+            then go through that value's own).
+        builds: how many patterns were built so far (one per matrix, then again after each
+            topology change).
 
     Raises:
         SceneError: a force item whose Jacobian cannot be derived (names the rule and why).
@@ -117,164 +116,182 @@ class DerivedJacobian:
     def __init__(self, state: RunState) -> None:
         self.state = state
         self.items = list(state.plan.force_items)
-        self.parts = [self._part(i) for i in self.items if "force" in i.writes]
-        self._chains()
-        self._patterns: dict[str, _Pattern] = {}
-        self.builds = 0  # patterns built: one per matrix, and again after a topology change
-        self._blocks: dict[tuple[int, str], np.ndarray] = {}
+        self.chained = False
+        written: set[str] = set()
+        self.parts = []
+        for item in self.items:
+            self.parts.append(self._part(item, written))
+            written |= set(self.parts[-1].ops)
+        self.builds = 0
+        self._patterns: dict[object, BlockPattern] = {}
+        self._version: tuple[int, int] | None = None
+        self._blocks: dict[tuple[int, str, str], np.ndarray] = {}
 
-    def _part(self, item: PlanItem) -> _Part:
+    def _part(self, item: PlanItem, written: set[str]) -> _Part:
+        """The derivative kernels of an item, given what the earlier items wrote."""
         assert item.kernel is not None
         kernel = item.kernel.impl
         k = kernel.ir
-        ops = tuple(w.op for w in k.stores if w.emb == "force")
-        if "force" in k.reads:
-            raise SceneError(f"rule {item.name} reads force, which the force items before "
-                             "it write: the derived Jacobian does not follow it yet")
-        if k.guard is not None and "=" in ops:
-            raise SceneError(f"rule {item.name}: a guarded '=' into force has no derived "
-                             "Jacobian yet; write force with += under the guard")
+        targets = [n for n, t, _ in k.embeddings
+                   if t in _FLOAT and n in k.writes and n not in INPUTS]
+        ops = {n: tuple(w.op for w in k.stores if w.emb == n) for n in targets}
+        if k.guard is not None and any("=" in o for o in ops.values()):
+            raise SceneError(f"rule {item.name}: a guarded '=' has no derived Jacobian yet; "
+                             "write with += under the guard")
+        inputs = [n for n in (*INPUTS, *sorted(written)) if n in k.reads]
+        self.chained = self.chained or any(n not in INPUTS for n in inputs)
         try:
-            programs = {wrt: DerivativeProgram(k, wrt) for wrt in INPUTS
-                        if any(n == wrt for n, _, _ in k.embeddings)}
+            programs = {(t, w): DerivativeProgram(k, w, t) for t in targets for w in inputs}
         except NoDerivativeError as err:
             raise SceneError(str(err)) from None
         return _Part(item, kernel, programs, ops)
 
-    def _chains(self) -> None:
-        """Refuse a force item that reads what an earlier one wrote, besides force."""
-        written: dict[str, str] = {}
-        for item in self.items:
-            used = sorted((item.reads - {"force"}) & written.keys())
-            if used:
-                raise SceneError(f"rule {item.name} reads {used[0]}, which the force item "
-                                 f"{written[used[0]]} writes: the derived Jacobian does not "
-                                 "follow a value from one force item to another yet")
-            for name in item.writes - {"force"}:
-                written.setdefault(name, item.name)
+    # -------------------------------------------------------------- patterns
 
-    # -------------------------------------------------------------- pattern
+    def _count(self, name: str) -> int:
+        return self.state.gmap.count_cells(self.state.gmap.embedding(name).orbit)
 
-    def _pattern(self, wrt: str) -> _Pattern:
-        """The pattern of the Jacobian with respect to ``wrt``, rebuilt when the G-map or
-        its topology changed: every (row, store, read cell) block, less those a later
-        ``=`` store overwrites."""
+    def _pattern(self, key: object, make: Callable[[], BlockPattern]) -> BlockPattern:
+        """A pattern, kept until the G-map or its topology changes."""
         gmap = self.state.gmap
-        got = self._patterns.get(wrt)
-        if got is not None and got.version == (id(gmap), gmap.version):
-            return got
-        n = gmap.count_cells("vertex")
-        overwrite = np.full(n, -1, dtype=np.int64)  # the last '=' store into each vertex
-        seq = 0
-        firsts: list[int] = []
-        for part in self.parts:
-            targets = store_cells(part.kernel.ir, "force", part.kernel.topology(gmap))
-            firsts.append(seq)
-            for s, op in enumerate(part.ops):
-                if op == "=":
-                    overwrite[targets[s]] = seq + s
-            seq += len(part.ops)
-        keys, keep = [], []
-        for part, first in zip(self.parts, firsts, strict=True):
-            prog = part.programs.get(wrt)
-            if prog is None or not prog.cells:
-                continue
-            targets, reads = prog.cell_ids(part.kernel.topology(gmap))
-            stores = np.arange(first, first + len(part.ops))[:, None, None]  # (S, 1, 1)
-            p = np.broadcast_to(targets[:, None, :], (len(part.ops), len(prog.cells),
-                                                      targets.shape[1]))
-            q = np.broadcast_to(reads[None, :, :], p.shape)
-            keys.append((p * n + q).transpose(2, 0, 1).ravel())  # (n, S, K)
-            keep.append(np.broadcast_to(stores >= overwrite[p], p.shape)
-                        .transpose(2, 0, 1).ravel())
-        got = self._patterns[wrt] = self._build(wrt, n, keys, keep)
+        if self._version != (id(gmap), gmap.version):
+            self._patterns.clear()
+            self._version = (id(gmap), gmap.version)
+        got = self._patterns.get(key)
+        if got is None:
+            got = self._patterns[key] = make()
+            self.builds += 1
         return got
 
-    def _build(self, wrt: str, n: int, keys: list[np.ndarray], keep: list[np.ndarray]
-               ) -> _Pattern:
-        """The CSR pattern of the kept (row, store, cell) blocks and their data positions."""
-        self.builds += 1
-        every = np.concatenate(keys) if keys else np.zeros(0, np.int64)
-        kept = np.concatenate(keep) if keep else np.zeros(0, bool)
-        blocks, inverse = np.unique(every[kept], return_inverse=True)
-        bp, bq = blocks // max(n, 1), blocks % max(n, 1)
-        per_row = np.bincount(bp, minlength=n)
-        start = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(per_row, out=start[1:])
-        rank = np.arange(blocks.size) - start[bp]
-        indptr = np.zeros(3 * n + 1, dtype=np.int64)
-        np.cumsum(np.repeat(3 * per_row, 3), out=indptr[1:])
-        a = np.arange(3)
-        # entry (block u, row a, column b) -> indptr[3 p_u + a] + 3 rank_u + b
-        entry = (indptr[3 * bp[:, None] + a][:, :, None] + 3 * rank[:, None, None]
-                 + a[None, None, :])  # (U, 3, 3)
-        indices = np.empty(indptr[-1], dtype=np.int64)
-        indices[entry.ravel()] = np.broadcast_to(3 * bq[:, None, None] + a[None, None, :],
-                                                 entry.shape).ravel()
-        nnz = int(indptr[-1])
-        slot = np.full(every.size, -1, dtype=np.int64)
-        slot[np.flatnonzero(kept)] = inverse.ravel()
-        where, offset = [], 0
-        for part in self.parts:
-            prog = part.programs.get(wrt)
-            if prog is None or not prog.cells:
-                continue
-            s, _, k, _ = prog.shape
-            rows = part.kernel.topology(self.state.gmap).n
-            u = slot[offset: offset + rows * s * k]  # (rows, S, K) flat
-            offset += rows * s * k
-            at = entry[np.maximum(u, 0)] if blocks.size else np.empty((u.size, 3, 3),
-                                                                         np.int64)
-            at[u < 0] = nnz
-            blockpos = at.reshape(rows, s, k, 3, 3).transpose(0, 1, 3, 2, 4)
-            where.append(blockpos)
-        index = np.int32 if 3 * n < 2**31 and nnz < 2**31 else np.int64  # scipy's own choice
-        where = [np.ascontiguousarray(w, dtype=index).ravel() for w in where]
+    def _direct(self, wrt: str) -> BlockPattern:
+        """The pattern of d force/d ``wrt`` without chains: every (row, store, read cell)
+        block of every item, less those a later ``=`` store overwrites."""
         gmap = self.state.gmap
-        return _Pattern((id(gmap), gmap.version), n, indptr.astype(index),
-                        indices.astype(index), where)
+        n = gmap.count_cells("vertex")
+        overwrite = np.full(n, -1, dtype=np.int64)  # the last '=' store into each vertex
+        firsts, seq = [], 0
+        for part in self.parts:
+            ops = part.ops.get("force", ())
+            targets = store_cells(part.kernel.ir, "force", part.kernel.topology(gmap))
+            firsts.append(seq)
+            for s, op in enumerate(ops):
+                if op == "=":
+                    overwrite[targets[s]] = seq + s
+            seq += len(ops)
+        kernels = []
+        for part, first in zip(self.parts, firsts, strict=True):
+            prog = part.programs.get(("force", wrt))
+            if prog is not None and prog.cells:
+                kernels.append(_blocks(gmap, part, prog, overwrite, first))
+        return block_pattern(n, n, 3, 3, kernels)
+
+    def _local(self, part: _Part, prog: DerivativeProgram) -> BlockPattern:
+        """The pattern of one item's d target/d input, less the blocks a later ``=`` store of
+        the same item overwrites."""
+        rows = self._count(prog.target)
+        overwrite = self._overwritten(part, prog.target, rows)
+        return block_pattern(rows, self._count(prog.wrt), *prog.sizes,
+                             [_blocks(self.state.gmap, part, prog, overwrite, 0)])
+
+    def _overwritten(self, part: _Part, target: str, rows: int) -> np.ndarray:
+        """The last ``=`` store of the item into each cell of ``target`` (-1: none)."""
+        out = np.full(rows, -1, dtype=np.int64)
+        cells = store_cells(part.kernel.ir, target, part.kernel.topology(self.state.gmap))
+        for s, op in enumerate(part.ops[target]):
+            if op == "=":
+                out[cells[s]] = s
+        return out
 
     # --------------------------------------------------------------- calls
 
-    def _matrix(self, wrt: str) -> Any:
-        import scipy.sparse as sp  # here: explicit runs never import scipy
-
-        pat = self._pattern(wrt)
+    def _evaluate(self, x: np.ndarray, v: np.ndarray, derive: bool) -> np.ndarray:
+        """Write x, v (N, 3) into ``pos``/``vel`` and run the force items; with ``derive``,
+        each item's derivative kernels first, on the state that item sees.  Returns the
+        force (N, 3), N."""
         gmap, params = self.state.gmap, self.state.params
-        data = np.zeros(pat.nnz + 1)
-        j = 0
-        for part in self.parts:
-            prog = part.programs.get(wrt)
-            if prog is None or not prog.cells:
-                continue
-            key = (id(part), wrt)
-            blocks = prog.run(part.kernel, gmap, params, self._blocks.get(key))
-            self._blocks[key] = blocks
-            scatter_add(data, pat.where[j], blocks.reshape(-1))
-            j += 1
-        size = 3 * pat.n
-        return sp.csr_matrix((data[:pat.nnz], pat.indices.copy(), pat.indptr.copy()),
-                             shape=(size, size))
-
-    def force(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Write x, v (N, 3) into ``pos``/``vel``, run the force items; the force (N, 3), N."""
-        gmap = self.state.gmap
         gmap.set_values("pos", x)
         gmap.set_values("vel", v)
-        for item in self.items:
+        for item, part in zip(self.items, self.parts, strict=True):
+            if derive:
+                for prog in part.programs.values():
+                    if prog.cells:
+                        key = (id(part), prog.target, prog.wrt)
+                        self._blocks[key] = prog.run(part.kernel, gmap, params,
+                                                     self._blocks.get(key))
             assert item.kernel is not None
-            item.kernel.run(gmap, self.state.params)
+            item.kernel.run(gmap, params)
         return np.array(gmap.values("force"), dtype=np.float64)
 
-    def jacobians(self) -> tuple[Any, Any]:
-        """(dfdx, dfdv), CSR (3N, 3N), at the G-map's current ``pos`` and ``vel``: the
-        derivative kernels and the assembly, not the force."""
-        return self._matrix("pos"), self._matrix("vel")
+    def _got(self, part: _Part, prog: DerivativeProgram) -> np.ndarray:
+        """The blocks the last :meth:`_evaluate` with ``derive`` computed."""
+        return self._blocks[(id(part), prog.target, prog.wrt)]
+
+    def _matrix(self, wrt: str) -> Any:
+        if self.chained:
+            return self._through_chains(wrt)
+        pattern = self._pattern(("direct", wrt), lambda: self._direct(wrt))
+        progs = [(p, p.programs[("force", wrt)]) for p in self.parts
+                 if ("force", wrt) in p.programs and p.programs[("force", wrt)].cells]
+        return assemble(pattern, [self._got(p, prog) for p, prog in progs])
+
+    def _through_chains(self, wrt: str) -> Any:
+        """d force/d ``wrt`` item by item: each written value's Jacobian is what its stores
+        add (the local blocks times the Jacobians of the values they read) plus, on the
+        cells no ``=`` store of the item overwrites, its Jacobian before the item."""
+        import scipy.sparse as sp  # here: explicit runs never import scipy
+
+        jac: dict[str, Any] = {}
+        for part in self.parts:
+            new = {}
+            for target, ops in part.ops.items():
+                terms = []
+                for (t, w), prog in part.programs.items():
+                    if t != target or not prog.cells or (w != wrt and w not in jac):
+                        continue
+                    pattern = self._pattern((id(part), t, w), lambda p=part, g=prog:
+                                            self._local(p, g))
+                    local = assemble(pattern, [self._got(part, prog)])
+                    terms.append(local if w == wrt else local @ jac[w])
+                old = jac.get(target)
+                if old is not None and "=" in ops:
+                    rows = self._count(target)
+                    keep = np.repeat(self._overwritten(part, target, rows) < 0,
+                                     ir_size(part, target)).astype(np.float64)
+                    old = sp.diags(keep) @ old
+                if old is not None:
+                    terms.append(old)
+                if terms:
+                    new[target] = functools.reduce(operator.add, terms).tocsr()
+            jac.update(new)
+        size = 3 * self.state.gmap.count_cells("vertex")
+        return jac.get("force", sp.csr_matrix((size, size)))
+
+    def force(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Write x, v (N, 3) into ``pos``/``vel``, run the force items; the force (N, 3), N
+        (what the integrators' ``accel`` computes, before dividing by the masses)."""
+        return self._evaluate(x, v, False)
 
     def __call__(self, x: np.ndarray, v: np.ndarray) -> StepJacobian:
         """The force and its Jacobians at x (m), v (m/s), both (N, 3)."""
-        force = self.force(x, v)
-        return StepJacobian(force, *self.jacobians())
+        force = self._evaluate(x, v, True)
+        return StepJacobian(force, self._matrix("pos"), self._matrix("vel"))
+
+
+def ir_size(part: _Part, name: str) -> int:
+    """Components of embedding ``name`` as the item's IR types it."""
+    return SIZES[part.kernel.ir.emb_type(name)[0]]
+
+
+def _blocks(gmap: GMap, part: _Part, prog: DerivativeProgram, overwrite: np.ndarray,
+            first: int) -> Blocks:
+    """Where a kernel's blocks go; a store (numbered from ``first``) is kept unless a later
+    ``=`` store (``overwrite``, per target cell) writes the same cell."""
+    targets, reads = prog.cell_ids(part.kernel.topology(gmap))
+    s, kk = len(prog.stores), len(prog.cells)
+    p = np.broadcast_to(targets.T[:, :, None], (targets.shape[1], s, kk))  # (n, S, K)
+    q = np.broadcast_to(reads.T[:, None, :], p.shape)
+    stores = np.arange(first, first + s)[None, :, None]
+    return Blocks(p, q, stores >= overwrite[p])
 
 
 def derived_jacobian(state: RunState) -> DerivedJacobian:
