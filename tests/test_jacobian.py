@@ -318,10 +318,15 @@ def test_both_back_ends_give_the_same_jacobian(tmp_path: Path) -> None:
 
 
 CHAINS = """embedding st : float on edge new default
+embedding strain : float on edge new default
 embedding F : mat3 on edge new default
 attribute stretch(e: edge) {
     e.st = norm(e.a0.pos - e.pos)
     e.F = outer(e.a0.pos - e.pos, e.a0.vel - e.vel) + I3
+}
+attribute shown(e: edge) when e.st > 0.1 {
+    e.strain = e.st - 1
+    e.force += 0.5 * e.strain * (e.a0.pos - e.pos)
 }
 attribute pull(e: edge) {
     e.force += e.st * mul(e.F, e.a0.pos - e.pos)
@@ -334,11 +339,14 @@ attribute halve(v: vertex) { v.force += -0.5 * v.force + 0.1 * norm(v.force) * v
 def test_values_passed_between_force_items(tmp_path: Path) -> None:
     """A float and a mat3 computed by one force item from pos and vel and read by the next,
     and a force item that reads the force the earlier ones wrote."""
-    for step in ("force = -c * pos; stretch; pull; halve",
+    for step in ("force = -c * pos; stretch; shown; pull; halve",
                  "stretch; pull; halve; force = -c * pos + norm(vel) * vel; halve"):
         text = WHOLE.format(step=step)  # the second: '=' drops what came before it
         st = state(tmp_path, text.replace("scene s", CHAINS + "scene s"))
-        assert derived_jacobian(st).chained
+        prov = derived_jacobian(st)
+        assert prov.chained
+        # strain, which no later item reads, has no kernels (its guarded '=' is no matter)
+        assert not any(t == "strain" for p in prov.parts for t, _ in p.programs)
         assert_matches_fd(st, dx=0.05)
 
 

@@ -117,23 +117,26 @@ class DerivedJacobian:
         self.state = state
         self.items = list(state.plan.force_items)
         self.chained = False
+        reads = [_ir(i).reads for i in self.items]
         written: set[str] = set()
         self.parts = []
-        for item in self.items:
-            self.parts.append(self._part(item, written))
+        for j, item in enumerate(self.items):
+            needed = {"force"}.union(*reads[j + 1:])  # what the Jacobian of force goes through
+            self.parts.append(self._part(item, written, needed))
             written |= set(self.parts[-1].ops)
         self.builds = 0
         self._patterns: dict[object, BlockPattern] = {}
         self._version: tuple[int, int] | None = None
         self._blocks: dict[tuple[int, str, str], np.ndarray] = {}
 
-    def _part(self, item: PlanItem, written: set[str]) -> _Part:
-        """The derivative kernels of an item, given what the earlier items wrote."""
+    def _part(self, item: PlanItem, written: set[str], needed: set[str]) -> _Part:
+        """The derivative kernels of an item, given what the earlier items wrote and what
+        the force or the later items read."""
         assert item.kernel is not None
         kernel = item.kernel.impl
         k = kernel.ir
         targets = [n for n, t, _ in k.embeddings
-                   if t in _FLOAT and n in k.writes and n not in INPUTS]
+                   if t in _FLOAT and n in k.writes and n in needed and n not in INPUTS]
         ops = {n: tuple(w.op for w in k.stores if w.emb == n) for n in targets}
         if k.guard is not None and any("=" in o for o in ops.values()):
             raise SceneError(f"rule {item.name}: a guarded '=' has no derived Jacobian yet; "
@@ -275,6 +278,12 @@ class DerivedJacobian:
         """The force and its Jacobians at x (m), v (m/s), both (N, 3)."""
         force = self._evaluate(x, v, True)
         return StepJacobian(force, self._matrix("pos"), self._matrix("vel"))
+
+
+def _ir(item: PlanItem) -> Any:
+    """The IR an item's kernel runs."""
+    assert item.kernel is not None
+    return item.kernel.impl.ir
 
 
 def ir_size(part: _Part, name: str) -> int:
