@@ -259,7 +259,7 @@ class DerivedJacobian:
                 if old is not None and "=" in ops:
                     rows = self._count(target)
                     keep = np.repeat(self._overwritten(part, target, rows) < 0,
-                                     ir_size(part, target)).astype(np.float64)
+                                     _size(part, target)).astype(np.float64)
                     old = sp.diags(keep) @ old
                 if old is not None:
                     terms.append(old)
@@ -286,7 +286,7 @@ def _ir(item: PlanItem) -> Any:
     return item.kernel.impl.ir
 
 
-def ir_size(part: _Part, name: str) -> int:
+def _size(part: _Part, name: str) -> int:
     """Components of embedding ``name`` as the item's IR types it."""
     return SIZES[part.kernel.ir.emb_type(name)[0]]
 
