@@ -4,17 +4,19 @@ of the numba back end's scalar code.
 The numba back end (:mod:`.backend_numba`) expands a rule into straight-line scalar statements
 ``tN = <expression>``.  A derivative kernel generates the same statements and, after each, its
 tangents ``tN_d = <expression>`` (:func:`gmrules.rules.derivatives.derive`), one per input
-direction the value depends on.  The directions are the components of the input embedding
-``wrt`` (``pos`` or ``vel``, a vec3 on vertices) at each distinct cell the rule reads it from:
-for K such cells (path, orbit) there are 3K directions, direction ``3 k + b`` being component
-b of cell k.  Every built-in whose expansion is made of differentiable elementary operations
-gets a derivative this way; a conditional takes the tangent of its branch.
+direction the value depends on.  The directions are the M components of the input embedding
+``wrt`` (``pos`` or ``vel``, a vec3 on vertices, M = 3; or a float, vec3 or mat3 value an
+earlier rule computed) at each distinct cell (path, orbit) the rule reads it from: for K such
+cells there are M·K directions, direction ``M k + b`` being component b at read cell k.
+Every built-in whose expansion is made of differentiable elementary operations gets a
+derivative this way; a conditional takes the tangent of its branch.
 
-For the S stores of a row into the output embedding (``force``), the kernel writes
-``jac[row, s, a, k, b]`` = ∂(component a of store s's value)/∂(component b of ``wrt`` at read
-cell k), negated for ``-=``: 3×3 blocks per (written cell, read cell) pair of the row.  A
-guarded rule's masked rows are left as the caller filled them (zero).  Assembling the blocks
-into a matrix is the caller's (:mod:`gmrules.engine.run.derived_jacobian`).
+For the S stores of a row into the output embedding (``force``, or a value of T components),
+the kernel writes ``jac[row, s, a, k, b]`` = ∂(component a of store s's value)/∂(component b
+of ``wrt`` at read cell k), negated for ``-=``: T×M blocks (3×3 for ∂force/∂pos) per
+(written cell, read cell) pair of the row.  A guarded rule's masked rows are left as the
+caller filled them (zero).  Assembling the blocks into a matrix is the caller's
+(:mod:`gmrules.engine.run.block_csr`, :mod:`gmrules.engine.run.derived_jacobian`).
 
 The kernel is generated code like any other: validated by :func:`validate_source`, cached on
 disk under its hash, compiled by numba.  It runs whatever back end runs the rule itself (the
