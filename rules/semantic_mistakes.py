@@ -299,5 +299,13 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "2-G-map",
         'use "std/topology3d"\n',
         "a library of another dimension"),
+    SemanticMistake(
+        "E-no-derivative", "mean() of pos over an orbit has no derivative, and 'integrate "
+        "implicit_euler' needs the Jacobian of the force of centre",
+        "attribute centre(f: face) {\n"
+        "  f.force += mean(f.<a0,a1>.pos) - f.pos\n}\n"
+        "scene s { mesh grid(2, 2); step { centre; integrate implicit_euler } }\n",
+        "a force without a derivative (a reduction of pos), for an integrator that needs the "
+        "Jacobian"),
 )
 """Every known semantic mistake; an empty message is that of the module that reports it."""

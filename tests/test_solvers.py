@@ -260,7 +260,7 @@ attribute pull(f: face) {
 scene s {
     mesh grid(3, 2, size=(3, 2))
     fix v.pos.x < 0.5
-    step { force = vec3(0, 0, 0); pull; integrate implicit_euler }
+    step { force = vec3(0, 0, 0); pull; integrate symplectic_euler }
     run 1 steps
 }
 """

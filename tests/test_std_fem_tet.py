@@ -31,7 +31,7 @@ N, SIZE = (3, 3, 3), (0.6, 0.45, 0.3)
 MODELS = {  # rule, corot_polar, reference model
     "linear": ("tet_linear", 0, "linear"),
     "corot_qr": ("tet_corotational", 0, "corot_qr"),
-    "corot_polar": ("tet_corotational", 1, "corot_polar"),
+    "corot_polar": ("tet_corotational_polar", 1, "corot_polar"),
     "stvk": ("tet_stvk", 0, "stvk"),
     "snh": ("tet_neohookean", 0, "snh"),
 }
@@ -41,7 +41,7 @@ INVARIANT = ["corot_qr", "corot_polar", "stvk", "snh"]
 def _setup(tmp_path: Path, mesh: str, polar: int) -> SceneSetup:
     path = tmp_path / f"tet{polar}.rules"
     path.write_text(f'gmap 3\nuse "std/fem_tet"\nparam young = {E}, poisson = {NU}, '
-                    f"corot_polar = {polar}\nscene t {{ mesh {mesh} }}\n")
+                    f"\nscene t {{ mesh {mesh} }}\n")
     return setup_scene(path)
 
 
@@ -222,14 +222,14 @@ def test_any_corner_order(tmp_path: Path) -> None:
 SCENE = """gmap 3
 use "std/fem_tet"
 use "std/mass3d"
-param corot_polar = 1, dt = 1e-4
+param dt = 1e-4
 scene beam {
     mesh box(4, 1, 1, size=(0.4, 0.1, 0.1), kind="tet")
     init { rest_state; tet_rest; corner_mass; lump_mass }
     fix v.pos.x < 0.001
     step {
         force = vec3(gx, gy, gz) * mass
-        tet_linear; tet_corotational; tet_stvk; tet_neohookean
+        tet_linear; tet_corotational; tet_corotational_polar; tet_stvk; tet_neohookean
         integrate symplectic_euler
     }
     run 5 steps

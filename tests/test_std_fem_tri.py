@@ -30,7 +30,7 @@ W, H, SIZE = 4, 3, (0.8, 0.45)
 MODELS = {  # rule, corot_polar, reference model
     "linear": ("tri_linear", 0, "linear"),
     "corot_qr": ("tri_corotational", 0, "corot_qr"),
-    "corot_polar": ("tri_corotational", 1, "corot_polar"),
+    "corot_polar": ("tri_corotational_polar", 1, "corot_polar"),
     "stvk": ("tri_stvk", 0, "stvk"),
     "snh": ("tri_neohookean", 0, "snh"),
 }
@@ -59,7 +59,7 @@ class Sheet:
     def __init__(self, tmp_path: Path, polar: int) -> None:
         path = tmp_path / f"tri{polar}.rules"
         path.write_text(f'gmap 2\nuse "std/fem_tri"\nparam young = {E}, poisson = {NU}, '
-                        f"thickness = {T}, corot_polar = {polar}\n"
+                        f"thickness = {T}\n"
                         f'scene t {{ mesh grid({W}, {H}, size=({SIZE[0]}, {SIZE[1]}), '
                         f'tri="alternate") }}\n')
         self.setup = setup_scene(path)
@@ -187,14 +187,14 @@ def test_a_scene_runs_on_numba(tmp_path: Path, capsys: pytest.CaptureFixture[str
     scene.write_text("""gmap 2
 use "std/fem_tri"
 use "std/mass2d"
-param corot_polar = 1, dt = 1e-4
+param dt = 1e-4
 scene sheet {
     mesh grid(4, 3, size=(0.4, 0.3), tri="alternate")
     init { rest_state; tri_rest; corner_mass; lump_mass }
     fix v.pos.y > 0.299
     step {
         force = vec3(gx, gy, gz) * mass
-        tri_linear; tri_corotational; tri_stvk; tri_neohookean
+        tri_linear; tri_corotational; tri_corotational_polar; tri_stvk; tri_neohookean
         integrate symplectic_euler
     }
     run 5 steps

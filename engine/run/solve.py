@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from gmrules.engine.errors import SceneError, SolverError
 from gmrules.engine.gmap import GMap
-from gmrules.engine.run.fd_jacobian import FDJacobian, vertex_pattern
+from gmrules.engine.run.derived_jacobian import DerivedJacobian
 from gmrules.engine.run.jacobian import JacobianProvider
 from gmrules.engine.run.scheduler import PlanItem
 from gmrules.engine.run.stability import vertex_arrays
@@ -45,14 +45,27 @@ HINTS = {
 """The hint of each :attr:`gmrules.physics.solvers.SolveError.reason`."""
 
 
+@dataclass
+class _RunView:
+    """What the derived provider reads of a run: its G-map and live parameters."""
+
+    gmap: GMap
+    params: dict[str, float]
+
+
 def provider_for(gmap: GMap, items: Sequence[PlanItem], force: Force,
                  params: dict[str, float]) -> JacobianProvider:
-    """The Jacobian provider of the step's force ``items`` on ``gmap`` (the finite-difference
-    one, which only needs ``force``: the items run at a state; ``params`` is the run's live
-    parameter dict, for a provider that runs kernels of its own)."""
-    kernels = [i.kernel.impl for i in items if i.kernel is not None]
-    reads_vel = any("vel" in i.reads for i in items)
-    return FDJacobian(force, vertex_pattern(gmap, kernels), reads_vel)
+    """The Jacobian provider of the step's force ``items`` on ``gmap``: the compiler's
+    (:mod:`gmrules.engine.run.derived_jacobian`, forward-mode derivatives of the force
+    kernels), which follows topology changes itself.  ``force`` (the items run at a state)
+    is what :class:`~gmrules.engine.run.fd_jacobian.FDJacobian`, the finite-difference
+    reference, would take; ``params`` is the run's live parameter dict.
+
+    Raises:
+        SceneError: a force item whose Jacobian cannot be derived (names it and why).
+    """
+    del force  # the derived provider runs the force kernels itself
+    return DerivedJacobian(_RunView(gmap, params), items)
 
 
 def resolve_options(integ: Integrator, node: Any, params: dict[str, float]
@@ -140,7 +153,7 @@ class JacobianStep:
         self.run_kernel = run_kernel
         self.totals = SolverTotals()
         self._provider: JacobianProvider | None = None
-        self._built_for: tuple[GMap, int] | None = None  # the G-map and its version
+        self._built_for: GMap | None = None
 
     def _force(self, gmap: GMap) -> Force:
         has_vel = "vel" in gmap.embeddings
@@ -155,12 +168,10 @@ class JacobianStep:
         return force
 
     def provider(self, gmap: GMap, params: dict[str, float]) -> JacobianProvider:
-        """The provider for the current topology (built again after a rewrite)."""
-        built = self._built_for
-        if self._provider is None or built is None or built[0] is not gmap \
-                or built[1] != gmap.version:
+        """The provider of this G-map (it follows the rewrites of the topology itself)."""
+        if self._provider is None or self._built_for is not gmap:
             self._provider = provider_for(gmap, self.items, self._force(gmap), params)
-            self._built_for = (gmap, gmap.version)
+            self._built_for = gmap  # the provider rebuilds its pattern after a rewrite
         return self._provider
 
     def run(self, gmap: GMap, params: dict[str, float], step: int, t: float, dt: float
