@@ -78,7 +78,9 @@ def _raise_if_errors(symbols: Symbols, before: int) -> None:
 
 
 def _defaults(params: list[str], symbols: Symbols) -> tuple[float | None, ...]:
-    return tuple(constant_value(symbols.params[p].value, symbols) for p in params)
+    """Declared values of the parameters; the clock's are 0 (its value outside a run)."""
+    return tuple(0.0 if p in ir.CLOCK_PARAMS else constant_value(symbols.params[p].value,
+                                                                  symbols) for p in params)
 
 
 def _embeddings(el: Elaborator) -> tuple[tuple[str, str, tuple[int, ...]], ...]:
@@ -155,6 +157,8 @@ class _Hoister:
                 return False
             if isinstance(n, ir.LetRef) and not self.let_invariant[n.index]:
                 return False
+            if isinstance(n, ir.ParamRef) and self.kernel.params[n.index] in ir.CLOCK_PARAMS:
+                return False  # t and step change every step
         return True
 
     @staticmethod
@@ -192,7 +196,8 @@ def hoist(kernel: ir.KernelIR, invariant: frozenset[str]) -> ir.KernelIR:
 
     Each maximal such subexpression that computes something from embeddings (not a bare read)
     becomes a :class:`~gmrules.rules.ir.HoistRef` into ``hoisted``; the engine computes them
-    once per topology version (and parameter values).  A let whose value is invariant is kept
+    once per topology version (and parameter values).  What reads the clock (``t``,
+    ``step``) is not invariant.  A let whose value is invariant is kept
     (its value becomes a HoistRef) and makes later uses invariant too.  Embeddings the rule
     writes are never invariant.
 

@@ -24,6 +24,8 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 __all__ = [
+    "CLOCK",
+    "CLOCK_PARAMS",
     "SCALAR_TYPES",
     "SIZES",
     "Binary",
@@ -52,6 +54,16 @@ SIZES = {"bool": 1, "int": 1, "float": 1, "vec3": 3, "mat3": 9}
 
 SCALAR_TYPES = ("bool", "int", "float")
 
+CLOCK: dict[str, tuple[str, str]] = {"t": ("float", "@t"), "step": ("int", "@step")}
+"""The run's clock, readable in every expression: name -> (type, the parameter name its value
+is passed under).  ``t`` is the simulated time (s), ``step`` the number of steps done before
+the current one; both are 0 in ``init`` and outside a run.  The parameter names start with
+``@``, which no identifier does, so that a user's ``param t`` stays a different value."""
+
+CLOCK_PARAMS = frozenset(key for _, key in CLOCK.values())
+"""The parameter names of the clock (:class:`ParamRef` to them change every step: never
+hoisted)."""
+
 
 @dataclass(frozen=True)
 class Path:
@@ -74,7 +86,8 @@ class Const:
 
 @dataclass(frozen=True)
 class ParamRef:
-    """A parameter (always ``float``), by its index in the IR's ``params``."""
+    """A parameter (``float``; ``int`` for the clock's ``step``), by its index in the IR's
+    ``params``."""
 
     type: str
     index: int

@@ -65,7 +65,8 @@ _TERMINAL_SPELLING = {
 _DECLARATION_START = frozenset(
     {"gmap", "use", "param", "embedding", "rule", "attribute", "scene"}
 )
-_EXPRESSION_START = frozenset({"NAME", "NUMBER", "STRING", "(", "-", "not", "true", "false"})
+_EXPRESSION_START = frozenset({"NAME", "NUMBER", "STRING", "(", "-", "not", "true", "false",
+                               "step"})
 
 
 # ------------------------------------------------------------------------- the lark parser
@@ -420,6 +421,10 @@ class _ToAst(Transformer_NonRecursive):
 
     def name(self, meta: Any, items: list[Any]) -> ast.Name:
         return ast.Name(str(items[0]), span=self._span(meta))
+
+    def step_number(self, meta: Any, items: list[Any]) -> ast.Name:
+        """``step`` in an expression: the step number, a name the checker resolves."""
+        return ast.Name("step", span=self._span(meta))
 
     def call(self, meta: Any, items: list[Any]) -> ast.Call:
         args: list[Any] = []

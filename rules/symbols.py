@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from gmrules.rules import ast
 from gmrules.rules.errors import Diagnostic
+from gmrules.rules.ir import CLOCK
 
 __all__ = ["EmbeddingInfo", "Symbols", "collect", "diagnostic_at"]
 
@@ -192,6 +193,10 @@ def _declare(table: dict, name: str, decl: object, span: ast.Span, symbols: Symb
 def _param(p: ast.Param, symbols: Symbols) -> None:
     """A parameter declared again in a later file overrides the earlier value (a library
     gives defaults, the user's file sets them); twice in one file is an error."""
+    if p.name in CLOCK:
+        symbols.warning(p.span, "W-hides-clock", f"parameter '{p.name}' hides the simulated "
+                        f"time '{p.name}' in every expression", hint="choose another name "
+                        "(expressions read the current time as t)")
     first = symbols.params.get(p.name)
     if first is not None and first.span.file != p.span.file:
         symbols.params[p.name] = p
@@ -212,6 +217,10 @@ def _embedding_decl(d: ast.EmbeddingDecl, symbols: Symbols) -> None:
     info = _embedding(d, symbols)
     if info is None:
         return
+    if d.name in CLOCK:
+        symbols.warning(d.span, "W-hides-clock", f"embedding '{d.name}' hides the simulated "
+                        f"time '{d.name}' where embeddings are read bare (whole assignments)",
+                        hint="choose another name")
     first = symbols.embeddings.get(d.name)
     if first is not None and _same_embedding(first, info):
         if first.decl.policy is None and d.policy is not None:

@@ -220,10 +220,10 @@ class Elaborator:
             self.paths.append(path)
         return self.paths.index(path)
 
-    def _param(self, name: str) -> ir.ParamRef:
+    def _param(self, name: str, type_: str = "float") -> ir.ParamRef:
         if name not in self.params:
             self.params.append(name)
-        return ir.ParamRef("float", self.params.index(name))
+        return ir.ParamRef(type_, self.params.index(name))
 
     def _use_emb(self, name: str) -> tuple[str, tuple[int, ...]]:
         info = self.symbols.embeddings[name]
@@ -237,6 +237,11 @@ class Elaborator:
             what = "a rule variable" if old.kind == "dart" else "an earlier let"
             self.report(let.span, "E-duplicate-let", f"'{let.name}' is already {what}",
                         hint="choose another name")
+        elif let.name in ir.CLOCK:
+            self.report.warning(let.span, "W-hides-clock",
+                                f"this let '{let.name}' hides the simulated time "
+                                f"'{let.name}' in the rest of the rule",
+                                hint="choose another name to read the time")
         node = self.value(let.value)
         if node is None:
             return
@@ -251,8 +256,11 @@ class Elaborator:
         if c is None:
             return None
         if isinstance(c, _Dart):
-            self.report(e.span, "E-dart-as-value", "this is a dart, not a value",
-                        hint="read an embedding of its cell, e.g. '.pos'")
+            hint = "read an embedding of its cell, e.g. '.pos'"
+            if isinstance(e, ast.Name) and e.id in ir.CLOCK:
+                hint = (f"the rule variable '{e.id}' hides the simulated time here: rename "
+                        "the variable to read the time")
+            self.report(e.span, "E-dart-as-value", "this is a dart, not a value", hint=hint)
             return None
         if isinstance(c, _Orbit | _OrbitRead):
             self.report(e.span, "E-orbit-outside-reduction",
@@ -312,6 +320,8 @@ class Elaborator:
             return self._param(e.id)
         if self.bare_root is not None and e.id in self.symbols.embeddings:
             return self._bare_read(e)
+        if e.id in ir.CLOCK:
+            return self._param(ir.CLOCK[e.id][1], ir.CLOCK[e.id][0])
         if e.id in CONSTANTS:
             t, v = CONSTANTS[e.id]
             return ir.Const(t, v)

@@ -253,6 +253,8 @@ class _Codegen:
         if isinstance(node, ir.Const):
             return [_lit(v) for v in node.value]
         if isinstance(node, ir.ParamRef):
+            if node.type == "int":  # the clock's step, passed as an exact float
+                return [self.emit(f"int(prm[{int(node.index)}])")]
             return [f"prm[{int(node.index)}]"]
         if isinstance(node, ir.Read):
             q = self.cell(node.path, self.orbit_of[node.emb])

@@ -311,7 +311,8 @@ class NumpyEvaluator:
         if isinstance(node, ir.Const):
             return list(node.value)
         if isinstance(node, ir.ParamRef):
-            return [float(inp.params[node.index])]
+            value = inp.params[node.index]
+            return [int(value) if node.type == "int" else float(value)]
         if isinstance(node, ir.Read):
             return inp.read(node.path, node.emb, node.type)
         if isinstance(node, ir.Reduce):

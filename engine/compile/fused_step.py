@@ -50,6 +50,7 @@ from gmrules.engine.compile.worker import (
 )
 from gmrules.engine.gmap import GMap
 from gmrules.physics import fused as fused_rows
+from gmrules.rules.ir import CLOCK_PARAMS
 
 __all__ = ["FusedRun", "FusedStep", "fusable_integrator", "fused_runs"]
 
@@ -162,6 +163,7 @@ class FusedStep:
         self.job: BackgroundCompile | None = None
         self.failed: str | None = None
         self._token: tuple[Any, ...] | None = None
+        self._clock: tuple[tuple[np.ndarray, int, str], ...] = ()
         self._call: tuple[Any, ...] = ()
         self.bad = np.zeros(max(len(self.kernels), 1), dtype=np.int64)
 
@@ -235,11 +237,14 @@ class FusedStep:
         args: list[Any] = []
         arrays: dict[Resource, np.ndarray] = {}
         invariant: list[tuple[int, Any]] = []
+        clock: list[tuple[np.ndarray, int, str]] = []
         for kernel in self.kernels:
             topo = kernel.topology(gmap)
             values = kernel._values(gmap)
             prm = _param_array(kernel.ir.params, kernel.ir.param_defaults, params,
                                kernel.ir.name)
+            clock += [(prm, k, p) for k, p in enumerate(kernel.ir.params)
+                      if p in CLOCK_PARAMS]
             hoisted = kernel._hoisted_values(topo, values, prm)
             args += [*kernel._program._static_args(topo), prm, *hoisted]
             arrays.update((("emb", e), a) for e, a in values.items())
@@ -267,12 +272,14 @@ class FusedStep:
         if self.integrator is not None:
             written += [arrays[("emb", "pos")], arrays[("emb", "vel")]]
         self._call = tuple(args)
-        self._token = (gmap, gmap.version, dict(params), tuple(live), tuple(invariant),
+        self._clock = tuple(clock)
+        self._token = (gmap, gmap.version, _unclocked(params), tuple(live), tuple(invariant),
                        tuple({id(a): a for a in written}.values()))
 
     def _valid(self, gmap: GMap, params: Mapping[str, float]) -> bool:
         tok = self._token
-        if tok is None or tok[0] is not gmap or tok[1] != gmap.version or tok[2] != params:
+        if tok is None or tok[0] is not gmap or tok[1] != gmap.version \
+                or tok[2] != _unclocked(params):
             return False
         embeddings = gmap.embeddings
         for name, emb, arr in tok[3]:
@@ -342,6 +349,8 @@ already) while the caller goes on: this returns
             self._gather(gmap, params)
         if self._fn is None and not self.prepare(gmap, params):
             raise RuntimeError(f"the fused step cannot run: {self.failed}")
+        for prm, k, name in self._clock:  # t and step change every call, in place
+            prm[k] = float(params.get(name, 0.0))
         ke = float(self._fn(*self._call))
         assert self._token is not None
         for a in self._token[5]:
@@ -349,6 +358,11 @@ already) while the caller goes on: this returns
         self.calls += 1
         self.seconds += time.perf_counter() - t0
         return ke
+
+
+def _unclocked(params: Mapping[str, float]) -> dict[str, float]:
+    """The parameters without the clock's (which are refreshed at every call instead)."""
+    return {k: v for k, v in params.items() if k not in CLOCK_PARAMS}
 
 
 # ------------------------------------------------------------------------ step runs

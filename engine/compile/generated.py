@@ -20,7 +20,8 @@ from pathlib import Path
 __all__ = ["execute", "validate_source"]
 
 _ALLOWED = frozenset({
-    "math", "np", "numpy", "as", "njit", "prange", "numba", "kernel", "range", "float", "abs",
+    "math", "np", "numpy", "as", "njit", "prange", "numba", "kernel", "range", "float", "int",
+    "abs",
     "import", "from", "def", "return", "for", "in", "if", "else", "and", "or", "not", "pass",
     "True", "False", "parallel", "fastmath", "cache", "error_model", "nogil", "shape", "sqrt",
     "exp", "log", "sin", "cos", "tan", "floor", "acos", "asin", "atan", "atan2", "inf", "nan",

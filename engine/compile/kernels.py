@@ -7,7 +7,8 @@ version in a :class:`Topology` and reused by every call: the darts of every path
 d]`` fancy indexing), the cell of each path's dart for each orbit type read, the orbit → cell
 CSRs of reductions, and the cell → contribution CSRs of ``+=``-style writes.  Invariant
 subexpressions (see :func:`gmrules.rules.compile.hoist`) are computed once per topology
-version, values of the invariant embeddings and parameter values.
+version, values of the invariant embeddings and parameter values (the clock, ``t`` and
+``step``, is never hoisted and is left out of that key).
 
 Two back ends execute a kernel: ``"numba"`` (the default, :mod:`.backend_numba`) and
 ``"numpy"`` (the reference, :mod:`.backend_numpy`).  :func:`evaluate` computes a lowered
@@ -34,7 +35,7 @@ from gmrules.engine.gmap.embedding import TYPE_SHAPES
 from gmrules.rules import ir
 from gmrules.rules.compile import hoist
 from gmrules.rules.errors import GmrulesError
-from gmrules.rules.ir import KernelIR
+from gmrules.rules.ir import CLOCK_PARAMS, KernelIR
 
 __all__ = ["BACKENDS", "Kernel", "KernelError", "KernelStats", "Topology", "build_kernel",
            "evaluate"]
@@ -286,6 +287,9 @@ class Kernel:
         self._hoisted: list[np.ndarray] = []
         self._program: Any = None
         self._inv_sorted = tuple(sorted(self.ir.invariant))
+        # hoisted values never read the clock: its parameters stay out of their cache key
+        self._static_prm = np.array([k for k, p in enumerate(self.ir.params)
+                                     if p not in CLOCK_PARAMS], dtype=np.int64)
         self._emb_cache: tuple[int, int, tuple[Any, ...]] | None = None
         if backend == "numba":
             from gmrules.engine.compile.backend_numba import NumbaProgram
@@ -337,7 +341,8 @@ class Kernel:
         if not self.ir.hoisted:
             return []
         key = (id(topo), tuple((id(values[e]), _generation(values[e]))
-                               for e in self._inv_sorted if e in values), prm.tobytes())
+                               for e in self._inv_sorted if e in values),
+               prm[self._static_prm].tobytes())
         if key != self._hoist_key:
             out: list[np.ndarray] = []
             ev = NumpyEvaluator(Inputs(topo, values, self._orbits, prm, out), self.ir.lets)

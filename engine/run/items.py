@@ -39,6 +39,7 @@ from gmrules.engine.run.scene import SceneSetup
 from gmrules.engine.run.scheduler import PlanItem, build_plan
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
 from gmrules.physics.integrators import INTEGRATORS
+from gmrules.rules.ir import CLOCK
 
 __all__ = ["StepItems"]
 
@@ -76,6 +77,14 @@ class StepItems:
         self._no_match_settled: set[int] = set()  # warned, or known to match
         self._warm = WarmStart()  # the last stability estimate's vectors
         self._counted_s = 0.0  # time counted in the report by items, s
+        self._stage_t: float | None = None  # an integrator's stage time, while it asks
+
+    def kernel_params(self) -> dict[str, float]:
+        """The values kernels and expressions read: the scene's parameters and the clock
+        (``t``: the time at the step's start, s, or the stage time an integrator evaluates
+        the forces at; ``step``: the steps done before this one)."""
+        t = self.t if self._stage_t is None else self._stage_t
+        return {**self.params, CLOCK["t"][1]: t, CLOCK["step"][1]: float(self.step)}
 
     def _kept_names(self) -> tuple[str, ...]:
         run = self.setup.run
@@ -133,7 +142,7 @@ class StepItems:
         assert item.kernel is not None
         compile0 = item.kernel.compile_s
         t0 = time.perf_counter()
-        rows = item.kernel.run(self.gmap, self.params)
+        rows = item.kernel.run(self.gmap, self.kernel_params())
         self._count(key or item.name, rows, t0, exclude_s=item.kernel.compile_s - compile0)
         if check and item.kernel.nonfinite != 0:
             self._check_finite(item.name, item.writes)
@@ -146,11 +155,15 @@ class StepItems:
             if not (self._force_fresh and x is x0 and v is v0):
                 gmap.set_values("pos", x)
                 gmap.set_values("vel", v)
-                if self.fusion.force_run is not None and not self._timed:
-                    self._run_fused(self.fusion.force_run)
-                else:
-                    for item in items:
-                        self.run_kernel(item)
+                self._stage_t = float(t)  # force items read the stage time as t
+                try:
+                    if self.fusion.force_run is not None and not self._timed:
+                        self._run_fused(self.fusion.force_run)
+                    else:
+                        for item in items:
+                            self.run_kernel(item)
+                finally:
+                    self._stage_t = None
             self._force_fresh = False
             return np.asarray(gmap.values("force"), dtype=np.float64) * inv
 
@@ -176,7 +189,7 @@ class StepItems:
         t0 = time.perf_counter()
         rep = bridge.apply_topological(self.gmap, item.rule, self.setup.symbols,
                                        getattr(node, "mode", "all"), getattr(node, "at", None),
-                                       self.params)
+                                       self.kernel_params())
         applied = int(getattr(rep, "applied", 0))
         self._count(item.name, int(getattr(rep, "matches", 0)), t0, applied)
         if not applied:
@@ -184,7 +197,7 @@ class StepItems:
             return
         self._force_fresh = False
         touched = getattr(rep, "touched", {}) or {}
-        for name, rows in self.plan.rerun_init(self.gmap, self.params, touched).items():
+        for name, rows in self.plan.rerun_init(self.gmap, self.kernel_params(), touched).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
         self._check_finite(item.name, self.gmap.embeddings)
@@ -229,7 +242,7 @@ class StepItems:
     def _probe(self, item: PlanItem) -> None:
         """Run a force item for the stability estimate (not counted in the report)."""
         assert item.kernel is not None
-        item.kernel.run(self.gmap, self.params)
+        item.kernel.run(self.gmap, self.kernel_params())
 
     def stability_check(self, step: int) -> Stability:
         est = estimate_stability(self.plan, self.gmap, self.params, self.dt,
@@ -241,7 +254,7 @@ class StepItems:
         return est
 
     def _run_fused(self, seg: FusedRun) -> None:
-        ke = seg.program.run(self.gmap, self.params)
+        ke = seg.program.run(self.gmap, self.kernel_params())
         if seg.program.bad.any() or not math.isfinite(ke):
             self._fused_divergence(seg)
         if seg.integrate is not None:

@@ -163,7 +163,7 @@ class Runner(StepItems):
             self.fusion.pending = not self._fused_ready()
 
     def _fused_ready(self) -> bool:
-        ready, seconds = self.fusion.ready(self.gmap, self.params, self.warn)
+        ready, seconds = self.fusion.ready(self.gmap, self.kernel_params(), self.warn)
         if seconds is not None:
             self.report.fused.append(f"compiled in the background in {seconds:.1f} s; fused "
                                      f"from step {self.step}")

@@ -1,0 +1,147 @@
+"""The clock: ``t`` (s) and ``step`` in every expression (DESIGN.md §3.3).
+
+A force ``vec3(sin(t), 0, 0)`` on a free unit mass has the exact solution v = 1 − cos t,
+x = x0 + t − sin t; explicit Runge–Kutta methods reach their order only when each stage reads
+its own stage time, so the error measures that the stage time reaches the kernels.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.scene import setup_scene
+from gmrules.rules.check import check_text
+
+FORCED = """gmap 1
+param dt = 0.05
+embedding pos   : vec3  on vertex
+embedding vel   : vec3  on vertex = 0
+embedding force : vec3  on vertex = 0
+embedding mass  : float on vertex = 1
+embedding seen  : float on vertex = -1
+embedding count : int on vertex = -1
+
+scene forced {{
+    mesh polyline(1, length=1)
+    init {{ seen = t; count = step }}
+    step {{
+        force = vec3(sin(t), 0, 0) * mass
+        integrate {integrator}
+        seen = t
+        count = step
+    }}
+    run {steps} steps every 1000 -> "out/forced.pvd" write pos, seen, count
+}}
+"""
+
+
+def _run(tmp_path: Path, integrator: str, steps: int, backend: str = "numba",
+         fuse: bool | None = False, dt: float = 0.05) -> Runner:
+    path = tmp_path / f"forced_{integrator}.rules"
+    path.write_text(FORCED.format(integrator=integrator, steps=steps))
+    runner = Runner(setup_scene(path, overrides={"dt": dt}),
+                    RunOptions(steps=steps, backend=backend, fuse=fuse))
+    runner.run()
+    return runner
+
+
+def _error(runner: Runner) -> float:
+    """The largest error of x − x0 and v against the exact solution at the run's end."""
+    t = runner.t
+    dx = runner.gmap.values("pos")[:, 0] - np.array([0.0, 1.0])
+    v = runner.gmap.values("vel")[:, 0]
+    return float(max(abs(dx - (t - math.sin(t))).max(), abs(v - (1.0 - math.cos(t))).max()))
+
+
+@pytest.mark.parametrize(("integrator", "order"), [("rk4", 4), ("rk2", 2), ("verlet", 2)])
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_stage_times_give_the_methods_order(tmp_path: Path, integrator: str, order: int,
+                                            backend: str) -> None:
+    """At T = 2 s the error shrinks as dt^order when dt is halved (0.1 → 0.05 s); with the
+    step's start time at every stage it would shrink as dt (a ratio near 2)."""
+    coarse = _run(tmp_path, integrator, 20, backend, dt=0.1)
+    fine = _run(tmp_path, integrator, 40, backend, dt=0.05)
+    assert fine.t == pytest.approx(2.0, abs=1e-12)
+    ratio = _error(coarse) / _error(fine)
+    # 2^order within 25 %: the asymptotic range is reached at these steps
+    assert 0.75 * 2 ** order < ratio < 1.25 * 2 ** order, (ratio, _error(fine))
+
+
+def test_items_after_the_integrator_and_init_read_the_step_time(tmp_path: Path) -> None:
+    runner = _run(tmp_path, "symplectic_euler", 7)
+    # the last step is number 6 (six done before it), starting at t = 6 dt
+    assert np.allclose(runner.gmap.values("seen"), 6 * 0.05)
+    assert (runner.gmap.values("count") == 6).all()
+
+
+def test_init_sees_t_zero_and_step_zero(tmp_path: Path) -> None:
+    path = tmp_path / "init.rules"
+    text = FORCED.format(integrator="symplectic_euler", steps=3)
+    text = text.replace("init {{ seen = t; count = step }}".replace("{{", "{").replace("}}", "}"),
+                        "init { seen = t + 1; count = step + 5 }")
+    text = text.replace("        seen = t\n        count = step\n", "")
+    path.write_text(text)
+    runner = Runner(setup_scene(path), RunOptions(steps=3))
+    runner.run()
+    assert runner.t > 0
+    assert (runner.gmap.values("seen") == 1).all()
+    assert (runner.gmap.values("count") == 5).all()
+
+
+def test_fused_step_sees_the_time_of_every_step(tmp_path: Path) -> None:
+    """Fused and unfused runs of a step whose force reads t agree bit for bit."""
+    a = _run(tmp_path, "symplectic_euler", 30, fuse=True)
+    b = _run(tmp_path, "symplectic_euler", 30, fuse=False)
+    assert a.report.fused, a.report.fused
+    assert np.array_equal(a.gmap.values("pos"), b.gmap.values("pos"))
+    assert np.array_equal(a.gmap.values("vel"), b.gmap.values("vel"))
+
+
+def _diagnostics(src: str) -> list[tuple[str, str]]:
+    head = "gmap 2\nembedding pos : vec3 on vertex\n"
+    return [(d.severity, d.code) for d in check_text(head + src, "x.rules")]
+
+
+def test_a_param_named_t_hides_the_clock_with_a_warning() -> None:
+    assert _diagnostics("param t = 3\n") == [("warning", "W-hides-clock")]
+
+
+def test_a_let_named_t_hides_the_clock_with_a_warning() -> None:
+    got = _diagnostics("attribute a(v: vertex) { let t = 2; v.pos = vec3(t, 0, 0) }\n")
+    assert got == [("warning", "W-hides-clock")]
+
+
+def test_a_rule_variable_named_t_is_a_dart_not_the_time() -> None:
+    got = check_text("gmap 2\nembedding pos : vec3 on vertex\n"
+                     "attribute a(t: vertex) { t.pos = vec3(t, 0, 0) }\n", "x.rules")
+    assert [d.code for d in got] == ["E-dart-as-value"]
+    assert "hides the simulated time" in (got[0].hint or "")
+
+
+def test_step_is_an_int_and_t_a_float() -> None:
+    ok = _diagnostics("embedding n : int on vertex = 0\n"
+                      "attribute a(v: vertex) { v.n = step * 2; v.pos = vec3(t, 0, 0) }\n")
+    assert ok == []
+    bad = _diagnostics("embedding n : int on vertex = 0\n"
+                       "attribute a(v: vertex) { v.n = t }\n")
+    assert bad and bad[0][0] == "error"
+
+
+def test_hoisting_leaves_what_reads_t_in_the_loop() -> None:
+    from gmrules.rules.compile import hoist, lower_attribute
+    from gmrules.rules.ir import HoistRef, walk
+    from gmrules.rules.parser import parse
+    from gmrules.rules.symbols import collect
+
+    f = parse("gmap 1\nembedding pos : vec3 on vertex\nembedding x0 : vec3 on vertex\n"
+              "attribute a(v: vertex) { v.pos = v.x0 * sin(t) + v.x0 * norm(v.x0) }")
+    s = collect([f])
+    k = hoist(lower_attribute(s.attributes["a"], s), frozenset({"x0"}))
+    assert len(k.hoisted) == 1  # v.x0 * norm(v.x0); not the part with sin(t)
+    assert not any(k.params[n.index] == "@t" for h in k.hoisted for n in walk(h)
+                   if hasattr(n, "index") and not isinstance(n, HoistRef)
+                   and type(n).__name__ == "ParamRef")
