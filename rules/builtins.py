@@ -18,12 +18,17 @@ Typing decisions (see also :mod:`gmrules.rules.types`):
 - ``mat3(r0, r1, r2)`` builds a matrix from three row vectors, ``mat3(9 scalars)`` from its
   entries row by row; ``diag(v)`` a diagonal matrix; ``I3`` is the identity.
 - An int is accepted where a float is expected.
+- The geometric built-ins ``side``, ``segment_plane``, ``point_triangle_distance`` and
+  ``segment_triangle`` (planes, segments, triangles) are in
+  :mod:`gmrules.rules.builtins_geometry`, with their touching and degenerate cases.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+
+from gmrules.rules.builtins_geometry import GEOMETRY
 
 __all__ = [
     "BUILTINS",
@@ -287,6 +292,8 @@ _TABLE: list[Builtin] = [
        "mat3(row0, row1, row2) or mat3(9 entries, row by row)"),
     _b("diag", [(((_V,), _M), _x_diag)], "diag(v): the diagonal matrix of v"),
 ]
+
+_TABLE += [Builtin(name, sigs, True, expand, doc) for name, sigs, expand, doc in GEOMETRY]
 
 BUILTINS: dict[str, Builtin] = {b.name: b for b in _TABLE}
 """Every built-in function by name (``if`` and the reductions are handled by the typer)."""

@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from gmrules.engine.compile.backend_geometry import GEOMETRY_FUNCTIONS
 from gmrules.rules import ir
 
 if TYPE_CHECKING:
@@ -263,6 +264,7 @@ FUNCTIONS: dict[str, Callable[[int, Sequence[Comps]], Comps]] = {
     "vec3": lambda sig, a: [_as_float(c[0]) for c in a],
     "mat3": lambda sig, a: [_as_float(c) for arg in a for c in arg],
     "diag": _diag,
+    **GEOMETRY_FUNCTIONS,
 }
 """Numpy implementation of every built-in: (signature index, argument components) → result
 components."""
