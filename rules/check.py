@@ -180,11 +180,12 @@ def _check_params(files: Sequence[ast.File], symbols: Symbols) -> None:
                 if p.name in cyclic:
                     continue
                 t = _constant(p.value, f"the value of parameter '{p.name}'", symbols)
-                if t is not None and t not in ("int", "float"):
+                if t is not None and t not in ("int", "float", "vec3"):
                     symbols.error(p.value.span, "E-param-type",
-                                  f"parameter '{p.name}' is a {t}; parameters are numbers",
-                                  hint="write vectors in the rules that use them, e.g. "
-                                       "vec3(0, -g, 0)")
+                                  f"parameter '{p.name}' is a {t}; parameters are numbers "
+                                  "or vec3s",
+                                  hint="write matrices and conditions in the rules that use "
+                                       "them, e.g. diag(vec3(k, k, k))")
 
 
 def _check_defaults(symbols: Symbols) -> None:

@@ -77,10 +77,22 @@ def _raise_if_errors(symbols: Symbols, before: int) -> None:
         raise CheckError(tuple(new))
 
 
+def _default(param: str, symbols: Symbols) -> float | None:
+    """The declared value of a parameter (a component of a vec3 one when its value is a
+    ``vec3(x, y, z)`` of constants); the clock's is 0 (its value outside a run)."""
+    if param in ir.CLOCK_PARAMS:
+        return 0.0
+    part = ir.split_component(param)
+    if part is None:
+        return constant_value(symbols.params[param].value, symbols)
+    value = symbols.params[part[0]].value
+    if isinstance(value, ast.Call) and value.func == "vec3" and len(value.args) == 3:
+        return constant_value(value.args[part[1]], symbols)
+    return None
+
+
 def _defaults(params: list[str], symbols: Symbols) -> tuple[float | None, ...]:
-    """Declared values of the parameters; the clock's are 0 (its value outside a run)."""
-    return tuple(0.0 if p in ir.CLOCK_PARAMS else constant_value(symbols.params[p].value,
-                                                                  symbols) for p in params)
+    return tuple(_default(p, symbols) for p in params)
 
 
 def _embeddings(el: Elaborator) -> tuple[tuple[str, str, tuple[int, ...]], ...]:

@@ -46,6 +46,8 @@ __all__ = [
     "Write",
     "children",
     "lets_needed",
+    "param_component",
+    "split_component",
     "walk",
 ]
 
@@ -59,6 +61,18 @@ CLOCK: dict[str, tuple[str, str]] = {"t": ("float", "@t"), "step": ("int", "@ste
 is passed under).  ``t`` is the simulated time (s), ``step`` the number of steps done before
 the current one; both are 0 in ``init`` and outside a run.  The parameter names start with
 ``@``, which no identifier does, so that a user's ``param t`` stays a different value."""
+
+def param_component(name: str, k: int) -> str:
+    """The parameter name component ``k`` (0, 1, 2) of the vec3 parameter ``name`` is passed
+    under (a vec3 parameter is three float :class:`ParamRef`)."""
+    return f"{name}.{k}"
+
+
+def split_component(key: str) -> tuple[str, int] | None:
+    """``("blade_dir", 2)`` for ``"blade_dir.2"``; None for a plain parameter name."""
+    name, dot, k = key.rpartition(".")
+    return (name, int(k)) if dot and k in ("0", "1", "2") else None
+
 
 CLOCK_PARAMS = frozenset(key for _, key in CLOCK.values())
 """The parameter names of the clock (:class:`ParamRef` to them change every step: never

@@ -253,9 +253,9 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         'scene s { mesh grid(2, 2); run 10 steps every 1 -> "out.vtu" write pos, vell }\n',
         "a run writing an embedding that does not exist"),
     SemanticMistake(
-        "E-param-type", "parameter 'g' is a vec3; parameters are numbers",
-        "param g = vec3(0, -9.81, 0)\n",
-        "a vector parameter"),
+        "E-param-type", "parameter 'g' is a mat3; parameters are numbers or vec3s",
+        "param g = I3 * 2\n",
+        "a matrix parameter"),
     SemanticMistake(
         "E-param-cycle", "parameter 'a' depends on itself",
         "param a = b * 2, b = a + 1\n",

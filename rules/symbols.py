@@ -76,6 +76,8 @@ class Symbols:
         scenes: scenes by name, in declaration order.
         sources: file path -> text, for diagnostics.
         diagnostics: problems found while collecting (duplicates, bad dimension...).
+        param_types: the type of each parameter typed so far (``float`` or ``vec3``; see
+            :func:`gmrules.rules.types.param_type`).
     """
 
     dim: int = 2
@@ -86,6 +88,7 @@ class Symbols:
     scenes: dict[str, ast.Scene] = field(default_factory=dict)
     sources: dict[str, str] = field(default_factory=dict)
     diagnostics: list[Diagnostic] = field(default_factory=list)
+    param_types: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
     _by_orbit: tuple[int, dict[tuple[int, ...], list[str]]] | None = field(
         default=None, init=False, repr=False, compare=False)
 

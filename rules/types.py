@@ -317,6 +317,9 @@ class Elaborator:
             assert info.type is not None
             return ir.LetRef(info.type, info.index)
         if e.id in self.symbols.params:
+            if param_type(self.symbols, e.id) == "vec3":
+                comps = tuple(self._param(ir.param_component(e.id, k)) for k in range(3))
+                return ir.Call("vec3", "vec3", comps)
             return self._param(e.id)
         if self.bare_root is not None and e.id in self.symbols.embeddings:
             return self._bare_read(e)
@@ -750,6 +753,23 @@ def elaborate_whole_assign(item: ast.WholeAssign, symbols: Symbols) -> \
 
 
 # ------------------------------------------------------------------- public checks
+
+def param_type(symbols: Symbols, name: str) -> str:
+    """The type of parameter ``name``: ``vec3`` when its value is one, else ``float`` (an
+    int parameter is a float; a parameter of another type is reported by the checker and
+    typed ``float`` here).  Memoised in ``symbols.param_types``; a parameter met again while
+    it is being typed (a cycle, reported elsewhere) is a ``float``."""
+    got = symbols.param_types.get(name)
+    if got is not None:
+        return got
+    symbols.param_types[name] = "float"  # while typing it: a cycle ends here
+    before = len(symbols.diagnostics)
+    node = Elaborator(symbols, {}).value(symbols.params[name].value)
+    del symbols.diagnostics[before:]  # the checker reports the value's own errors
+    got = "vec3" if node is not None and node.type == "vec3" else "float"
+    symbols.param_types[name] = got
+    return got
+
 
 def check_attribute(rule: ast.AttributeRule, symbols: Symbols) -> None:
     """Check an attribute rule; diagnostics are appended to ``symbols.diagnostics``."""

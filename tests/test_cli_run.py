@@ -44,7 +44,7 @@ scene osc {
 
 KEYS = {"scene", "steps", "start_step", "dt", "t", "wall_s", "compile_s", "backend", "threads",
         "step_ms", "rules", "skipped", "hoisted", "fused", "fused_ms", "fused_calls",
-        "stability", "solver", "warnings", "outputs", "checkpoints", "diverged"}
+        "stability", "solver", "warnings", "outputs", "checkpoints", "diverged", "params"}
 
 
 @pytest.fixture

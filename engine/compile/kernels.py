@@ -197,11 +197,25 @@ class Topology:
 
 # -------------------------------------------------------------------------- helpers
 
+def _param_value(params: Mapping[str, Any] | None, name: str) -> Any:
+    """A parameter's value, or component k of a vec3 parameter for ``"name.k"``
+    (:func:`gmrules.rules.ir.split_component`); None when ``params`` lacks it."""
+    if params is None:
+        return None
+    value = params.get(name)
+    part = ir.split_component(name) if value is None else None
+    if part is not None:
+        vector = params.get(part[0])
+        if vector is not None and np.ndim(vector) == 1 and len(vector) == 3:
+            value = vector[part[1]]
+    return value
+
+
 def _param_array(names: Sequence[str], defaults: Sequence[float | None],
-                 params: Mapping[str, float] | None, rule: str | None) -> np.ndarray:
+                 params: Mapping[str, Any] | None, rule: str | None) -> np.ndarray:
     out = np.empty(len(names), dtype=np.float64)
     for k, (name, default) in enumerate(zip(names, defaults, strict=True)):
-        value = params.get(name) if params is not None else None
+        value = _param_value(params, name)
         if value is None:
             value = default
         if value is None:

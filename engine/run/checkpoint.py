@@ -71,6 +71,15 @@ class Checkpoint:
     state: dict[str, Any] = field(default_factory=dict)
 
 
+def _param_json(value: Any) -> Any:
+    """A parameter's value in the metadata: a number, or a list of a vec3's 3 numbers."""
+    return [float(c) for c in value] if isinstance(value, tuple | list) else float(value)
+
+
+def _param_of_json(value: Any) -> Any:
+    return tuple(float(c) for c in value) if isinstance(value, list) else float(value)
+
+
 def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, overwrite: bool = False) -> str:
     """Write a checkpoint atomically; returns the path written.
 
@@ -92,7 +101,7 @@ def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, overwrite: bool =
                       "default": np.asarray(emb.default).tolist()}
     meta = {"format": FORMAT, "scene": ckpt.scene, "source_hash": ckpt.source_hash,
             "step": int(ckpt.step), "t": float(ckpt.t), "dt": float(ckpt.dt),
-            "params": {k: float(v) for k, v in ckpt.params.items()}, "embeddings": embs,
+            "params": {k: _param_json(v) for k, v in ckpt.params.items()}, "embeddings": embs,
             "dim": g.dim, "topology_version": g.version, "state": ckpt.state}
     arrays["meta"] = np.array(json.dumps(meta))
 
@@ -168,5 +177,5 @@ def _build(meta: dict[str, Any], alphas: np.ndarray, alive: np.ndarray,
         index = g.cell_index(emb.orbit)
         emb.labels, emb.version = index.labels, index.version
     return Checkpoint(g, meta["step"], float(meta["t"]), float(meta["dt"]),
-                      {k: float(v) for k, v in meta["params"].items()}, meta["scene"],
+                      {k: _param_of_json(v) for k, v in meta["params"].items()}, meta["scene"],
                       meta["source_hash"], dict(state))

@@ -67,7 +67,9 @@ def check_meta(meta: Any, fmt: int) -> None:
     _need(1 <= meta["dim"] <= MAX_DIM, f"dimension {meta['dim']} is not 1, 2 or 3")
     _need(meta["topology_version"] >= 0, "its topology version is negative")
     for name, value in meta["params"].items():
-        _need(_is_number(value), f"parameter {name} = {value!r} is not a finite number")
+        vector = isinstance(value, list) and len(value) == 3 and all(map(_is_number, value))
+        _need(_is_number(value) or vector,
+              f"parameter {name} = {value!r} is not a finite number or vec3")
     for name, info in meta["embeddings"].items():
         _check_embedding_info(name, info, meta["dim"])
 

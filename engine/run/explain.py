@@ -14,7 +14,7 @@ from gmrules.engine.compile.fused_step import FusedRun, fused_runs
 from gmrules.engine.gmap import GMap
 from gmrules.engine.run.options import FUSE_MIN_STEPS, RunOptions
 from gmrules.engine.run.runner import Runner
-from gmrules.engine.run.scene import FIXED, SceneSetup
+from gmrules.engine.run.scene import FIXED, SceneSetup, format_param
 from gmrules.engine.run.scheduler import PlanItem
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules import ast
@@ -97,7 +97,7 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
                                                   gmap.n_cells().values(), strict=False))
     lines = [f"scene {setup.name} ({setup.path})",
              f"mesh {setup.mesh}: {gmap.dim}-G-map, {gmap.n_darts} darts, {counts}",
-             "params: " + (", ".join(f"{k} = {v:.6g}" for k, v in runner.params.items())
+             "params: " + (", ".join(f"{k} = {format_param(v)}" for k, v in runner.params.items())
                            or "none"),
              f"back end: {_names({i.kernel.backend for i in plan.init + plan.step if i.kernel})}"]
     if setup.fix:

@@ -22,7 +22,7 @@ from gmrules.engine.run.checkpoint import Checkpoint, load_checkpoint, save_chec
 from gmrules.engine.run.frames import FrameOutput
 from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.report import RunReport
-from gmrules.engine.run.scene import SceneSetup
+from gmrules.engine.run.scene import SceneSetup, format_param
 
 __all__ = ["Outputs", "resume"]
 
@@ -219,6 +219,6 @@ def _conflicts(path: Any, ckpt: Checkpoint, options: RunOptions, total: int) -> 
     given = options.overrides
     bad = sorted(k for k, v in given.items() if k in ckpt.params and ckpt.params[k] != v)
     if bad:
-        values = ", ".join(f"{k} = {ckpt.params[k]:.6g}" for k in bad)
+        values = ", ".join(f"{k} = {format_param(ckpt.params[k])}" for k in bad)
         raise SceneError(f"-p {', '.join(bad)} conflicts with {where}, which holds {values}; "
                          "a resumed run keeps its parameters: drop -p, or run from the start")

@@ -89,6 +89,7 @@ class RunReport:
             (force evaluations per step) and ``force_evaluations`` (in all); empty
             without a built-in integrator.
         diverged: what stopped a diverging run (see :meth:`set_diverged`), else None.
+        params: the parameter values the run used (a vec3 parameter as three numbers).
     """
 
     scene: str
@@ -113,6 +114,7 @@ class RunReport:
     fused_calls: int = 0
     solver: dict[str, Any] = field(default_factory=dict)
     diverged: dict[str, Any] | None = None
+    params: dict[str, Any] = field(default_factory=dict)
 
     def step_ms_summary(self) -> dict[str, float]:
         """``{"median", "min", "max"}`` of the step times, ms (zeros for no step)."""
@@ -154,6 +156,8 @@ class RunReport:
             "warnings": list(self.warnings),
             "outputs": list(self.outputs),
             "checkpoints": list(self.checkpoints),
+            "params": {k: list(v) if isinstance(v, tuple) else v
+                       for k, v in self.params.items()},
             "diverged": None if self.diverged is None else
             {k: _finite(v) for k, v in self.diverged.items()},
         }

@@ -242,6 +242,7 @@ class Runner(StepItems):
             r.fused_ms, r.fused_calls = r.fused_ms + fused_ms, r.fused_calls + fused_calls
             r.solver = self._solver()
             r.steps, r.t, r.dt = self.step, self.t, self.dt
+            r.params = dict(self.params)
             r.compile_s = self.plan.compile_s + self.fusion.compile_s
             r.wall_s = time.perf_counter() - t_start
         return self.report

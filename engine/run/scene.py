@@ -38,15 +38,21 @@ from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.run import bridge
 from gmrules.rules import ast
 from gmrules.rules.symbols import Symbols
+from gmrules.rules.types import param_type
 
-__all__ = ["FIXED", "GENERATORS", "SceneSetup", "build_mesh", "create_embeddings", "mark_fixed",
-           "parse_overrides", "resolve_params", "select_scene", "setup_scene"]
+__all__ = ["FIXED", "GENERATORS", "ParamValue", "SceneSetup", "build_mesh", "create_embeddings",
+           "format_param", "mark_fixed", "parse_overrides", "resolve_params", "select_scene",
+           "setup_scene"]
 
 FIXED = "fixed"
 """Name of the bool vertex embedding ``fix`` sets."""
 
 GENERATORS = ("grid", "box", "polyline", "line")
 """Generator names a ``mesh`` item may call (``line`` is ``polyline``)."""
+
+
+ParamValue = float | tuple[float, float, float]
+"""A parameter's value: a number, or the three components of a vec3 parameter."""
 
 
 @dataclass
@@ -75,7 +81,7 @@ class SceneSetup:
     files: list[ast.File]
     symbols: Symbols
     gmap: GMap
-    params: dict[str, float]
+    params: dict[str, ParamValue]
     mesh: str
     init: tuple[ast.StepItem, ...] = ()
     step: tuple[ast.StepItem, ...] = ()
@@ -115,22 +121,29 @@ def select_scene(symbols: Symbols, name: str | None = None) -> ast.Scene:
 # --------------------------------------------------------------------------- parameters
 
 
-def parse_overrides(items: Sequence[str]) -> dict[str, float]:
-    """``["k=1e3", "dt=0.01"]`` -> ``{"k": 1000.0, "dt": 0.01}``.
+def parse_overrides(items: Sequence[str]) -> dict[str, ParamValue]:
+    """``["k=1e3", "dir=0,0,1"]`` -> ``{"k": 1000.0, "dir": (0.0, 0.0, 1.0)}``.
 
     Raises:
-        SceneError: for an item without ``=`` or a value that is not a number.
+        SceneError: for an item without ``=``, a value that is not a number, or a vector
+            that has not three numbers.
     """
-    out: dict[str, float] = {}
+    out: dict[str, ParamValue] = {}
     for item in items:
         name, eq, text = item.partition("=")
         name = name.strip()
         if not eq or not name:
             raise SceneError(f"-p expects name=value, got '{item}'")
+        parts = text.split(",")
+        if len(parts) not in (1, 3):
+            raise SceneError(f"-p {name}: '{text}' has {len(parts)} components; a vector "
+                             f"parameter has 3 (hint: -p {name}=x,y,z, e.g. {name}=0,0,1)")
         try:
-            out[name] = float(text)
+            values = tuple(float(p) for p in parts)
         except ValueError:
-            raise SceneError(f"-p {name}: '{text}' is not a number") from None
+            what = "a number" if len(parts) == 1 else "three numbers x,y,z"
+            raise SceneError(f"-p {name}: '{text}' is not {what}") from None
+        out[name] = values[0] if len(values) == 1 else values  # type: ignore[assignment]
     return out
 
 
@@ -149,8 +162,34 @@ def _constant(expr: ast.Expr, params: Mapping[str, float], symbols: Symbols) -> 
     return value[0]
 
 
-def resolve_params(symbols: Symbols, overrides: Mapping[str, float] | None = None
-                   ) -> dict[str, float]:
+def format_param(value: ParamValue) -> str:
+    """``0.5`` or ``(0, 0, 1)``: a parameter's value as ``explain`` and messages show it."""
+    if isinstance(value, tuple):
+        return "(" + ", ".join(f"{c:.6g}" for c in value) + ")"
+    return f"{value:.6g}"
+
+
+def _override(name: str, value: ParamValue, symbols: Symbols) -> ParamValue:
+    """An override, checked against the parameter's type."""
+    want = "float" if name == "dt" else param_type(symbols, name)
+    if want == "vec3" and not isinstance(value, tuple):
+        raise SceneError(f"-p {name}: parameter '{name}' is a vec3, not a number (hint: give "
+                         f"its three components, -p {name}=x,y,z)")
+    if want != "vec3" and isinstance(value, tuple):
+        raise SceneError(f"-p {name}: parameter '{name}' is a number, not a vector (hint: "
+                         f"-p {name}=VALUE)")
+    return value
+
+
+def _param_value(value: Any) -> ParamValue:
+    """A parameter's evaluated value as a float or a tuple of three floats."""
+    if np.ndim(value) == 1 and len(value) == 3:
+        return tuple(float(c) for c in value)  # type: ignore[return-value]
+    return float(value)
+
+
+def resolve_params(symbols: Symbols, overrides: Mapping[str, ParamValue] | None = None
+                   ) -> dict[str, ParamValue]:
     """Evaluate every ``param`` in declaration order, then apply ``overrides``.
 
     ``dt`` may be overridden even when undeclared (``--dt``).
@@ -164,19 +203,19 @@ def resolve_params(symbols: Symbols, overrides: Mapping[str, float] | None = Non
     if unknown:
         known = ", ".join(symbols.params) or "none"
         raise SceneError(f"unknown parameter '{unknown[0]}' (parameters: {known})")
-    params: dict[str, float] = {}
+    params: dict[str, ParamValue] = {}
     for name, p in symbols.params.items():
         if name in overrides:
-            params[name] = overrides[name]
+            params[name] = _override(name, overrides[name], symbols)
             continue
         try:
             value = _constant(p.value, params, symbols)
-            params[name] = float(value)
+            params[name] = _param_value(value)
         except (SceneError, TypeError, ValueError) as exc:
             raise SceneError(f"{p.span.file}:{p.span.line}: param {name} is not a constant "
-                             f"number ({exc})") from None
+                             f"number or vec3 ({exc})") from None
     if "dt" in overrides:
-        params["dt"] = overrides["dt"]
+        params["dt"] = _override("dt", overrides["dt"], symbols)
     return params
 
 
@@ -334,7 +373,7 @@ def setup_scene(path: str | Path, scene: str | None = None,
     step = parts["step"][0].items if parts["step"] else ()
     run = parts["run"][0] if parts["run"] else None
     for name, value in params.items():
-        if not math.isfinite(value):
-            raise SceneError(f"param {name} = {value} is not finite")
+        if not all(math.isfinite(c) for c in np.ravel(value)):
+            raise SceneError(f"param {name} = {format_param(value)} is not finite")
     return SceneSetup(path, chosen.name, chosen, files, symbols, gmap, params, desc, init,
                       step, run, tuple(parts["fix"]), _hash(files))
