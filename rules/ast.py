@@ -20,6 +20,7 @@ __all__ = [
     "POLICIES",
     "TYPES",
     "Apply",
+    "ApplyProgram",
     "Arc",
     "Assign",
     "Attr",
@@ -66,6 +67,7 @@ __all__ = [
     "UnaryOp",
     "Use",
     "WholeAssign",
+    "applies_of",
     "cell_orbit",
     "resolve_orbit",
 ]
@@ -456,7 +458,33 @@ class Apply:
     span: Span = field(default=NOSPAN, compare=False, repr=False)
 
 
-StepItem = CallRule | WholeAssign | Integrate | Apply
+@dataclass(frozen=True)
+class ApplyProgram:
+    """``apply { r1; r2 at <expr>; r3 once }``: topological rules applied in order as one
+    topological event (DESIGN.md §3.3): each sees the G-map the previous one left, the
+    ``init`` items re-run once at the end on every cell any of them touched, and the
+    stable time step is estimated again once.  Each entry is an :class:`Apply`."""
+
+    applies: tuple[Apply, ...]
+    span: Span = field(default=NOSPAN, compare=False, repr=False)
+
+    @property
+    def rules(self) -> tuple[str, ...]:
+        """The rules' names, in order."""
+        return tuple(a.rule for a in self.applies)
+
+
+StepItem = CallRule | WholeAssign | Integrate | Apply | ApplyProgram
+
+
+def applies_of(item: object) -> tuple[Apply, ...]:
+    """The rules a step item applies: itself for an :class:`Apply`, its entries for an
+    :class:`ApplyProgram`, none for another item."""
+    if isinstance(item, Apply):
+        return (item,)
+    if isinstance(item, ApplyProgram):
+        return item.applies
+    return ()
 
 
 @dataclass(frozen=True)

@@ -45,13 +45,15 @@ def _item_reads(item: ast.StepItem, symbols: Symbols) -> set[str]:
         return expr_reads(item.value, names, whole=True)
     if isinstance(item, ast.Integrate):
         return {n for n in INTEGRATED if n in names}
-    if isinstance(item, ast.Apply) and item.rule in symbols.rules:
-        rule = symbols.rules[item.rule]
-        out = expr_reads(item.at, names) | expr_reads(rule.guard, names)
+    out: set[str] = set()
+    for applied in ast.applies_of(item):
+        rule = symbols.rules.get(applied.rule)
+        if rule is None:
+            continue
+        out |= expr_reads(applied.at, names) | expr_reads(rule.guard, names)
         for a in rule.assigns:
             out |= expr_reads(a.value, names)
-        return out
-    return set()
+    return out
 
 
 def scene_reads(scene: ast.Scene, symbols: Symbols) -> set[str]:
@@ -69,8 +71,8 @@ def scene_reads(scene: ast.Scene, symbols: Symbols) -> set[str]:
 
 
 def _applies(scene: ast.Scene) -> list[ast.Apply]:
-    return [sub for item in scene.items if isinstance(item, ast.Step)
-            for sub in item.items if isinstance(sub, ast.Apply)]
+    return [a for item in scene.items if isinstance(item, ast.Step)
+            for sub in item.items for a in ast.applies_of(sub)]
 
 
 def check_new_cells(scene: ast.Scene, symbols: Symbols) -> None:

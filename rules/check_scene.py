@@ -190,17 +190,21 @@ class _SceneChecker:
             self.integrate(item)
         elif isinstance(item, ast.Apply):
             self.apply(item)
+        elif isinstance(item, ast.ApplyProgram):
+            self.program(item)
 
     def init_items(self, init: ast.Init) -> None:
         """``init`` runs attribute rules and assignments once on the mesh, and again on the
         cells each topological change of the run touches: it cannot apply or integrate."""
         for item in init.items:
-            if isinstance(item, ast.Apply):
+            if isinstance(item, ast.Apply | ast.ApplyProgram) and ast.applies_of(item):
+                rule = ast.applies_of(item)[0].rule
+                what = f"apply {rule}" if isinstance(item, ast.Apply) else "apply { ... }"
                 self.error(item.span, "E-init-item",
-                           f"'apply {item.rule}' cannot be in init: init holds attribute rules "
+                           f"'{what}' cannot be in init: init holds attribute rules "
                            "and assignments, run on the mesh before the first step",
                            f"to edit the mesh once before the run, apply the rule to the mesh "
-                           f"file: gmrules apply FILE.rules {item.rule} MESH -o cut.vtu, and "
+                           f"file: gmrules apply FILE.rules {rule} MESH -o cut.vtu, and "
                            f'use mesh "cut.vtu"')
             elif isinstance(item, ast.Integrate):
                 self.error(item.span, "E-init-item",
@@ -249,6 +253,15 @@ class _SceneChecker:
         self.error(item.span, "E-unknown-integrator", f"unknown integrator '{item.name}'",
                    did_you_mean(item.name, [*INTEGRATORS, *self.symbols.attributes])
                    or "the integrators are " + ", ".join(INTEGRATORS))
+
+    def program(self, item: ast.ApplyProgram) -> None:
+        """Each rule of ``apply { ... }`` is checked as a single ``apply``; an empty program
+        is an error."""
+        if not item.applies:
+            self.error(item.span, "E-empty-program", "'apply { }' applies no rule",
+                       "name the topological rules to apply in order: apply { r1; r2 }")
+        for applied in item.applies:
+            self.apply(applied)
 
     def apply(self, item: ast.Apply) -> None:
         rule = self.symbols.rules.get(item.rule)

@@ -358,6 +358,21 @@ class _ToAst(Transformer_NonRecursive):
     def apply_at(self, meta: Any, items: list[Any]) -> ast.Apply:
         return ast.Apply(str(items[0]), "at", items[1], span=self._span(meta))
 
+    def apply_program(self, meta: Any, items: list[Any]) -> ast.ApplyProgram:
+        return ast.ApplyProgram(tuple(items), span=self._span(meta))
+
+    def program_all(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_all(meta, items)
+
+    def program_once(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_once(meta, items)
+
+    def program_once_at(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_once_at(meta, items)
+
+    def program_at(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_at(meta, items)
+
     # -- expressions
 
     def _bin(self, op: str, meta: Any, items: list[Any]) -> ast.BinOp:

@@ -162,6 +162,18 @@ def _attribute(r: ast.AttributeRule) -> str:
     return _block(header, [format_stmt(s) for s in r.body])
 
 
+def _applied(item: ast.Apply) -> str:
+    """``r``, ``r once``, ``r at <expr>`` or ``r once at <expr>``."""
+    if item.mode == "once":
+        at = "" if item.at is None else f" at {format_expr(item.at)}"
+        return f"{item.rule} once{at}"
+    if item.mode == "at":
+        if item.at is None:
+            raise ValueError(f"apply {item.rule} at: no expression")
+        return f"{item.rule} at {format_expr(item.at)}"
+    return item.rule
+
+
 def _step_item(item: ast.StepItem) -> str:
     if isinstance(item, ast.CallRule):
         return item.name
@@ -170,14 +182,11 @@ def _step_item(item: ast.StepItem) -> str:
     if isinstance(item, ast.Integrate):
         return f"integrate {item.name}"
     if isinstance(item, ast.Apply):
-        if item.mode == "once":
-            at = "" if item.at is None else f" at {format_expr(item.at)}"
-            return f"apply {item.rule} once{at}"
-        if item.mode == "at":
-            if item.at is None:
-                raise ValueError(f"apply {item.rule} at: no expression")
-            return f"apply {item.rule} at {format_expr(item.at)}"
-        return f"apply {item.rule}"
+        return f"apply {_applied(item)}"
+    if isinstance(item, ast.ApplyProgram):
+        if not item.applies:
+            return "apply { }"
+        return "apply { " + "; ".join(_applied(a) for a in item.applies) + " }"
     raise TypeError(f"not a step item: {item!r}")
 
 

@@ -86,7 +86,7 @@ class _CheckedRunner(Runner):
 
 
 def _applies(items: tuple[ast.StepItem, ...], rule: str) -> bool:
-    return any(isinstance(i, ast.Apply) and i.rule == rule for i in items)
+    return any(a.rule == rule for i in items for a in ast.applies_of(i))
 
 
 def _shown(cells: np.ndarray) -> str:

@@ -35,17 +35,20 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
         what = f"integrate (built-in, order {integ.order}, {integ.stages} stage(s))"
         rows = gmap.count_cells("vertex")
     elif item.kind == "apply" and item.rule is not None:
-        hook = item.rule.hooks[0].orbit if item.rule.hooks else None
-        orbit = _hook_orbit(hook, gmap.dim) if hook else ()
-        what = f"apply ({getattr(item.node, 'mode', 'all')}) on {gmap.orbit_name(orbit)}"
-        rows = gmap.count_cells(orbit) if orbit else 0
+        what, rows = _apply_what(item, gmap)
+    elif item.parts:
+        what, rows = f"apply program ({len(item.parts)} rules, one event)", 0
     else:
         what, rows = item.kind, 0
     head = (f"  {k}. {item.name:<18} {what:<28} rows {rows:<7} reads {_names(item.reads)}; "
             f"writes {_names(item.writes)}")
     if item.skipped is not None:
         return f"{head}\n       SKIPPED: {item.skipped}"
-    notes = []
+    notes = [f"{k}) {p.name:<16} {_apply_what(p, gmap)[0]}; reads {_names(p.reads)}; writes "
+             f"{_names(p.writes)}" for k, p in enumerate(item.parts, 1)]
+    if item.parts:
+        notes.append("in order, each on the G-map the one before left; then init re-runs "
+                     "once on every touched cell and dt is checked once")
     if item.force:
         notes.append("force item (re-run at the integrator's stages)")
     if item.kernel is not None and item.kernel.hoisted:
@@ -53,6 +56,17 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
     if item.why:
         notes.append(f"kept: {item.why}")
     return head + "".join(f"\n       {n}" for n in notes)
+
+
+def _apply_what(item: PlanItem, gmap: GMap) -> tuple[str, int]:
+    """How one topological rule is applied (mode and hook orbit), and its candidate rows."""
+    assert item.rule is not None
+    hook = item.rule.hooks[0].orbit if item.rule.hooks else None
+    orbit = _hook_orbit(hook, gmap.dim) if hook else ()
+    mode = getattr(item.node, "mode", "all")
+    at = " at ..." if getattr(item.node, "at", None) is not None and mode == "once" else ""
+    return f"apply ({mode}{at}) on {gmap.orbit_name(orbit)}", \
+        gmap.count_cells(orbit) if orbit else 0
 
 
 def _fusion_lines(runner: Runner) -> list[str]:

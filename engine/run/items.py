@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from gmrules.engine.compile.fused_step import FusedRun
@@ -36,7 +37,7 @@ from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
 from gmrules.engine.run.scene import SceneSetup
-from gmrules.engine.run.scheduler import PlanItem, build_plan
+from gmrules.engine.run.scheduler import PlanItem, build_plan, touched_darts
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules.ir import CLOCK
@@ -184,24 +185,43 @@ class StepItems:
         self._check_finite(item.name, ("pos", "vel"))
 
     def _apply(self, item: PlanItem) -> None:
-        assert item.rule is not None
-        node = item.node
-        t0 = time.perf_counter()
-        rep = bridge.apply_topological(self.gmap, item.rule, self.setup.symbols,
-                                       getattr(node, "mode", "all"), getattr(node, "at", None),
-                                       self.kernel_params())
-        applied = int(getattr(rep, "applied", 0))
-        self._count(item.name, int(getattr(rep, "matches", 0)), t0, applied)
-        if not applied:
-            self._warn_no_match(item, rep)
+        """One topological event: the item's rules in order (one for ``apply r``, each of
+        ``apply { r1; r2 }``), each counted under its own name and seeing the G-map the one
+        before left; then the init items re-run once on the union of the touched cells, and
+        the stable time step is estimated again."""
+        dirty: np.ndarray | None = None
+        for part in item.applies:
+            touched = self._apply_one(part)
+            if touched is None:
+                continue
+            mask = touched_darts(self.gmap, touched)
+            if dirty is not None:
+                mask[: min(mask.size, dirty.size)] |= dirty[: mask.size]
+            dirty = mask
+        if dirty is None:
             return
         self._force_fresh = False
-        touched = getattr(rep, "touched", {}) or {}
-        for name, rows in self.plan.rerun_init(self.gmap, self.kernel_params(), touched).items():
+        for name, rows in self.plan.rerun_init(self.gmap, self.kernel_params(), dirty).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
         self._check_finite(item.name, self.gmap.embeddings)
         self.stability_check(self.step)
+
+    def _apply_one(self, part: PlanItem) -> Any:
+        """Apply one rule and count it; the cells it touched (orbit type -> cell ids), or
+        None when it rewrote nothing."""
+        assert part.rule is not None
+        node = part.node
+        t0 = time.perf_counter()
+        rep = bridge.apply_topological(self.gmap, part.rule, self.setup.symbols,
+                                       getattr(node, "mode", "all"), getattr(node, "at", None),
+                                       self.kernel_params())
+        applied = int(getattr(rep, "applied", 0))
+        self._count(part.name, int(getattr(rep, "matches", 0)), t0, applied)
+        if not applied:
+            self._warn_no_match(part, rep)
+            return None
+        return getattr(rep, "touched", {}) or {}
 
     def _warn_no_match(self, item: PlanItem, rep: object) -> None:
         """Warn, once per item, when the left graph of an unguarded rule matches nowhere:

@@ -45,7 +45,7 @@ from gmrules.rules.reads import expr_reads
 from gmrules.rules.symbols import Symbols
 
 __all__ = ["INTEGRATOR_READS", "INTEGRATOR_WRITES", "Plan", "PlanItem", "build_plan",
-           "skip_analysis"]
+           "skip_analysis", "touched_darts"]
 
 INTEGRATOR_READS = frozenset({"pos", "vel", "force", "mass", FIXED})
 """Embeddings a built-in integrator reads."""
@@ -73,6 +73,8 @@ class PlanItem:
         skipped: why the item is skipped, or None.
         why: why it is kept (which reader needs what), for ``explain``.
         force: True for the force items the integrator re-runs at its stages.
+        parts: for ``apply { r1; r2 }`` (a program), one ``apply`` item per rule, in order;
+            empty for a single ``apply``, which is its own one part (:attr:`applies`).
     """
 
     phase: str
@@ -88,11 +90,18 @@ class PlanItem:
     skipped: str | None = None
     why: str = ""
     force: bool = False
+    parts: tuple[PlanItem, ...] = ()
 
     @property
     def active(self) -> bool:
         """Whether the item runs."""
         return self.skipped is None
+
+    @property
+    def applies(self) -> tuple[PlanItem, ...]:
+        """The ``apply`` items run, in order, as one topological event: the program's parts,
+        or the item itself for a single ``apply``."""
+        return self.parts or ((self,) if self.kind == "apply" else ())
 
 
 @dataclass
@@ -171,11 +180,10 @@ class Plan:
         """Embedding -> the applied topological rules whose node expressions set it on new
         cells (comma-separated)."""
         out: dict[str, list[str]] = {}
-        for item in self.step:
-            if item.kind == "apply":
-                for name in sorted(item.writes):
-                    if item.name not in out.setdefault(name, []):
-                        out[name].append(item.name)
+        for part in (p for item in self.step for p in item.applies):
+            for name in sorted(part.writes):
+                if part.name not in out.setdefault(name, []):
+                    out[name].append(part.name)
         return {name: ", ".join(rules) for name, rules in out.items()}
 
     def rerun_reason(self, item: PlanItem) -> str | None:
@@ -198,7 +206,7 @@ class Plan:
                                     for n in names)
 
     def rerun_init(self, gmap: GMap, params: dict[str, float],
-                   touched: Mapping[Any, Iterable[int]]) -> dict[str, int]:
+                   touched: Mapping[Any, Iterable[int]] | np.ndarray) -> dict[str, int]:
         """Re-run the derived init items, in order, on the rows that read a touched cell.
 
         Every dart of a touched cell is dirty for every item; every dart of a cell that an
@@ -212,12 +220,14 @@ class Plan:
         Args:
             gmap: the G-map after the rewrite.
             params: parameter values.
-            touched: orbit type (alpha tuple or cell name) -> touched cell ids.
+            touched: orbit type (alpha tuple or cell name) -> touched cell ids, or the
+                touched darts (bool (n,), see :func:`touched_darts`; a program's rewrites
+                give the union of theirs).
 
         Returns:
             init item name -> rows run.
         """
-        topo = _touched_darts(gmap, touched)
+        topo = touched_darts(gmap, touched)
         out: dict[str, int] = {}
         if not topo.any():
             return out
@@ -269,8 +279,18 @@ class _Written:
         return out
 
 
-def _touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]]) -> np.ndarray:
-    """Bool array (gmap.size,): the darts of every touched cell."""
+def touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]] | np.ndarray
+                  ) -> np.ndarray:
+    """Bool array (gmap.size,): the darts of every touched cell (of the G-map as it is now).
+
+    ``touched`` is orbit type -> touched cell ids, or already darts: a bool array of an
+    earlier size of the G-map (darts a later rewrite added are not touched by it, and darts
+    it removed are dropped here)."""
+    if isinstance(touched, np.ndarray):
+        dirty = np.zeros(gmap.size, dtype=bool)
+        n = min(gmap.size, touched.size)
+        dirty[:n] = touched[:n]
+        return dirty & gmap.alive[: gmap.size].astype(bool)
     dirty = np.zeros(gmap.size, dtype=bool)
     for orbit, cells in touched.items():
         ids = np.asarray(list(cells) if not isinstance(cells, np.ndarray) else cells,
@@ -315,6 +335,14 @@ def _classify(node: ast.StepItem, phase: str, index: int, symbols: Symbols) -> P
         known = ", ".join(sorted(INTEGRATORS))
         raise SceneError(f"unknown integrator '{node.name}' (built-in: {known}; or name an "
                          "attribute rule)")
+    if isinstance(node, ast.ApplyProgram):
+        parts = tuple(_classify(a, phase, index, symbols) for a in node.applies)
+        if not parts:
+            raise SceneError("'apply { }' applies no rule")
+        reads = frozenset().union(*(p.reads for p in parts))
+        writes = frozenset().union(*(p.writes for p in parts))
+        name = "{" + "; ".join(p.name for p in parts) + "}"
+        return PlanItem(phase, index, "apply", name, node, reads, writes, parts=parts)
     assert isinstance(node, ast.Apply)
     if node.rule not in symbols.rules:
         raise SceneError(f"'apply {node.rule}': no topological rule of that name")
