@@ -257,6 +257,18 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "param g = I3 * 2\n",
         "a matrix parameter"),
     SemanticMistake(
+        "E-empty-program", "'apply { }' applies no rule",
+        "scene s { mesh grid(2, 2); step { apply { } } }\n",
+        "an apply program that names no rule"),
+    SemanticMistake(
+        "W-hides-clock", "parameter 't' hides the simulated time 't' in every expression",
+        "param t = 0.5\n",
+        "a parameter named like the simulated time"),
+    SemanticMistake(
+        "E-dart-as-value", "this is a dart, not a value",
+        "attribute a(t: vertex) { t.pos = vec3(t, 0, 0) }\n",
+        "reading the time in a rule whose variable is named t"),
+    SemanticMistake(
         "E-param-cycle", "parameter 'a' depends on itself",
         "param a = b * 2, b = a + 1\n",
         "parameters defined in terms of each other"),
