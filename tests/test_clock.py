@@ -145,3 +145,73 @@ def test_hoisting_leaves_what_reads_t_in_the_loop() -> None:
     assert not any(k.params[n.index] == "@t" for h in k.hoisted for n in walk(h)
                    if hasattr(n, "index") and not isinstance(n, HoistRef)
                    and type(n).__name__ == "ParamRef")
+
+
+def test_explain_says_which_items_read_the_clock(tmp_path: Path) -> None:
+    from gmrules.engine.run import explain
+
+    path = tmp_path / "forced.rules"
+    path.write_text(FORCED.format(integrator="rk4", steps=3))
+    text = explain(setup_scene(path), RunOptions(backend="numpy"))
+    assert text.count("reads the clock (t)") == 3  # the force, and `seen = t` in init and step
+    assert "reads the clock (step)" in text
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "symplectic_euler"])
+def test_a_resumed_run_goes_on_from_the_checkpoint_time(tmp_path: Path, integrator: str
+                                                        ) -> None:
+    """Resumed = uninterrupted, bit for bit, with a force that reads t."""
+    from gmrules.engine.run import run_scene
+
+    path = tmp_path / "forced.rules"
+    path.write_text(FORCED.format(integrator=integrator, steps=12))
+    whole = Runner(setup_scene(path), RunOptions(backend="numpy", out_dir=tmp_path / "a"))
+    whole.run()
+    run_scene(path, options=RunOptions(steps=5, backend="numpy", out_dir=tmp_path / "b",
+                                       checkpoint=tmp_path / "b.npz"))
+    resumed = Runner(setup_scene(path), RunOptions(backend="numpy", out_dir=tmp_path / "b",
+                                                   resume=tmp_path / "b.npz"))
+    resumed.run()
+    assert resumed.t == whole.t
+    for name in ("pos", "vel", "seen", "count"):
+        assert np.array_equal(resumed.gmap.values(name), whole.gmap.values(name)), name
+
+
+GUARDED = """gmap 2
+use "std/topology2d"
+param dt = 1e-3
+embedding vel   : vec3  on vertex = 0
+embedding force : vec3  on vertex = 0
+embedding mass  : float on vertex = 1
+embedding born  : float on vertex = -1
+
+rule split_later(n0: <a0,a1>) when t > 0.0015 {
+    left  { n0 }
+    right { n0:<a0,_> -a1- m0:<_,a2> -a0- m1:<a1,a2> }
+    m1 = mean(n0.<a0,a1>)
+    m1.born = t + 100 * step
+}
+
+scene s {
+    mesh grid(1, 1)
+    fix v.pos.x < 0.5 + t
+    step {
+        force = vec3(0, 0, 0)
+        integrate symplectic_euler
+        apply split_later once
+    }
+    run 3 steps every 1000 -> "out/s.pvd" write pos, born
+}
+"""
+
+
+def test_guards_and_node_expressions_read_the_clock(tmp_path: Path) -> None:
+    path = tmp_path / "g.rules"
+    path.write_text(GUARDED)
+    runner = Runner(setup_scene(path), RunOptions(backend="numpy"))
+    assert int(runner.gmap.values("fixed").sum()) == 2  # fix sees t = 0
+    runner.run()
+    # steps at t = 0, 1, 2 ms: only the third passes the guard
+    assert runner.report.rules["split_later"].applied == 1
+    born = runner.gmap.values("born")
+    assert sorted(born.tolist()) == pytest.approx([-1, -1, -1, -1, 0.002 + 200])

@@ -18,6 +18,7 @@ from gmrules.engine.run.scene import FIXED, SceneSetup, format_param
 from gmrules.engine.run.scheduler import PlanItem
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules import ast
+from gmrules.rules.ir import CLOCK
 
 __all__ = ["explain"]
 
@@ -53,6 +54,11 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
         notes.append("force item (re-run at the integrator's stages)")
     if item.kernel is not None and item.kernel.hoisted:
         notes.append(f"{item.kernel.hoisted} hoisted subexpression(s)")
+    clock = sorted(n for n, (_, key) in CLOCK.items()
+                   if item.kernel is not None and key in item.kernel.impl.ir.params)
+    if clock:
+        notes.append(f"reads the clock ({', '.join(clock)}): never hoisted; a force item "
+                     "reads the stage time")
     if item.why:
         notes.append(f"kept: {item.why}")
     return head + "".join(f"\n       {n}" for n in notes)
