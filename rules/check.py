@@ -35,6 +35,7 @@ from gmrules.rules.check_topology import check_rule
 from gmrules.rules.check_uses import foreign_dimensions
 from gmrules.rules.check_values import check_values
 from gmrules.rules.errors import CheckError, Diagnostic, SourceError
+from gmrules.rules.ir import CLOCK
 from gmrules.rules.loader import Program, load, load_text, std_folder
 from gmrules.rules.symbols import Symbols, collect
 
@@ -105,6 +106,13 @@ def _constant(expr: ast.Expr, what: str, symbols: Symbols) -> str | None:
     if bad is not None:
         symbols.error(bad.span, "E-not-constant", f"{what} must be a constant",
                       hint="use numbers, parameters and built-in functions only")
+        return None
+    clock = next((n for n in names_in(expr) if n.id in CLOCK and n.id not in symbols.params),
+                 None)
+    if clock is not None:
+        symbols.error(clock.span, "E-not-constant",
+                      f"{what} must be a constant, and '{clock.id}' changes during the run",
+                      hint=f"read {clock.id} in the rules and assignments that use it")
         return None
     return expression_type(expr, {}, symbols)
 

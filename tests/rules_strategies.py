@@ -38,6 +38,7 @@ leaves = st.one_of(
     numbers,
     st.booleans().map(ast.Bool),
     identifiers.map(ast.Name),
+    st.just(ast.Name("step")),  # the step number: a keyword, a name in expressions
     strings.map(ast.Str),
 )
 
@@ -121,12 +122,16 @@ calls = st.builds(
     st.lists(st.tuples(identifiers, expressions), max_size=2).map(tuple),
 )
 
+applies = st.one_of(
+    st.builds(ast.Apply, identifiers, st.sampled_from(("all", "once"))),
+    st.builds(ast.Apply, identifiers, st.sampled_from(("at", "once")), expressions),
+)
 step_items = st.one_of(
     st.builds(ast.CallRule, identifiers),
     st.builds(ast.WholeAssign, identifiers, st.sampled_from(ASSIGN_OPS), expressions),
     st.builds(ast.Integrate, identifiers),
-    st.builds(ast.Apply, identifiers, st.sampled_from(("all", "once"))),
-    st.builds(ast.Apply, identifiers, st.just("at"), expressions),
+    applies,
+    st.builds(ast.ApplyProgram, st.lists(applies, max_size=3).map(tuple)),
 )
 step_blocks = st.lists(step_items, max_size=4).map(tuple)
 

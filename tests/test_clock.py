@@ -215,3 +215,12 @@ def test_guards_and_node_expressions_read_the_clock(tmp_path: Path) -> None:
     assert runner.report.rules["split_later"].applied == 1
     born = runner.gmap.values("born")
     assert sorted(born.tolist()) == pytest.approx([-1, -1, -1, -1, 0.002 + 200])
+
+
+def test_a_parameter_or_default_cannot_read_the_clock() -> None:
+    got = check_text("gmap 2\nparam a = t * 2\nembedding m : float on vertex = step\n", "x.rules")
+    assert [(d.code, d.message) for d in got] == [
+        ("E-not-constant", "the value of parameter 'a' must be a constant, and 't' changes "
+                           "during the run"),
+        ("E-not-constant", "the default of embedding 'm' must be a constant, and 'step' "
+                           "changes during the run")]
