@@ -220,10 +220,6 @@ def _embedding_decl(d: ast.EmbeddingDecl, symbols: Symbols) -> None:
     info = _embedding(d, symbols)
     if info is None:
         return
-    if d.name in CLOCK:
-        symbols.warning(d.span, "W-hides-clock", f"embedding '{d.name}' hides the simulated "
-                        f"time '{d.name}' where embeddings are read bare (whole assignments)",
-                        hint="choose another name")
     first = symbols.embeddings.get(d.name)
     if first is not None and _same_embedding(first, info):
         if first.decl.policy is None and d.policy is not None:

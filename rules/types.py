@@ -322,6 +322,11 @@ class Elaborator:
                 return ir.Call("vec3", "vec3", comps)
             return self._param(e.id)
         if self.bare_root is not None and e.id in self.symbols.embeddings:
+            if e.id in ir.CLOCK:
+                self.report.warning(e.span, "W-hides-clock",
+                                    f"'{e.id}' is the embedding '{e.id}' here, not the "
+                                    "simulated time: whole assignments read embeddings bare",
+                                    hint="rename the embedding to read the time here")
             return self._bare_read(e)
         if e.id in ir.CLOCK:
             return self._param(ir.CLOCK[e.id][1], ir.CLOCK[e.id][0])

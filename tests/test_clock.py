@@ -224,3 +224,32 @@ def test_a_parameter_or_default_cannot_read_the_clock() -> None:
                            "during the run"),
         ("E-not-constant", "the default of embedding 'm' must be a constant, and 'step' "
                            "changes during the run")]
+
+
+def test_an_embedding_named_t_hides_the_clock_only_where_read_bare() -> None:
+    head = "gmap 2\nembedding pos : vec3 on vertex\nembedding t : float on vertex = 0\n"
+    quiet = check_text(head + "attribute a(v: vertex) { v.t = t }\n", "x.rules")
+    assert quiet == []  # v.t is the embedding, t the time
+    loud = check_text(head + "scene s { mesh grid(1, 1); step { t = t + 1 } }\n", "x.rules")
+    assert [(d.severity, d.code) for d in loud] == [("warning", "W-hides-clock")]
+
+
+TWO_FORCES = FORCED.replace(
+    "        force = vec3(sin(t), 0, 0) * mass\n",
+    "        force = vec3(sin(t), 0, 0) * mass\n        force += vec3(0, cos(3 * t), 0) * mass\n")
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "verlet"])
+def test_fused_force_runs_see_the_stage_times(tmp_path: Path, integrator: str) -> None:
+    """A multi-stage integrator's fused force run reads each stage's time, as unfused."""
+    path = tmp_path / "two.rules"
+    path.write_text(TWO_FORCES.format(integrator=integrator, steps=30))
+    runs = []
+    for fuse in (True, False):
+        runner = Runner(setup_scene(path), RunOptions(fuse=fuse))
+        runner.run()
+        runs.append(runner)
+    a, b = runs
+    assert a.fusion.force_run is not None and a.fusion.force_run.program.calls > 0
+    assert np.array_equal(a.gmap.values("pos"), b.gmap.values("pos"))
+    assert np.array_equal(a.gmap.values("vel"), b.gmap.values("vel"))
