@@ -55,7 +55,8 @@ def constant_value(expr: ast.Expr, symbols: Symbols, _depth: int = 0,
         v = constant_value(expr.operand, symbols, _depth + 1, env)
         return None if v is None else -v
     if isinstance(expr, ast.Name) and env is not None and expr.id in env:
-        return float(env[expr.id])
+        value = env[expr.id]
+        return float(value) if isinstance(value, int | float) else None  # a vec3: not folded
     if isinstance(expr, ast.Name) and expr.id in symbols.params:
         return constant_value(symbols.params[expr.id].value, symbols, _depth + 1, env)
     if isinstance(expr, ast.BinOp) and expr.op in ("+", "-", "*", "/", "^"):

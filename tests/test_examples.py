@@ -1,6 +1,6 @@
 """Every shipped example scene runs (few steps, through the CLI) and writes finite frames;
 the tearing cloth tears within its first 300 steps and conserves mass (its whole default
-run: slow)."""
+run: slow); the blade cuts its cloth in two."""
 
 from __future__ import annotations
 
@@ -104,3 +104,18 @@ def test_tearing_cloth_tears_early(tmp_path: Path) -> None:
 def test_tearing_cloth_tears(tmp_path: Path) -> None:
     """The tearing cloth's whole default run (2000 steps) tears and conserves mass."""
     _check_tearing_cloth(tmp_path, None)
+
+
+def test_blade_cut_cuts_the_cloth_in_two(tmp_path: Path) -> None:
+    """The blade (at 2 m/s, 1 m of cloth) has cut every edge of the line x = 0.5 by
+    t = 0.55 s: the 17 vertices on it are split, the mass is still 0.3 kg, and no face
+    links the two halves any more."""
+    setup = setup_scene(EXAMPLES / "blade_cut.rules")
+    runner = Runner(setup, RunOptions(steps=1100, out_dir=tmp_path))
+    runner.run()
+    g = runner.gmap
+    assert runner.report.rules["blade"].applied == 16
+    assert g.count_cells("vertex") == 17 * 17 + 17
+    assert g.values("mass").sum() == pytest.approx(0.3, rel=1e-12)
+    # the connected components (<a0,a1,a2> orbits): the two halves of the cut
+    assert g.cell_index((0, 1, 2)).count == 2

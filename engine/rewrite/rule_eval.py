@@ -12,6 +12,7 @@ holding the dart, ``mean(x.<a0,a1>.pos)`` reduces over the distinct cells in an 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 from gmrules.engine.compile.kernels import evaluate as run_expression
@@ -112,14 +113,16 @@ def policy_assigns(placements: tuple[tuple[str, ast.Expr], ...], names: Iterable
     return out
 
 
-def param_values(symbols: Symbols, overrides: Mapping[str, float] | None = None
-                 ) -> dict[str, float]:
+def param_values(symbols: Symbols, overrides: Mapping[str, Any] | None = None
+                 ) -> dict[str, Any]:
     """Every declared parameter's value, in declaration order, with ``overrides`` replacing
     declared values; a parameter defined from another one sees its override (as the scene's
     :func:`gmrules.engine.run.scene.resolve_params` does).  Parameters that are not constant
-    expressions are left out; overrides of undeclared names are kept."""
-    env = {k: float(v) for k, v in (overrides or {}).items()}
-    out: dict[str, float] = {}
+    expressions are left out; overrides of undeclared names are kept.  A vec3 parameter's
+    value is three numbers (a tuple), kept as given."""
+    env = {k: tuple(float(c) for c in v) if isinstance(v, tuple | list) else float(v)
+           for k, v in (overrides or {}).items()}
+    out: dict[str, Any] = {}
     for name, p in symbols.params.items():
         if name in env:
             out[name] = env[name]
