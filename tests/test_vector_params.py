@@ -137,3 +137,22 @@ def test_a_rule_run_outside_a_scene_uses_the_declared_vector() -> None:
     g = polyline(1)
     build_kernel(lower_attribute(s.attributes["a"], s), "numba").run(g)
     assert g.values("pos").tolist() == [[2.0, -4.0, 6.0]] * 2
+
+
+def test_apply_outside_a_scene_computes_vector_parameters() -> None:
+    """``gmrules apply`` and ``apply_rule`` evaluate a vec3 parameter computed from another
+    (no scene resolves them there), overrides included."""
+    from gmrules.engine.rewrite.rule_eval import param_values
+    from gmrules.rules.parser import parse
+    from gmrules.rules.symbols import collect
+
+    s = collect([parse("gmap 2\nparam a = vec3(0, 3, 4), b = normalize(a), k = 2\n")])
+    got = param_values(s, {})
+    assert got["a"] == (0.0, 3.0, 4.0) and got["k"] == 2.0
+    assert got["b"] == pytest.approx((0.0, 0.6, 0.8), abs=1e-15)
+    assert param_values(s, {"a": (5.0, 0.0, 0.0)})["b"] == pytest.approx((1.0, 0.0, 0.0))
+
+
+def test_gmrules_apply_reads_vector_parameters(tmp_path: Path, capsys) -> None:
+    rules = Path(__file__).resolve().parents[1] / "examples" / "blade_cut.rules"
+    assert main(["apply", str(rules), "blade", "grid:4x4", "-o", str(tmp_path / "x.vtu")]) == 0

@@ -22,7 +22,9 @@ from gmrules.rules import ast
 from gmrules.rules.compile import constant_value, lower_expression
 from gmrules.rules.ir import ExprIR
 from gmrules.rules.placement import policy_expr
+from gmrules.rules.errors import GmrulesError
 from gmrules.rules.symbols import Symbols
+from gmrules.rules.types import param_type
 
 __all__ = ["evaluate", "param_values", "policy_assigns"]
 
@@ -128,6 +130,20 @@ def param_values(symbols: Symbols, overrides: Mapping[str, Any] | None = None
             out[name] = env[name]
             continue
         v = constant_value(p.value, symbols, env={**env, **out})
+        if v is None and param_type(symbols, name) == "vec3":
+            v = _vector_value(p.value, symbols, {**env, **out})
         if v is not None:
             out[name] = v
     return {**env, **out}
+
+
+def _vector_value(expr: ast.Expr, symbols: Symbols, env: Mapping[str, Any]
+                  ) -> tuple[float, ...] | None:
+    """The value of a vec3 parameter's expression (``normalize(d)``), evaluated once with
+    numpy; None when it reads what is not a constant."""
+    try:
+        lowered = lower_expression(expr, {}, symbols)
+        value = np.asarray(run_expression(lowered, GMap(symbols.dim), {}, env))
+    except GmrulesError:
+        return None
+    return tuple(float(c) for c in value.reshape(-1)[:3])
