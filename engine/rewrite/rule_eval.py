@@ -20,9 +20,9 @@ from gmrules.engine.compile.kernels import item_shape
 from gmrules.engine.gmap import GMap
 from gmrules.rules import ast
 from gmrules.rules.compile import constant_value, lower_expression
+from gmrules.rules.errors import GmrulesError
 from gmrules.rules.ir import ExprIR
 from gmrules.rules.placement import policy_expr
-from gmrules.rules.errors import GmrulesError
 from gmrules.rules.symbols import Symbols
 from gmrules.rules.types import param_type
 
