@@ -133,7 +133,7 @@ def test_step_is_an_int_and_t_a_float() -> None:
 
 def test_hoisting_leaves_what_reads_t_in_the_loop() -> None:
     from gmrules.rules.compile import hoist, lower_attribute
-    from gmrules.rules.ir import HoistRef, walk
+    from gmrules.rules.ir import ParamRef, walk
     from gmrules.rules.parser import parse
     from gmrules.rules.symbols import collect
 
@@ -141,10 +141,11 @@ def test_hoisting_leaves_what_reads_t_in_the_loop() -> None:
               "attribute a(v: vertex) { v.pos = v.x0 * sin(t) + v.x0 * norm(v.x0) }")
     s = collect([f])
     k = hoist(lower_attribute(s.attributes["a"], s), frozenset({"x0"}))
-    assert len(k.hoisted) == 1  # v.x0 * norm(v.x0); not the part with sin(t)
-    assert not any(k.params[n.index] == "@t" for h in k.hoisted for n in walk(h)
-                   if hasattr(n, "index") and not isinstance(n, HoistRef)
-                   and type(n).__name__ == "ParamRef")
+    assert len(k.hoisted) == 1  # v.x0 * norm(v.x0), not v.x0 * sin(t)
+    clock_reads = [n for h in k.hoisted for n in walk(h)
+                   if isinstance(n, ParamRef) and k.params[n.index] == "@t"]
+    assert clock_reads == []
+    assert any(isinstance(n, ParamRef) for w in k.stores for n in walk(w.value))
 
 
 def test_explain_says_which_items_read_the_clock(tmp_path: Path) -> None:
