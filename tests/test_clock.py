@@ -254,3 +254,25 @@ def test_fused_force_runs_see_the_stage_times(tmp_path: Path, integrator: str) -
     assert a.fusion.force_run is not None and a.fusion.force_run.program.calls > 0
     assert np.array_equal(a.gmap.values("pos"), b.gmap.values("pos"))
     assert np.array_equal(a.gmap.values("vel"), b.gmap.values("vel"))
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_a_new_time_does_not_recompute_the_hoisted_values(backend: str) -> None:
+    from gmrules.engine.compile.kernels import build_kernel
+    from gmrules.engine.mesh.generators import polyline
+    from gmrules.rules.compile import lower_attribute
+    from gmrules.rules.parser import parse
+    from gmrules.rules.symbols import collect
+
+    f = parse("gmap 1\nembedding pos : vec3 on vertex\nembedding x0 : vec3 on vertex\n"
+              "attribute a(v: vertex) { v.pos = v.x0 * sin(t) + v.x0 * norm(v.x0) }")
+    s = collect([f])
+    kernel = build_kernel(lower_attribute(s.attributes["a"], s), backend, frozenset({"x0"}))
+    g = polyline(1)
+    x0 = np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    g.add_embedding("x0", "vec3", "vertex", values=x0)
+    for t in (0.0, 0.5, 1.0):
+        kernel.run(g, {"@t": t})
+        want = x0 * math.sin(t) + x0 * np.linalg.norm(x0, axis=1, keepdims=True)
+        np.testing.assert_allclose(g.values("pos"), want, rtol=1e-15)
+    assert kernel.hoist_evaluations == 1
