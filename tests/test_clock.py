@@ -276,3 +276,11 @@ def test_a_new_time_does_not_recompute_the_hoisted_values(backend: str) -> None:
         want = x0 * math.sin(t) + x0 * np.linalg.norm(x0, axis=1, keepdims=True)
         np.testing.assert_allclose(g.values("pos"), want, rtol=1e-15)
     assert kernel.hoist_evaluations == 1
+
+
+@pytest.mark.parametrize("text", ["param step = 1\n", "embedding step : int on vertex\n",
+                                  "attribute a(step: vertex) { step.pos = vec3(0, 0, 0) }\n",
+                                  "attribute a(v: vertex) { let step = 1; v.pos = v.pos }\n"])
+def test_step_is_a_keyword_no_declaration_takes(text: str) -> None:
+    got = check_text("gmap 2\nembedding pos : vec3 on vertex\n" + text, "x.rules")
+    assert [d.code for d in got] == ["E-keyword-name"], got

@@ -92,7 +92,7 @@ def test_bad_vectors_on_the_command_line_are_clear_errors(scene: Path, capsys, i
     err = capsys.readouterr().err
     assert err.startswith(f"gmrules: error: {message}"), err
     assert "Traceback" not in err
-    assert "hint" in err or "three numbers" in err
+    assert "(hint: " in err
 
 
 def test_a_checkpoint_keeps_a_vector_parameter(scene: Path, tmp_path: Path) -> None:

@@ -141,8 +141,10 @@ def parse_overrides(items: Sequence[str]) -> dict[str, ParamValue]:
         try:
             values = tuple(float(p) for p in parts)
         except ValueError:
-            what = "a number" if len(parts) == 1 else "three numbers x,y,z"
-            raise SceneError(f"-p {name}: '{text}' is not {what}") from None
+            if len(parts) == 1:
+                raise SceneError(f"-p {name}: '{text}' is not a number") from None
+            raise SceneError(f"-p {name}: '{text}' is not three numbers x,y,z (hint: write "
+                             f"them without spaces, e.g. -p {name}=0,0,1)") from None
         out[name] = values[0] if len(values) == 1 else values  # type: ignore[assignment]
     return out
 
