@@ -35,6 +35,7 @@ from gmrules.rules.check_topology import check_rule
 from gmrules.rules.check_uses import foreign_dimensions
 from gmrules.rules.check_values import check_values
 from gmrules.rules.errors import CheckError, Diagnostic, SourceError
+from gmrules.rules.ir import CLOCK
 from gmrules.rules.loader import Program, load, load_text, std_folder
 from gmrules.rules.symbols import Symbols, collect
 
@@ -105,6 +106,13 @@ def _constant(expr: ast.Expr, what: str, symbols: Symbols) -> str | None:
     if bad is not None:
         symbols.error(bad.span, "E-not-constant", f"{what} must be a constant",
                       hint="use numbers, parameters and built-in functions only")
+        return None
+    clock = next((n for n in names_in(expr) if n.id in CLOCK and n.id not in symbols.params),
+                 None)
+    if clock is not None:
+        symbols.error(clock.span, "E-not-constant",
+                      f"{what} must be a constant, and '{clock.id}' changes during the run",
+                      hint=f"read {clock.id} in the rules and assignments that use it")
         return None
     return expression_type(expr, {}, symbols)
 
@@ -180,11 +188,12 @@ def _check_params(files: Sequence[ast.File], symbols: Symbols) -> None:
                 if p.name in cyclic:
                     continue
                 t = _constant(p.value, f"the value of parameter '{p.name}'", symbols)
-                if t is not None and t not in ("int", "float"):
+                if t is not None and t not in ("int", "float", "vec3"):
                     symbols.error(p.value.span, "E-param-type",
-                                  f"parameter '{p.name}' is a {t}; parameters are numbers",
-                                  hint="write vectors in the rules that use them, e.g. "
-                                       "vec3(0, -g, 0)")
+                                  f"parameter '{p.name}' is a {t}; parameters are numbers "
+                                  "or vec3s",
+                                  hint="write matrices and conditions in the rules that use "
+                                       "them, e.g. diag(vec3(k, k, k))")
 
 
 def _check_defaults(symbols: Symbols) -> None:

@@ -55,7 +55,8 @@ def constant_value(expr: ast.Expr, symbols: Symbols, _depth: int = 0,
         v = constant_value(expr.operand, symbols, _depth + 1, env)
         return None if v is None else -v
     if isinstance(expr, ast.Name) and env is not None and expr.id in env:
-        return float(env[expr.id])
+        value = env[expr.id]
+        return float(value) if isinstance(value, int | float) else None  # a vec3: not folded
     if isinstance(expr, ast.Name) and expr.id in symbols.params:
         return constant_value(symbols.params[expr.id].value, symbols, _depth + 1, env)
     if isinstance(expr, ast.BinOp) and expr.op in ("+", "-", "*", "/", "^"):
@@ -77,8 +78,22 @@ def _raise_if_errors(symbols: Symbols, before: int) -> None:
         raise CheckError(tuple(new))
 
 
+def _default(param: str, symbols: Symbols) -> float | None:
+    """The declared value of a parameter (a component of a vec3 one when its value is a
+    ``vec3(x, y, z)`` of constants); the clock's is 0 (its value outside a run)."""
+    if param in ir.CLOCK_PARAMS:
+        return 0.0
+    part = ir.split_component(param)
+    if part is None:
+        return constant_value(symbols.params[param].value, symbols)
+    value = symbols.params[part[0]].value
+    if isinstance(value, ast.Call) and value.func == "vec3" and len(value.args) == 3:
+        return constant_value(value.args[part[1]], symbols)
+    return None
+
+
 def _defaults(params: list[str], symbols: Symbols) -> tuple[float | None, ...]:
-    return tuple(constant_value(symbols.params[p].value, symbols) for p in params)
+    return tuple(_default(p, symbols) for p in params)
 
 
 def _embeddings(el: Elaborator) -> tuple[tuple[str, str, tuple[int, ...]], ...]:
@@ -156,6 +171,8 @@ class _Hoister:
                 return False
             if isinstance(n, ir.LetRef) and not self.let_invariant[n.index]:
                 return False
+            if isinstance(n, ir.ParamRef) and self.kernel.params[n.index] in ir.CLOCK_PARAMS:
+                return False  # t and step change every step
         return True
 
     def reads_embeddings(self, node: ir.Node) -> bool:
@@ -200,7 +217,8 @@ def hoist(kernel: ir.KernelIR, invariant: frozenset[str]) -> ir.KernelIR:
 
     Each maximal such subexpression that computes something from embeddings (not a bare read)
     becomes a :class:`~gmrules.rules.ir.HoistRef` into ``hoisted``; the engine computes them
-    once per topology version (and parameter values).  A let whose value is invariant is kept
+    once per topology version (and parameter values).  What reads the clock (``t``,
+    ``step``) is not invariant.  A let whose value is invariant is kept
     (its value becomes a HoistRef) and makes later uses invariant too.  Embeddings the rule
     writes are never invariant.
 

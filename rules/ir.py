@@ -24,6 +24,8 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 __all__ = [
+    "CLOCK",
+    "CLOCK_PARAMS",
     "SCALAR_TYPES",
     "SIZES",
     "Binary",
@@ -44,6 +46,8 @@ __all__ = [
     "Write",
     "children",
     "lets_needed",
+    "param_component",
+    "split_component",
     "walk",
 ]
 
@@ -51,6 +55,28 @@ SIZES = {"bool": 1, "int": 1, "float": 1, "vec3": 3, "mat3": 9}
 """Number of scalar components of each type."""
 
 SCALAR_TYPES = ("bool", "int", "float")
+
+CLOCK: dict[str, tuple[str, str]] = {"t": ("float", "@t"), "step": ("int", "@step")}
+"""The run's clock, readable in every expression: name -> (type, the parameter name its value
+is passed under).  ``t`` is the simulated time (s), ``step`` the number of steps done before
+the current one; both are 0 in ``init`` and outside a run.  The parameter names start with
+``@``, which no identifier does, so that a user's ``param t`` stays a different value."""
+
+def param_component(name: str, k: int) -> str:
+    """The parameter name component ``k`` (0, 1, 2) of the vec3 parameter ``name`` is passed
+    under (a vec3 parameter is three float :class:`ParamRef`)."""
+    return f"{name}.{k}"
+
+
+def split_component(key: str) -> tuple[str, int] | None:
+    """``("blade_dir", 2)`` for ``"blade_dir.2"``; None for a plain parameter name."""
+    name, dot, k = key.rpartition(".")
+    return (name, int(k)) if dot and k in ("0", "1", "2") else None
+
+
+CLOCK_PARAMS = frozenset(key for _, key in CLOCK.values())
+"""The parameter names of the clock (:class:`ParamRef` to them change every step: never
+hoisted)."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +100,8 @@ class Const:
 
 @dataclass(frozen=True)
 class ParamRef:
-    """A parameter (always ``float``), by its index in the IR's ``params``."""
+    """A parameter (``float``; ``int`` for the clock's ``step``), by its index in the IR's
+    ``params``."""
 
     type: str
     index: int

@@ -65,7 +65,8 @@ _TERMINAL_SPELLING = {
 _DECLARATION_START = frozenset(
     {"gmap", "use", "param", "embedding", "rule", "attribute", "scene"}
 )
-_EXPRESSION_START = frozenset({"NAME", "NUMBER", "STRING", "(", "-", "not", "true", "false"})
+_EXPRESSION_START = frozenset({"NAME", "NUMBER", "STRING", "(", "-", "not", "true", "false",
+                               "step"})
 
 
 # ------------------------------------------------------------------------- the lark parser
@@ -358,6 +359,21 @@ class _ToAst(Transformer_NonRecursive):
     def apply_at(self, meta: Any, items: list[Any]) -> ast.Apply:
         return ast.Apply(str(items[0]), "at", items[1], span=self._span(meta))
 
+    def apply_program(self, meta: Any, items: list[Any]) -> ast.ApplyProgram:
+        return ast.ApplyProgram(tuple(items), span=self._span(meta))
+
+    def program_all(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_all(meta, items)
+
+    def program_once(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_once(meta, items)
+
+    def program_once_at(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_once_at(meta, items)
+
+    def program_at(self, meta: Any, items: list[Any]) -> ast.Apply:
+        return self.apply_at(meta, items)
+
     # -- expressions
 
     def _bin(self, op: str, meta: Any, items: list[Any]) -> ast.BinOp:
@@ -421,6 +437,10 @@ class _ToAst(Transformer_NonRecursive):
 
     def name(self, meta: Any, items: list[Any]) -> ast.Name:
         return ast.Name(str(items[0]), span=self._span(meta))
+
+    def step_number(self, meta: Any, items: list[Any]) -> ast.Name:
+        """``step`` in an expression: the step number, a name the checker resolves."""
+        return ast.Name("step", span=self._span(meta))
 
     def call(self, meta: Any, items: list[Any]) -> ast.Call:
         args: list[Any] = []

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from gmrules.rules import ast
 from gmrules.rules.errors import Diagnostic
+from gmrules.rules.ir import CLOCK
 
 __all__ = ["EmbeddingInfo", "Symbols", "collect", "diagnostic_at"]
 
@@ -75,6 +76,8 @@ class Symbols:
         scenes: scenes by name, in declaration order.
         sources: file path -> text, for diagnostics.
         diagnostics: problems found while collecting (duplicates, bad dimension...).
+        param_types: the type of each parameter typed so far (``float`` or ``vec3``; see
+            :func:`gmrules.rules.types.param_type`).
     """
 
     dim: int = 2
@@ -85,6 +88,7 @@ class Symbols:
     scenes: dict[str, ast.Scene] = field(default_factory=dict)
     sources: dict[str, str] = field(default_factory=dict)
     diagnostics: list[Diagnostic] = field(default_factory=list)
+    param_types: dict[str, str] = field(default_factory=dict, compare=False, repr=False)
     _by_orbit: tuple[int, dict[tuple[int, ...], list[str]]] | None = field(
         default=None, init=False, repr=False, compare=False)
 
@@ -192,6 +196,10 @@ def _declare(table: dict, name: str, decl: object, span: ast.Span, symbols: Symb
 def _param(p: ast.Param, symbols: Symbols) -> None:
     """A parameter declared again in a later file overrides the earlier value (a library
     gives defaults, the user's file sets them); twice in one file is an error."""
+    if p.name in CLOCK:
+        symbols.warning(p.span, "W-hides-clock", f"parameter '{p.name}' hides the simulated "
+                        f"time '{p.name}' in every expression", hint="choose another name "
+                        "(expressions read the current time as t)")
     first = symbols.params.get(p.name)
     if first is not None and first.span.file != p.span.file:
         symbols.params[p.name] = p

@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from gmrules.engine.compile.backend_geometry import GEOMETRY_FUNCTIONS
 from gmrules.rules import ir
 
 if TYPE_CHECKING:
@@ -270,6 +271,7 @@ FUNCTIONS: dict[str, Callable[[int, Sequence[Comps]], Comps]] = {
     "vec3": lambda sig, a: [_as_float(c[0]) for c in a],
     "mat3": lambda sig, a: [_as_float(c) for arg in a for c in arg],
     "diag": _diag,
+    **GEOMETRY_FUNCTIONS,
 }
 """Numpy implementation of every built-in: (signature index, argument components) → result
 components."""
@@ -318,7 +320,8 @@ class NumpyEvaluator:
         if isinstance(node, ir.Const):
             return list(node.value)
         if isinstance(node, ir.ParamRef):
-            return [float(inp.params[node.index])]
+            value = inp.params[node.index]
+            return [int(value) if node.type == "int" else float(value)]
         if isinstance(node, ir.Read):
             return inp.read(node.path, node.emb, node.type)
         if isinstance(node, ir.Reduce):

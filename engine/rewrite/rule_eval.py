@@ -12,6 +12,7 @@ holding the dart, ``mean(x.<a0,a1>.pos)`` reduces over the distinct cells in an 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 from gmrules.engine.compile.kernels import evaluate as run_expression
@@ -19,9 +20,11 @@ from gmrules.engine.compile.kernels import item_shape
 from gmrules.engine.gmap import GMap
 from gmrules.rules import ast
 from gmrules.rules.compile import constant_value, lower_expression
+from gmrules.rules.errors import GmrulesError
 from gmrules.rules.ir import ExprIR
 from gmrules.rules.placement import policy_expr
 from gmrules.rules.symbols import Symbols
+from gmrules.rules.types import param_type
 
 __all__ = ["evaluate", "param_values", "policy_assigns"]
 
@@ -112,19 +115,35 @@ def policy_assigns(placements: tuple[tuple[str, ast.Expr], ...], names: Iterable
     return out
 
 
-def param_values(symbols: Symbols, overrides: Mapping[str, float] | None = None
-                 ) -> dict[str, float]:
+def param_values(symbols: Symbols, overrides: Mapping[str, Any] | None = None
+                 ) -> dict[str, Any]:
     """Every declared parameter's value, in declaration order, with ``overrides`` replacing
     declared values; a parameter defined from another one sees its override (as the scene's
     :func:`gmrules.engine.run.scene.resolve_params` does).  Parameters that are not constant
-    expressions are left out; overrides of undeclared names are kept."""
-    env = {k: float(v) for k, v in (overrides or {}).items()}
-    out: dict[str, float] = {}
+    expressions are left out; overrides of undeclared names are kept.  A vec3 parameter's
+    value is three numbers (a tuple), kept as given."""
+    env = {k: tuple(float(c) for c in v) if isinstance(v, tuple | list) else float(v)
+           for k, v in (overrides or {}).items()}
+    out: dict[str, Any] = {}
     for name, p in symbols.params.items():
         if name in env:
             out[name] = env[name]
             continue
         v = constant_value(p.value, symbols, env={**env, **out})
+        if v is None and param_type(symbols, name) == "vec3":
+            v = _vector_value(p.value, symbols, {**env, **out})
         if v is not None:
             out[name] = v
     return {**env, **out}
+
+
+def _vector_value(expr: ast.Expr, symbols: Symbols, env: Mapping[str, Any]
+                  ) -> tuple[float, ...] | None:
+    """The value of a vec3 parameter's expression (``normalize(d)``), evaluated once with
+    numpy; None when it reads what is not a constant."""
+    try:
+        lowered = lower_expression(expr, {}, symbols)
+        value = np.asarray(run_expression(lowered, GMap(symbols.dim), {}, env))
+    except GmrulesError:
+        return None
+    return tuple(float(c) for c in value.reshape(-1)[:3])

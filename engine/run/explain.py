@@ -14,11 +14,12 @@ from gmrules.engine.compile.fused_step import FusedRun, fused_runs
 from gmrules.engine.gmap import GMap
 from gmrules.engine.run.options import FUSE_MIN_STEPS, RunOptions
 from gmrules.engine.run.runner import Runner
-from gmrules.engine.run.scene import FIXED, SceneSetup
+from gmrules.engine.run.scene import FIXED, SceneSetup, format_param
 from gmrules.engine.run.scheduler import PlanItem
 from gmrules.engine.run.solve import resolve_options
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules import ast
+from gmrules.rules.ir import CLOCK
 
 __all__ = ["explain"]
 
@@ -38,21 +39,29 @@ def _item_line(k: int, item: PlanItem, gmap: GMap) -> str:
                 f"integrate (built-in, order {integ.order}, {integ.stages} stage(s))")
         rows = gmap.count_cells("vertex")
     elif item.kind == "apply" and item.rule is not None:
-        hook = item.rule.hooks[0].orbit if item.rule.hooks else None
-        orbit = _hook_orbit(hook, gmap.dim) if hook else ()
-        what = f"apply ({getattr(item.node, 'mode', 'all')}) on {gmap.orbit_name(orbit)}"
-        rows = gmap.count_cells(orbit) if orbit else 0
+        what, rows = _apply_what(item, gmap)
+    elif item.parts:
+        what, rows = f"apply program ({len(item.parts)} rules, one event)", 0
     else:
         what, rows = item.kind, 0
     head = (f"  {k}. {item.name:<18} {what:<28} rows {rows:<7} reads {_names(item.reads)}; "
             f"writes {_names(item.writes)}")
     if item.skipped is not None:
         return f"{head}\n       SKIPPED: {item.skipped}"
-    notes = []
+    notes = [f"{k}) {p.name:<16} {_apply_what(p, gmap)[0]}; reads {_names(p.reads)}; writes "
+             f"{_names(p.writes)}" for k, p in enumerate(item.parts, 1)]
+    if item.parts:
+        notes.append("in order, each on the G-map the one before left; then init re-runs "
+                     "once on every touched cell and dt is checked once")
     if item.force:
         notes.append("force item (re-run at the integrator's stages)")
     if item.kernel is not None and item.kernel.hoisted:
         notes.append(f"{item.kernel.hoisted} hoisted subexpression(s)")
+    clock = sorted(n for n, (_, key) in CLOCK.items()
+                   if item.kernel is not None and key in item.kernel.impl.ir.params)
+    if clock:
+        notes.append(f"reads the clock ({', '.join(clock)}): never hoisted; a force item "
+                     "reads the stage time")
     if item.why:
         notes.append(f"kept: {item.why}")
     return head + "".join(f"\n       {n}" for n in notes)
@@ -66,6 +75,16 @@ def _options_line(item: PlanItem, params: dict[str, float]) -> str:
         return ""
     options = resolve_options(integ, item.node, params)
     return "\n       options: " + ", ".join(f"{k} = {v:g}" for k, v in options.items())
+
+def _apply_what(item: PlanItem, gmap: GMap) -> tuple[str, int]:
+    """How one topological rule is applied (mode and hook orbit), and its candidate rows."""
+    assert item.rule is not None
+    hook = item.rule.hooks[0].orbit if item.rule.hooks else None
+    orbit = _hook_orbit(hook, gmap.dim) if hook else ()
+    mode = getattr(item.node, "mode", "all")
+    at = " at ..." if getattr(item.node, "at", None) is not None and mode == "once" else ""
+    return f"apply ({mode}{at}) on {gmap.orbit_name(orbit)}", \
+        gmap.count_cells(orbit) if orbit else 0
 
 
 def _fusion_lines(runner: Runner) -> list[str]:
@@ -113,7 +132,7 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
                                                   gmap.n_cells().values(), strict=False))
     lines = [f"scene {setup.name} ({setup.path})",
              f"mesh {setup.mesh}: {gmap.dim}-G-map, {gmap.n_darts} darts, {counts}",
-             "params: " + (", ".join(f"{k} = {v:.6g}" for k, v in runner.params.items())
+             "params: " + (", ".join(f"{k} = {format_param(v)}" for k, v in runner.params.items())
                            or "none"),
              f"back end: {_names({i.kernel.backend for i in plan.init + plan.step if i.kernel})}"]
     if setup.fix:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from gmrules.engine.compile.fused_step import FusedRun
@@ -38,10 +39,11 @@ from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
 from gmrules.engine.run.scene import SceneSetup
-from gmrules.engine.run.scheduler import PlanItem, build_plan
+from gmrules.engine.run.scheduler import PlanItem, build_plan, touched_darts
 from gmrules.engine.run.solve import JacobianStep
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
 from gmrules.physics.integrators import INTEGRATORS
+from gmrules.rules.ir import CLOCK
 
 __all__ = ["StepItems"]
 
@@ -80,6 +82,14 @@ class StepItems:
         self._warm = WarmStart()  # the last stability estimate's vectors
         self._counted_s = 0.0  # time counted in the report by items, s
         self.jacobian_step: JacobianStep | None = None  # a Jacobian-based integrator's
+        self._stage_t: float | None = None  # an integrator's stage time, while it asks
+
+    def kernel_params(self) -> dict[str, float]:
+        """The values kernels and expressions read: the scene's parameters and the clock
+        (``t``: the time at the step's start, s, or the stage time an integrator evaluates
+        the forces at; ``step``: the steps done before this one)."""
+        t = self.t if self._stage_t is None else self._stage_t
+        return {**self.params, CLOCK["t"][1]: t, CLOCK["step"][1]: float(self.step)}
 
     def _kept_names(self) -> tuple[str, ...]:
         run = self.setup.run
@@ -137,7 +147,7 @@ class StepItems:
         assert item.kernel is not None
         compile0 = item.kernel.compile_s
         t0 = time.perf_counter()
-        rows = item.kernel.run(self.gmap, self.params)
+        rows = item.kernel.run(self.gmap, self.kernel_params())
         self._count(key or item.name, rows, t0, exclude_s=item.kernel.compile_s - compile0)
         if check and item.kernel.nonfinite != 0:
             self._check_finite(item.name, item.writes)
@@ -150,11 +160,15 @@ class StepItems:
             if not (self._force_fresh and x is x0 and v is v0):
                 gmap.set_values("pos", x)
                 gmap.set_values("vel", v)
-                if self.fusion.force_run is not None and not self._timed:
-                    self._run_fused(self.fusion.force_run)
-                else:
-                    for item in items:
-                        self.run_kernel(item)
+                self._stage_t = float(t)  # force items read the stage time as t
+                try:
+                    if self.fusion.force_run is not None and not self._timed:
+                        self._run_fused(self.fusion.force_run)
+                    else:
+                        for item in items:
+                            self.run_kernel(item)
+                finally:
+                    self._stage_t = None
             self._force_fresh = False
             return np.asarray(gmap.values("force"), dtype=np.float64) * inv
 
@@ -168,7 +182,8 @@ class StepItems:
             if self.jacobian_step is None:
                 self.jacobian_step = JacobianStep(integ, item, self.plan.force_items,
                                                   self.run_kernel)
-            rows = self.jacobian_step.run(self.gmap, self.params, self.step, self.t, self.dt)
+            rows = self.jacobian_step.run(self.gmap, self.kernel_params(), self.step, self.t,
+                                          self.dt)
             self._force_fresh = False
         elif integ.fused is not None and self._force_fresh and fusable(self.gmap):
             # the forces of this very state: one in-place pass, which gives the energy too
@@ -181,24 +196,43 @@ class StepItems:
         self._check_finite(item.name, ("pos", "vel"))
 
     def _apply(self, item: PlanItem) -> None:
-        assert item.rule is not None
-        node = item.node
-        t0 = time.perf_counter()
-        rep = bridge.apply_topological(self.gmap, item.rule, self.setup.symbols,
-                                       getattr(node, "mode", "all"), getattr(node, "at", None),
-                                       self.params)
-        applied = int(getattr(rep, "applied", 0))
-        self._count(item.name, int(getattr(rep, "matches", 0)), t0, applied)
-        if not applied:
-            self._warn_no_match(item, rep)
+        """One topological event: the item's rules in order (one for ``apply r``, each of
+        ``apply { r1; r2 }``), each counted under its own name and seeing the G-map the one
+        before left; then the init items re-run once on the union of the touched cells, and
+        the stable time step is estimated again."""
+        dirty: np.ndarray | None = None
+        for part in item.applies:
+            touched = self._apply_one(part)
+            if touched is None:
+                continue
+            mask = touched_darts(self.gmap, touched)
+            if dirty is not None:
+                mask[: min(mask.size, dirty.size)] |= dirty[: mask.size]
+            dirty = mask
+        if dirty is None:
             return
         self._force_fresh = False
-        touched = getattr(rep, "touched", {}) or {}
-        for name, rows in self.plan.rerun_init(self.gmap, self.params, touched).items():
+        for name, rows in self.plan.rerun_init(self.gmap, self.kernel_params(), dirty).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
         self._check_finite(item.name, self.gmap.embeddings)
         self.stability_check(self.step)
+
+    def _apply_one(self, part: PlanItem) -> Any:
+        """Apply one rule and count it; the cells it touched (orbit type -> cell ids), or
+        None when it rewrote nothing."""
+        assert part.rule is not None
+        node = part.node
+        t0 = time.perf_counter()
+        rep = bridge.apply_topological(self.gmap, part.rule, self.setup.symbols,
+                                       getattr(node, "mode", "all"), getattr(node, "at", None),
+                                       self.kernel_params())
+        applied = int(getattr(rep, "applied", 0))
+        self._count(part.name, int(getattr(rep, "matches", 0)), t0, applied)
+        if not applied:
+            self._warn_no_match(part, rep)
+            return None
+        return getattr(rep, "touched", {}) or {}
 
     def _warn_no_match(self, item: PlanItem, rep: object) -> None:
         """Warn, once per item, when the left graph of an unguarded rule matches nowhere:
@@ -239,7 +273,7 @@ class StepItems:
     def _probe(self, item: PlanItem) -> None:
         """Run a force item for the stability estimate (not counted in the report)."""
         assert item.kernel is not None
-        item.kernel.run(self.gmap, self.params)
+        item.kernel.run(self.gmap, self.kernel_params())
 
     def stability_check(self, step: int) -> Stability:
         est = estimate_stability(self.plan, self.gmap, self.params, self.dt,
@@ -251,7 +285,7 @@ class StepItems:
         return est
 
     def _run_fused(self, seg: FusedRun) -> None:
-        ke = seg.program.run(self.gmap, self.params)
+        ke = seg.program.run(self.gmap, self.kernel_params())
         if seg.program.bad.any() or not math.isfinite(ke):
             self._fused_divergence(seg)
         if seg.integrate is not None:

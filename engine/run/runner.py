@@ -166,7 +166,7 @@ class Runner(StepItems):
             self.fusion.pending = not self._fused_ready()
 
     def _fused_ready(self) -> bool:
-        ready, seconds = self.fusion.ready(self.gmap, self.params, self.warn)
+        ready, seconds = self.fusion.ready(self.gmap, self.kernel_params(), self.warn)
         if seconds is not None:
             self.report.fused.append(f"compiled in the background in {seconds:.1f} s; fused "
                                      f"from step {self.step}")
@@ -248,6 +248,7 @@ class Runner(StepItems):
             r.fused_ms, r.fused_calls = r.fused_ms + fused_ms, r.fused_calls + fused_calls
             r.solver = self._solver()
             r.steps, r.t, r.dt = self.step, self.t, self.dt
+            r.params = dict(self.params)
             r.compile_s = self.plan.compile_s + self.fusion.compile_s
             r.wall_s = time.perf_counter() - t_start
         return self.report

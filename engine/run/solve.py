@@ -172,6 +172,9 @@ class JacobianStep:
         if self._provider is None or self._built_for is not gmap:
             self._provider = provider_for(gmap, self.items, self._force(gmap), params)
             self._built_for = gmap  # the provider rebuilds its pattern after a rewrite
+        view = getattr(self._provider, "state", None)
+        if isinstance(view, _RunView):
+            view.params = params  # this step's values, the clock's included
         return self._provider
 
     def run(self, gmap: GMap, params: dict[str, float], step: int, t: float, dt: float
