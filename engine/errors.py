@@ -21,6 +21,7 @@ __all__ = [
     "OutputError",
     "SceneError",
     "SewError",
+    "StudyError",
     "ThreadsError",
 ]
 
@@ -199,3 +200,18 @@ class ThreadsError(GmrulesError):
         self.requested, self.available = requested, available
         super().__init__(f"--threads {requested}: expected a count from 1 to {available} "
                          f"(the cores this process may use)")
+
+
+class StudyError(GmrulesError):
+    """A study of a scene (``gmrules bench``, ``gmrules sweep``, ``--integrator auto``) cannot
+    be done as asked: a bad range, an unknown integrator, an unreachable cluster.
+
+    The message ends with ``(hint: ...)`` when there is one.
+
+    Attributes:
+        hint: what to do instead, or None.
+    """
+
+    def __init__(self, message: str, hint: str | None = None) -> None:
+        self.hint = hint
+        super().__init__(f"{message} (hint: {hint})" if hint else message)

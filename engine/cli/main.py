@@ -38,11 +38,13 @@ from importlib import metadata
 from types import ModuleType
 
 from gmrules.engine.cli import apply as cli_apply
+from gmrules.engine.cli import bench as cli_bench
 from gmrules.engine.cli import check as cli_check
 from gmrules.engine.cli import compile as cli_compile
 from gmrules.engine.cli import explain as cli_explain
 from gmrules.engine.cli import info as cli_info
 from gmrules.engine.cli import run as cli_run
+from gmrules.engine.cli import sweep as cli_sweep
 from gmrules.engine.errors import GmrulesWarning
 from gmrules.rules.errors import GmrulesError
 
@@ -58,6 +60,8 @@ SUBCOMMANDS: dict[str, ModuleType] = {
     "explain": cli_explain,
     "compile": cli_compile,
     "apply": cli_apply,
+    "bench": cli_bench,
+    "sweep": cli_sweep,
 }
 
 

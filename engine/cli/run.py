@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shlex
 import sys
@@ -35,6 +36,7 @@ from gmrules.engine.errors import DivergenceError
 
 if TYPE_CHECKING:  # the run room is imported when a command runs (gmrules --help is quick)
     from gmrules.engine.run.report import RunReport
+    from gmrules.engine.run.scene import SceneSetup
 
 __all__ = ["HELP", "ProgressBar", "add_scene_arguments", "configure", "overrides_of", "run"]
 
@@ -105,6 +107,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="replace output and checkpoint files that gmrules did not write, "
                              "and take over the lock of a series another run seems to hold")
     threads_argument(parser)
+    parser.add_argument("--integrator", metavar="NAME|auto",
+                        help="replace the scene's built-in integrator; auto (with --tol): "
+                             "a short pilot bench picks the integrator and dt")
+    parser.add_argument("--tol", type=float, metavar="TOL",
+                        help="--integrator auto: the position error to reach, m")
     parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     add_memory_argument(parser)
@@ -164,6 +171,8 @@ def run(args: argparse.Namespace) -> int:
     from gmrules.engine.run.scene import parse_overrides, setup_scene
 
     setup = setup_scene(args.scene_file, args.scene, overrides_of(args), budget_of(args))
+    if args.integrator is not None:
+        setup = _integrator(args, setup)
     progress = ProgressBar(sys.stderr) if sys.stderr.isatty() else None
     options = RunOptions(steps=args.steps, dt=args.dt,
                          backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,
@@ -191,6 +200,48 @@ def run(args: argparse.Namespace) -> int:
               f"dt = {report.dt:.4g} s, {report.wall_s:.2f} s{compiled}{files}")
         print(_where(report.outputs))
     return 0
+
+
+def _integrator(args: argparse.Namespace, setup: SceneSetup) -> SceneSetup:
+    """``--integrator NAME``, or ``auto``: the pilot's choice, whose dt replaces ``--dt``
+    and whose step count keeps the run's final time."""
+    from gmrules.engine.errors import StudyError
+    from gmrules.engine.run.variants import with_integrator
+
+    if args.integrator != "auto":
+        if args.tol is not None:
+            raise StudyError("--tol goes with --integrator auto",
+                             hint="drop --tol, or write --integrator auto")
+        return with_integrator(setup, args.integrator)
+    if args.tol is None:
+        raise StudyError("--integrator auto needs --tol TOL (the position error to reach, m)")
+    if args.resume is not None:
+        raise StudyError("--integrator auto cannot resume a run", hint="name the integrator "
+                         "and --dt the run was started with")
+    from gmrules.engine.study.pilot import choose
+
+    steps = args.steps if args.steps is not None else \
+        (setup.run.steps if setup.run is not None else 0)
+    dt = setup.params.get("dt")
+    if not steps or not dt:
+        raise StudyError("--integrator auto needs the run's length: --steps and a dt")
+    t_end = steps * dt
+    choice = choose(args.scene_file, args.scene, parse_overrides_of(args), args.tol, t_end)
+    args.dt = choice.dt
+    args.steps = max(1, math.ceil(t_end / choice.dt - 1e-9))
+    setup.params["dt"] = choice.dt
+    print(f"gmrules: --integrator auto: {choice.integrator} at dt = {choice.dt:.4g} s "
+          f"({args.steps} steps; pilot of {len(choice.rows)} runs: error "
+          f"{choice.row['frames_max']:.3g} m, {choice.row['evals_per_sim_s']:.4g} force "
+          "evaluations per simulated second)", file=sys.stderr)
+    return with_integrator(setup, choice.integrator)
+
+
+def parse_overrides_of(args: argparse.Namespace) -> dict[str, float]:
+    """The ``-p`` values (without ``--dt``)."""
+    from gmrules.engine.run.scene import parse_overrides
+
+    return parse_overrides(args.params)
 
 
 def _diverged_json(report: RunReport, exc: DivergenceError) -> None:
