@@ -227,10 +227,9 @@ def _integrator(args: argparse.Namespace, setup: SceneSetup) -> SceneSetup:
         raise StudyError("--integrator auto needs the run's length: --steps and a dt")
     t_end = steps * dt
     choice = choose(args.scene_file, args.scene, parse_overrides_of(args), args.tol, t_end)
-    args.dt = choice.dt
     args.steps = max(1, math.ceil(t_end / choice.dt - 1e-9))
-    setup.params["dt"] = choice.dt
-    print(f"gmrules: --integrator auto: {choice.integrator} at dt = {choice.dt:.4g} s "
+    args.dt = setup.params["dt"] = t_end / args.steps  # the run's own final time
+    print(f"gmrules: --integrator auto: {choice.integrator} at dt = {args.dt:.4g} s "
           f"({args.steps} steps; pilot of {len(choice.rows)} runs: error "
           f"{choice.row['frames_max']:.3g} m, {choice.row['evals_per_sim_s']:.4g} force "
           "evaluations per simulated second)", file=sys.stderr)

@@ -77,10 +77,16 @@ def _done(point: Point) -> dict[str, Any] | None:
         saved = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    if not isinstance(saved, dict) or saved.get("point") != json.loads(json.dumps(asdict(point))):
+    if not isinstance(saved, dict) or not isinstance(saved.get("point"), dict) or \
+            _settings(saved["point"]) != _settings(json.loads(json.dumps(asdict(point)))):
         return None
     row = saved.get("row")
     return row if isinstance(row, dict) else None
+
+
+def _settings(point: dict[str, Any]) -> dict[str, Any]:
+    """What makes a point the same point (the executor's thread cap does not)."""
+    return {k: v for k, v in point.items() if k != "thread_cap"}
 
 
 def _save(result: PointResult) -> None:
