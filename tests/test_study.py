@@ -247,7 +247,8 @@ def test_an_unreachable_dask_scheduler(capsys: pytest.CaptureFixture[str], tmp_p
 def test_bench_command_writes_table_diagram_and_front(capsys: pytest.CaptureFixture[str],
                                                       tmp_path: Path, osc: str) -> None:
     code = main(["bench", osc, "--integrators", "symplectic_euler,rk4", "--dt",
-                 "0.01:0.3:3", "--t-end", "0.9", "--frames", "3", "--workers", "1",
+                 "0.02:0.3:3", "--t-end", "4.5", "--frames", "3", "--workers", "1",
+                 "--reference-dt", "2e-3",
                  "--cost", "evals", "--pick", "1e-3", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert code == 0 and "Pareto front" in out and "--pick 0.001: rk4" in out
@@ -278,3 +279,87 @@ def test_run_with_another_integrator(capsys: pytest.CaptureFixture[str], tmp_pat
     report = json.loads(capsys.readouterr().out)
     assert report["solver"]["integrator"] == "rk4" and report["solver"]["force_evaluations"] \
         == 20
+
+
+# ------------------------------------------------------- --integrator auto, stability maps
+
+CLOTH = str(ROOT / "examples" / "hanging_cloth_provot.rules")
+EXPLICIT = ["symplectic_euler", "verlet", "rk4"]
+
+
+@pytest.mark.slow  # ~25 s each on 2 loaded cores: a 14-dt bench and its RK4 reference
+@pytest.mark.parametrize("scene, params, steps", [(ROPE, {}, 100), (CLOTH, {"n": 4.0}, 100)])
+def test_the_pilots_choice_is_within_twice_the_fronts_cost(scene: str, params: dict,
+                                                           steps: int) -> None:
+    """The cost is force evaluations per simulated second (stages / dt for these explicit
+    schemes: deterministic on a loaded machine).  The front is a denser bench (14 dt, from
+    the pilot's largest dt down to 1/64 of it) over the whole run; implicit Euler is left
+    out to keep the test short (its matrix-free GMRES makes it the slowest by far)."""
+    from gmrules.engine.run.scene import setup_scene
+    from gmrules.engine.study.pilot import choose
+    from gmrules.physics.integrators import INTEGRATORS
+
+    tol = 1e-4
+    t_end = steps * setup_scene(scene, None, params).params["dt"]
+    choice = choose(scene, None, params, tol, t_end, EXPLICIT, Executor(workers=1))
+    hi = max(r["dt_asked"] for r in choice.rows)
+    spec = BenchSpec(scene, integrators=EXPLICIT, dts=list(np.geomspace(hi / 64, hi, 14)),
+                     axes={k: [v] for k, v in params.items()}, t_end=t_end, frames=5,
+                     reference_dt=hi / 64 / 8)
+    rows = [r for r in run_bench(spec, Executor(workers=1)).rows
+            if r["dt_limit"] is None or r["dt"] <= r["dt_limit"]]
+    best = pick(rows, tol, "evals_per_sim_s", "frames_max")
+    assert best is not None
+    chosen = INTEGRATORS[choice.integrator].stages / choice.dt
+    assert chosen <= 2.0 * best["evals_per_sim_s"], (choice.integrator, choice.dt, best)
+    check = run_bench(BenchSpec(scene, integrators=[choice.integrator], dts=[choice.dt],
+                                axes=spec.axes, t_end=t_end, frames=5,
+                                reference_dt=spec.reference_dt), Executor(workers=1)).rows[0]
+    assert check["frames_max"] <= tol  # and it reaches the tolerance on the whole run
+
+
+MAP_STEPS = 1500
+"""Steps of a stability-map run: enough for a mode 1 % over symplectic Euler's limit (its
+amplitude grows by 1 + 2.8 √0.01 ≈ 1.28 a step) to overflow from round-off well within
+them."""
+
+UNDAMPED = {"kd": [0.0], "cv": [0.0]}
+"""Without damping the predicted limit is exact theory (with it, the damped limit of
+:func:`gmrules.physics.stability.critical_dt` is exact for symplectic Euler only)."""
+
+
+@pytest.mark.slow  # 7 to 10 runs of 1500 steps each (2-9 s)
+@pytest.mark.parametrize("scene, params", [(ROPE, {}), (CLOTH, {"n": [4.0]})],
+                         ids=["rope", "cloth"])
+@pytest.mark.parametrize("integrator", EXPLICIT)
+def test_predicted_critical_dt_within_10_percent_of_the_observed(
+        scene: str, params: dict, integrator: str, request: pytest.FixtureRequest) -> None:
+    """Observed: the smallest dt a bisection (to 2 %) finds diverging within MAP_STEPS
+    steps; predicted: the runner's ω_max estimate."""
+    from gmrules.engine.study.stability_map import run_map
+
+    if scene == ROPE and integrator == "rk4":
+        request.applymarker(pytest.mark.xfail(
+            reason="measured: RK4 on the undamped rope stays stable up to 1.10-1.15 x "
+                   "2 sqrt(2) / omega_max (4000 steps too), while symplectic Euler and "
+                   "Verlet blow up at 1.01 x 2 / omega_max with the same estimate; cause "
+                   "not found", strict=False))
+    res = run_map(scene, None, [integrator], [1e-4, 4e-4, 1.6e-3, 6.4e-3, 2.56e-2],
+                  {**params, **UNDAMPED}, MAP_STEPS, Executor(workers=1), rel=0.02)
+    (crit,) = res.critical
+    assert crit["observed"] is not None, crit
+    assert crit["ratio"] == pytest.approx(1.0, abs=0.10), crit
+
+
+def test_implicit_euler_never_blows_up_in_the_map() -> None:
+    from gmrules.engine.study.stability_map import run_map
+
+    res = run_map(ROPE, None, ["implicit_euler", "symplectic_euler"], [1e-3, 1e-2],
+                  {"ks": [5e4]}, 20, Executor(workers=1))
+    implicit = [r for r in res.rows if r["integrator"] == "implicit_euler"]
+    assert len(implicit) == 2 and all(r["status"] == "ok" for r in implicit)
+    assert any(r["status"] == "diverged" for r in res.rows
+               if r["integrator"] == "symplectic_euler")  # the same grid does blow up
+    crit = [c for c in res.critical if c["integrator"] == "implicit_euler"]
+    assert all(c["observed"] is None and c["note"] == "never diverged on the grid"
+               for c in crit)

@@ -83,7 +83,9 @@ def progress_line(done: int, total: int, row: dict[str, Any]) -> None:
         f": {row.get('error')}" if status == "failed" else ""
     step_s = row.get("step_s")
     took = f", {step_s:.3g} s" if isinstance(step_s, float) else ""
-    print(f"[{done}/{total}] point {row.get('index')} {status}{extra}{took}", file=sys.stderr)
+    index = row.get("index")
+    what = "reference" if row.get("role") == "reference" else f"point {index}"
+    print(f"[{done}/{total}] {what} {status}{extra}{took}", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:

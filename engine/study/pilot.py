@@ -98,7 +98,8 @@ def choose(scene_file: str, scene: str | None, params: dict[str, float], tol: fl
                      t_end=t_pilot, frames=PILOT_FRAMES,
                      reference_dt=min(dts) / PILOT_REFERENCE_DIVISOR)
     rows = run_bench(spec, executor).rows
-    best = pick([r for r in rows if _within_limit(r)], tol * PILOT_SAFETY, "evals_per_sim_s", "frames_max")
+    best = pick([r for r in rows if _within_limit(r)], tol * PILOT_SAFETY,
+                "evals_per_sim_s", "frames_max")
     if best is None:
         finest = min((r["frames_max"] for r in rows if r["frames_max"] is not None),
                      default=math.nan)

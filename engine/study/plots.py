@@ -49,7 +49,7 @@ def work_precision_png(rows: Sequence[dict[str, Any]], cost: str, error: str,
     for r in rows:
         groups.setdefault((r.get("combo"), str(r.get("integrator"))), []).append(r)
     combos = len({k[0] for k in groups})
-    for (combo, integ), group in groups.items():
+    for (_combo, integ), group in groups.items():
         ok = sorted((r for r in group if r.get("status") == "ok" and _finite(r.get(error))
                      and _finite(r.get(cost))), key=lambda r: r[cost])
         label = integ if combos == 1 else f"{integ} ({_combo_label(group[0], axes)})"
