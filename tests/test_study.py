@@ -318,32 +318,27 @@ def test_the_pilots_choice_is_within_twice_the_fronts_cost(scene: str, params: d
     assert check["frames_max"] <= tol  # and it reaches the tolerance on the whole run
 
 
-MAP_STEPS = 1500
-"""Steps of a stability-map run: enough for a mode 1 % over symplectic Euler's limit (its
-amplitude grows by 1 + 2.8 √0.01 ≈ 1.28 a step) to overflow from round-off well within
-them."""
+MAP_STEPS = 300
+"""Steps of a stability-map run: a mode 1 % over symplectic Euler's limit grows by
+1 + 2.8 √0.01 ≈ 1.28 a step, from round-off to the energy bound in ~150 steps (measured:
+300 and 1500 steps give the same critical dt here, to the bisection's 2 %)."""
 
 UNDAMPED = {"kd": [0.0], "cv": [0.0]}
 """Without damping the predicted limit is exact theory (with it, the damped limit of
 :func:`gmrules.physics.stability.critical_dt` is exact for symplectic Euler only)."""
 
 
-@pytest.mark.slow  # 7 to 10 runs of 1500 steps each (2-9 s)
+@pytest.mark.slow  # 7 runs of 300 steps each, 3-10 s on 2 loaded cores
 @pytest.mark.parametrize("scene, params", [(ROPE, {}), (CLOTH, {"n": [4.0]})],
                          ids=["rope", "cloth"])
 @pytest.mark.parametrize("integrator", EXPLICIT)
 def test_predicted_critical_dt_within_10_percent_of_the_observed(
-        scene: str, params: dict, integrator: str, request: pytest.FixtureRequest) -> None:
+        scene: str, params: dict, integrator: str) -> None:
     """Observed: the smallest dt a bisection (to 2 %) finds diverging within MAP_STEPS
-    steps; predicted: the runner's ω_max estimate."""
+    steps (the guard, or a kinetic energy above ENERGY_BOUND times what the start can
+    supply); predicted: the runner's ω_max estimate."""
     from gmrules.engine.study.stability_map import run_map
 
-    if scene == ROPE and integrator == "rk4":
-        request.applymarker(pytest.mark.xfail(
-            reason="measured: RK4 on the undamped rope stays stable up to 1.10-1.15 x "
-                   "2 sqrt(2) / omega_max (4000 steps too), while symplectic Euler and "
-                   "Verlet blow up at 1.01 x 2 / omega_max with the same estimate; cause "
-                   "not found", strict=False))
     res = run_map(scene, None, [integrator], [1e-4, 4e-4, 1.6e-3, 6.4e-3, 2.56e-2],
                   {**params, **UNDAMPED}, MAP_STEPS, Executor(workers=1), rel=0.02)
     (crit,) = res.critical

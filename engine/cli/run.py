@@ -5,6 +5,7 @@
     gmrules run SCENE.rules [--scene NAME] [--steps N] [--dt DT|auto] [-p k=v]...
                 [--backend numba|numpy] [--out DIR] [--checkpoint P [--checkpoint-every K]]
                 [--resume P] [--overwrite] [--threads N] [--report] [--json]
+                [--integrator NAME | --integrator auto --tol TOL]
     gmrules explain SCENE.rules [--scene NAME] [--dt DT|auto] [-p k=v]... [--backend ...]
 
 ``run`` shows a progress bar on stderr when stderr is a terminal, prints warnings (a dt above
@@ -15,6 +16,11 @@ estimates, fused loops, solver statistics, outputs).  When compiling took more t
 :data:`SHOW_COMPILE_S` seconds, the summary says so.  A diverging run exits 1 with the
 message (step, rule, cells, where the last good state went); with ``--json`` it still
 prints its JSON object, whose ``"diverged"`` holds the same details.
+
+``--integrator NAME`` replaces the scene's built-in integrator; ``--integrator auto --tol
+TOL`` lets a short pilot bench (:mod:`gmrules.engine.study.pilot`) choose the integrator and
+dt that reach a position error of TOL (m) with the fewest force evaluations, keeping the
+run's final time; the choice is printed on stderr.
 
 ``explain`` lives in :mod:`gmrules.engine.cli.explain` (one module per sub-command) and
 shares the scene arguments defined here (:func:`add_scene_arguments`).

@@ -42,6 +42,11 @@ class Point:
         thread_cap: the most threads the point may use (the host's cores / the workers).
         backend: ``numba`` or ``numpy``.
         tags: extra columns of the point's row (e.g. which study it belongs to).
+        energy_bound: stop the run as diverged when its kinetic energy exceeds this many
+            times the runner's energy floor (the energy the start of the run can supply:
+            :func:`~gmrules.engine.run.guard.energy_floor`), checked after every step; None:
+            only the runner's own guard.  An instability that saturates (large but bounded
+            oscillations that never reach NaN nor a 10⁶ jump) is caught so.
     """
 
     index: int
@@ -57,6 +62,17 @@ class Point:
     thread_cap: int = 1
     backend: str = "numba"
     tags: dict[str, Any] = field(default_factory=dict)
+    energy_bound: float | None = None
+
+
+class EnergyBoundError(Exception):
+    """A point's kinetic energy passed its bound (:attr:`Point.energy_bound`)."""
+
+    def __init__(self, step: int, k: float, floor: float, bound: float) -> None:
+        self.step = step
+        super().__init__(f"kinetic energy {k:.4g} J at step {step} is more than {bound:g} "
+                         f"times the {floor:.4g} J the start of the run can supply "
+                         "(a bounded instability)")
 
 
 @dataclass
@@ -143,14 +159,16 @@ def _setup(point: Point) -> Any:
 class _Sampler:
     """The progress callback that records ``pos``/``vel`` every ``stride`` steps."""
 
-    def __init__(self, runner: Any, stride: int) -> None:
-        self.runner, self.stride = runner, stride
+    def __init__(self, runner: Any, stride: int, bound: float | None = None) -> None:
+        self.runner, self.stride, self.bound = runner, stride, bound
         self.t: list[float] = []
         self.pos: list[np.ndarray] = []
         self.vel: list[np.ndarray] = []
         self.mass: np.ndarray | None = None
 
     def __call__(self, done: int, total: int) -> None:
+        if self.bound is not None:
+            self._check_energy(done)
         if self.stride <= 0 or done % self.stride:
             return
         gmap = self.runner.gmap
@@ -163,6 +181,16 @@ class _Sampler:
         self.pos.append(np.array(gmap.values("pos"), dtype=np.float64))
         vel = gmap.values("vel") if "vel" in gmap.embeddings else np.zeros_like(self.pos[-1])
         self.vel.append(np.array(vel, dtype=np.float64))
+
+
+    def _check_energy(self, done: int) -> None:
+        from gmrules.engine.run.guard import kinetic_total
+
+        assert self.bound is not None
+        floor = self.runner.guard.state.get("floor")
+        k = kinetic_total(self.runner.gmap)
+        if floor and k is not None and k > self.bound * floor:
+            raise EnergyBoundError(done - 1, k, floor, self.bound)  # the step just done
 
 
 def run_point(point: Point) -> PointResult:
@@ -185,7 +213,7 @@ def run_point(point: Point) -> PointResult:
         steps = point.steps if point.steps is not None else \
             (setup.run.steps if setup.run is not None else 0)
         stride = steps // point.samples if point.samples and steps else 0
-        sampler = _Sampler(runner, stride)
+        sampler = _Sampler(runner, stride, point.energy_bound)
         runner.opt.progress = sampler
         if point.samples:
             result.x0 = np.array(setup.gmap.values("pos"), dtype=np.float64)
@@ -195,6 +223,10 @@ def run_point(point: Point) -> PointResult:
             result.mass, result.t = sampler.mass, np.asarray(sampler.t)
             result.pos, result.vel = np.asarray(sampler.pos), np.asarray(sampler.vel)
     except DivergenceError as exc:
+        result.status, result.error, result.diverged_step = "diverged", str(exc), exc.step
+        if runner is not None:
+            result.report = _report_json(runner)
+    except EnergyBoundError as exc:
         result.status, result.error, result.diverged_step = "diverged", str(exc), exc.step
         if runner is not None:
             result.report = _report_json(runner)

@@ -55,7 +55,8 @@ def compile_scene(point: Point) -> float:
 
 
 def _compile_all(points: Sequence[Point], run: Any = compile_scene) -> None:
-    """Compile once per distinct (integrator, backend, thread setting) of the points."""
+    """Compile (or load and call once) per distinct (integrator, backend, thread setting,
+    scene) of the points."""
     seen: set[tuple[Any, ...]] = set()
     for p in points:
         key = (p.integrator, p.backend, p.threads, p.scene_file, p.scene)
@@ -99,7 +100,10 @@ def _pool(points: Sequence[Point], workers: int) -> Iterator[PointResult]:
 
     # spawn: numba's threading layer must not be inherited by fork from a parent that used it
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+    # each worker first runs one step of each kind of point: it loads the cached kernels
+    # and makes their first calls there, not in the first point it times
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                             initializer=_compile_all, initargs=(list(points),)) as pool:
         futures = [pool.submit(run_point, p) for p in points]
         for fut in as_completed(futures):
             yield fut.result()
@@ -146,20 +150,17 @@ def _on_worker(point: Point, hosts: dict[str, int]) -> PointResult:
     return run_point(dataclasses.replace(point, thread_cap=cap))
 
 
-def _compile_on_worker(points: list[Point]) -> None:
-    _compile_all(points)
 
 
 def _dask(points: Sequence[Point], address: str, workers: int) -> Iterator[PointResult]:
     from dask.distributed import as_completed
 
-    _compile_all(points)  # this host's cache (a LocalCluster's workers share it)
+    _compile_all(points)  # this host's cache first (a LocalCluster's workers share it)
     client = _client(address, workers)
     cluster = client.cluster if address == "local" else None
     try:
         hosts = host_threads(client.scheduler_info())
-        if address != "local":
-            client.run(_compile_on_worker, list(points))
+        client.run(_compile_all, list(points))  # each worker's cache, and first calls
         futures = [client.submit(_on_worker, p, hosts, pure=False) for p in points]
         for fut in as_completed(futures):
             yield fut.result()

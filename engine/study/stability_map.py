@@ -1,13 +1,19 @@
 """Stability maps: the observed outcome of each (parameters, integrator, dt) beside the
 limit the runner predicts from its ω_max estimate (:mod:`gmrules.engine.run.stability`).
 
-Each grid point runs ``steps`` steps at its dt.  It *diverges* when the runner's guard
-stops it (NaN/Inf, or a 10⁶ kinetic-energy jump: :mod:`gmrules.engine.run.guard`) within
-those steps.  The **observed critical dt** of a (parameters, integrator) pair is found by
-bisection: between the largest grid dt that stays stable below the smallest grid dt that
-diverges, the geometric midpoint is run and replaces the bound it falls on, until the
-bounds are within ``rel`` of each other (1 %); the observed critical dt is the smallest dt
-found to diverge within ``steps`` steps.  A pair whose grid never diverges (implicit Euler)
+Each grid point runs ``steps`` steps at its dt.  It *diverges* when, within those steps,
+the runner's guard stops it (NaN/Inf, or a 10⁶ kinetic-energy jump:
+:mod:`gmrules.engine.run.guard`), or its kinetic energy passes :data:`ENERGY_BOUND` times
+the energy the start of the run can supply (the guard's floor K0 + L Σ |F|: a stable run of
+a scene whose forces do no more work than that stays below 1×).  The second catches the
+instabilities that saturate: on the rope, RK4 just above its limit oscillates at tens of
+m/s without ever reaching NaN or a 10⁶ jump.
+
+The **observed critical dt** of a (parameters, integrator) pair is found by bisection:
+between the largest grid dt that stays stable below the smallest grid dt that diverges,
+the geometric midpoint is run and replaces the bound it falls on, until the bounds are
+within ``rel`` of each other (1 %); the observed critical dt is the smallest dt found to
+diverge within ``steps`` steps.  A pair whose grid never diverges (implicit Euler)
 or never stays stable has no observed value.  The **predicted** dt is the
 ``dt_limit`` of the runner's estimate at step 0 (the same for every dt).
 """
@@ -28,6 +34,9 @@ __all__ = ["MapResult", "run_map"]
 
 BISECT_REL = 0.01
 """Bisection stops when the bounds are within this relative distance."""
+
+ENERGY_BOUND = 4.0
+"""A map's run diverges when its kinetic energy passes this many times the guard's floor."""
 
 
 @dataclass
@@ -66,7 +75,7 @@ def run_map(scene_file: str, scene: str | None, integrators: list[str], dts: lis
     so that the executor runs them side by side)."""
     combos = product(axes)
     points = [Point(0, scene_file, scene, dict(c), integ, dt, steps, backend=backend,
-                    tags={"stage": "grid"})
+                    tags={"stage": "grid"}, energy_bound=ENERGY_BOUND)
               for c in combos for integ in integrators for dt in sorted(dts)]
     points = [dataclasses.replace(p, index=k) for k, p in enumerate(points)]
     done: list[PointResult] = []
@@ -81,7 +90,7 @@ def run_map(scene_file: str, scene: str | None, integrators: list[str], dts: lis
         _outcome(b, res)
         b["predicted"] = b["predicted"] or res.row()["dt_limit"]
     rows = [r.row() for r in sorted(done, key=lambda r: r.point.index)]
-    rows += _bisect(bounds, rel, len(points), executor)
+    rows += _bisect(bounds, rel, len(points), executor, progress)
     return MapResult(rows, [_critical(b) for b in bounds.values()])
 
 
@@ -102,7 +111,9 @@ def _bracket(b: dict[str, Any]) -> tuple[float, float] | None:
 
 
 def _bisect(bounds: dict[tuple[Any, ...], dict[str, Any]], rel: float, start: int,
-            executor: Executor | None) -> list[dict[str, Any]]:
+            executor: Executor | None,
+            progress: Callable[[int, int, dict[str, Any]], None] | None = None
+            ) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     index = start
     while True:
@@ -123,6 +134,8 @@ def _bisect(bounds: dict[tuple[Any, ...], dict[str, Any]], rel: float, start: in
             row = res.row()
             row.pop("key", None)
             rows.append(row)
+            if progress is not None:  # the bisection's total is not known in advance
+                progress(start + len(rows), index, row)
 
 
 def _critical(b: dict[str, Any]) -> dict[str, Any]:
