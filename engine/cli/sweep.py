@@ -70,8 +70,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def executor_of(args: argparse.Namespace) -> Any:
-    """The :class:`~gmrules.engine.study.pool.Executor` of ``--workers`` and ``--dask``."""
+    """The :class:`~gmrules.engine.study.pool.Executor` of ``--workers`` and ``--dask``
+    (``--threads`` is checked here, before any point starts)."""
+    from gmrules.engine.compile.threads import check_threads
     from gmrules.engine.study.pool import Executor
+
+    if args.threads is not None:
+        check_threads(args.threads)
 
     return Executor(workers=args.workers, dask=args.dask)
 
