@@ -135,6 +135,7 @@ def test_a_diverging_point_is_a_row_with_its_step(osc: str) -> None:
     row = res.row()
     assert row["status"] == "diverged" and 0 <= row["diverged_step"] < 50
     assert row["dt_limit"] == pytest.approx(2 / 10, rel=0.01)  # 2/ω, ω = √(k/m) = 10
+    assert sorted(p.name for p in Path(osc).parent.iterdir()) == ["osc.rules"]  # no files
 
 
 def test_a_bench_error_is_the_distance_to_the_analytic_solution(osc: str) -> None:

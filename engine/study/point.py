@@ -10,6 +10,7 @@ ends a sweep.
 from __future__ import annotations
 
 import os
+import tempfile
 import traceback
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -33,7 +34,8 @@ class Point:
         integrator: the built-in integrator replacing the scene's, or None (the scene's).
         dt: the time step, s, or None (the scene's ``param dt``).
         steps: steps to run, or None (the scene's ``run N steps``).
-        out_dir: where the point writes its outputs; None: it writes no frames.
+        out_dir: where the point writes its outputs; None: it writes no frames (a
+            diverging run's last good state goes to a temporary folder, removed after it).
         samples: record positions and velocities at this many evenly spaced steps (the
             last one included; ``steps`` must be a multiple); 0: none.
         threads: numba threads of the run; None: one below the parallel threshold
@@ -195,6 +197,13 @@ class _Sampler:
 
 def run_point(point: Point) -> PointResult:
     """Run ``point``; never raises for the point's own problems (see the module)."""
+    if point.out_dir is not None:
+        return _run_point(point, point.out_dir)
+    with tempfile.TemporaryDirectory(prefix="gmrules-point-") as tmp:
+        return _run_point(point, tmp)
+
+
+def _run_point(point: Point, out_dir: str) -> PointResult:
     from gmrules.engine.compile.threads import PARALLEL_MIN_DARTS
     from gmrules.engine.run import Runner, RunOptions
 
@@ -205,9 +214,8 @@ def run_point(point: Point) -> PointResult:
         threads = point.threads
         if threads is None:
             threads = 1 if setup.gmap.n_darts < PARALLEL_MIN_DARTS else max(1, point.thread_cap)
-        if point.out_dir is not None:
-            os.makedirs(point.out_dir, exist_ok=True)
-        options = RunOptions(steps=point.steps, backend=point.backend, out_dir=point.out_dir,
+        os.makedirs(out_dir, exist_ok=True)
+        options = RunOptions(steps=point.steps, backend=point.backend, out_dir=out_dir,
                              fuse=True, threads=threads, overwrite=True)
         runner = Runner(setup, options)
         steps = point.steps if point.steps is not None else \
