@@ -329,7 +329,6 @@ UNDAMPED = {"kd": [0.0], "cv": [0.0]}
 :func:`gmrules.physics.stability.critical_dt` is exact for symplectic Euler only)."""
 
 
-@pytest.mark.slow  # 7 runs of 300 steps each, 3-10 s on 2 loaded cores
 @pytest.mark.parametrize("scene, params", [(ROPE, {}), (CLOTH, {"n": [4.0]})],
                          ids=["rope", "cloth"])
 @pytest.mark.parametrize("integrator", EXPLICIT)
