@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -358,3 +359,53 @@ def test_implicit_euler_never_blows_up_in_the_map() -> None:
     crit = [c for c in res.critical if c["integrator"] == "implicit_euler"]
     assert all(c["observed"] is None and c["note"] == "never diverged on the grid"
                for c in crit)
+
+
+CHAIN = """gmap 1
+use "std/mass_spring"
+use "std/mass1d"
+
+param ks = 500.0, line_density = 0.05, n = 4
+param dt = 0.0005
+
+scene chain {
+    mesh polyline(n, length=1)
+    init { rest_state; edge_springs_constant; segment_mass; lump_mass }
+    fix  v.pos.x < 0.001
+    step {
+        force = vec3(gx, gy, gz) * mass
+        spring
+        integrate symplectic_euler
+    }
+    run 100 steps
+}
+"""
+
+
+def test_a_finer_reference_mesh_is_compared_at_the_shared_vertices(tmp_path: Path) -> None:
+    """A chain of 4 segments against the same chain of 8 (its vertices are every other
+    one of the finer chain's): the error is finite and of the order of the mesh's own
+    difference; a chain of 3 has vertices the finer one lacks and is refused."""
+    scene = tmp_path / "chain.rules"
+    scene.write_text(CHAIN)
+    spec = BenchSpec(str(scene), integrators=["rk4"], dts=[5e-4], t_end=0.1, frames=2,
+                     reference_params={"n": 8.0}, reference_dt=1e-4)
+    row = run_bench(spec, Executor(workers=1)).rows[0]
+    # measured 2.4e-3 m after 0.1 s of fall: the finer chain bends where the coarse cannot
+    assert row["status"] == "ok" and 1e-4 < row["final_max"] < 0.05
+    same = run_bench(dataclasses.replace(spec, reference_params={}),
+                     Executor(workers=1)).rows[0]
+    assert same["final_max"] < 1e-8  # RK4 at dt = 5e-4 against itself at 1e-4: 9e-11 m
+    with pytest.raises(StudyError, match="no vertex at the initial place"):
+        run_bench(dataclasses.replace(spec, axes={"n": [3.0]}), Executor(workers=1))
+
+
+def test_run_integrator_auto_on_the_command_line(capsys: pytest.CaptureFixture[str],
+                                                 tmp_path: Path, osc: str) -> None:
+    assert main(["run", osc, "--steps", "100", "--integrator", "auto", "--tol", "1e-3",
+                 "--json", "--out", str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
+    assert "--integrator auto:" in captured.err
+    assert report["solver"]["integrator"] in [*EXPLICIT, "implicit_euler"]
+    assert report["t"] == pytest.approx(100 * 2e-3)  # the run's own final time
