@@ -119,3 +119,58 @@ def test_blade_cut_cuts_the_cloth_in_two(tmp_path: Path) -> None:
     assert g.values("mass").sum() == pytest.approx(0.3, rel=1e-12)
     # the connected components (<a0,a1,a2> orbits): the two halves of the cut
     assert g.cell_index((0, 1, 2)).count == 2
+
+
+def _static_twin(tmp_path: Path, name: str, swaps: dict[str, str], steps: int = 1,
+                 **params: float) -> Runner:
+    """The shipped example with each text ``old`` of ``swaps`` replaced by its ``new`` (its
+    integrator by a static solve of the same forces), run for ``steps`` load steps."""
+    text = (EXAMPLES / f"{name}.rules").read_text()
+    for old, new in swaps.items():
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / f"{name}_static.rules"
+    path.write_text(text.rsplit("    run ", 1)[0] + f"    run {steps} steps\n}}\n")
+    runner = Runner(setup_scene(path, overrides=params), RunOptions(out_dir=tmp_path))
+    runner.run()
+    return runner
+
+
+@pytest.mark.slow
+def test_cantilever_settles_at_the_static_sag(tmp_path: Path) -> None:
+    """The co-rotational tet cantilever after 40 implicit Euler steps of 0.05 s (55 times
+    the explicit limit) lies within 2 % (L2 over the displacements) of the static solve of
+    the same forces (gravity ramped over 4 load steps: from rest in one, Newton stalls);
+    the sag is about 0.124 m at the bottom of the tip (Euler–Bernoulli: 0.15 m)."""
+    runner = Runner(setup_scene(EXAMPLES / "cantilever.rules"),
+                    RunOptions(steps=40, out_dir=tmp_path))
+    runner.run()
+    static = _static_twin(tmp_path, "cantilever", {
+        "integrate implicit_euler(tol=1e-8)": "integrate static(tol=1e-10, maxiter=50)",
+        "force = vec3(gx, gy, gz) * mass":
+            "force = vec3(gx, gy, gz) * mass * min(1, (step + 1) / 4)",
+    }, steps=4)
+    rest = runner.gmap.values("rest")
+    u_i, u_s = runner.gmap.values("pos") - rest, static.gmap.values("pos") - rest
+    assert np.linalg.norm(u_i - u_s) <= 2e-2 * np.linalg.norm(u_s)
+    assert 0.10 < -u_s[:, 1].min() < 0.15
+
+
+def test_jelly_squashes_and_settles_at_its_1g_equilibrium(tmp_path: Path) -> None:
+    """The neo-Hookean jelly: under 3 g (t < 0.5 s) its top falls below 80 mm; released, it
+    wobbles back, and at t = 1.5 s its top is within 1 mm of the static equilibrium under
+    1 g (the remaining damped wobble); the mass is 1 kg to 1e-12."""
+    runner = Runner(setup_scene(EXAMPLES / "jelly.rules"), RunOptions(out_dir=tmp_path))
+    tops: list[float] = []
+    runner.opt.progress = lambda d, t: tops.append(
+        float(runner.gmap.values("pos")[:, 1].max()))
+    runner.run()
+    assert runner.gmap.values("mass").sum() == pytest.approx(1.0, rel=1e-12)
+    assert min(tops[:500]) < 0.08
+    static = _static_twin(tmp_path, "jelly", {
+        "        viscosity\n        integrate symplectic_euler":
+            "        integrate static(tol=1e-10)",
+    }, t1=0.0)  # 1 g from t = 0
+    top_static = float(static.gmap.values("pos")[:, 1].max())
+    assert 0.09 < top_static < 0.097
+    assert abs(tops[-1] - top_static) < 1e-3

@@ -1,0 +1,237 @@
+"""Accuracy of the continuum elements through static solves, against independent references.
+
+- A tet cantilever under gravity (``std/fem_tet`` ``tet_linear``, ``std/mass3d`` masses,
+  ``integrate static``) against scikit-fem's P1 elasticity on the same mesh: the same
+  discrete problem, so the displacements agree to the solvers' round-off.
+- A bar in uniaxial tension recovers E and ν for the four tet models (small-strain limit).
+- Under refinement, the linear tet cantilever's tip sag converges to Timoshenko's (slow).
+
+Units: SI (m, Pa, N, kg/m³).  Meshes ``box(…, kind="tet")``; the generator's
+``box_cells`` gives the same points and tets to the reference, matched by position.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gmrules.engine.compile.threads import run_threads
+from gmrules.engine.mesh.generators import box_cells
+from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.scene import setup_scene
+
+skfem = pytest.importorskip("skfem")
+
+G = 9.81  # m/s², the runner's gravity magnitude (along -y)
+CANTILEVER = """gmap 3
+use "std/fem_tet"
+use "std/mass3d"
+param young = {young!r}, poisson = {nu!r}, density = {rho!r}
+
+scene cantilever {{
+    mesh box({nx}, {ny}, {nz}, size=({lx!r}, {ly!r}, {lz!r}), kind="tet")
+    init {{ rest_state; tet_rest; corner_mass; lump_mass }}
+    fix v.pos.x < {clamp!r}
+    step {{
+        force = vec3(gx, gy, gz) * mass
+        tet_linear
+        integrate static(tol=1e-12)
+    }}
+    run 1 steps
+}}
+"""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def serial() -> Iterator[None]:
+    """Serial loops (small meshes compile and run faster so)."""
+    with run_threads(1):
+        yield
+
+
+def _vertex_order(runner: Runner, points: np.ndarray) -> np.ndarray:
+    """Index (P,) of each generator point among the runner's vertex values."""
+    rest = np.asarray(runner.gmap.values("rest"))
+    key = {tuple(np.round(p, 9)): c for c, p in enumerate(rest)}
+    return np.array([key[tuple(np.round(p, 9))] for p in points])
+
+
+def _run(path: Path) -> Runner:
+    runner = Runner(setup_scene(path), RunOptions())
+    runner.run()
+    return runner
+
+
+def gmrules_cantilever(tmp_path: Path, n: tuple[int, int, int],
+                       size: tuple[float, float, float], young: float, nu: float,
+                       rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Static displacement (P, 3) m at the points (P, 3) of ``box_cells``, and its tets."""
+    h = size[0] / n[0]
+    path = tmp_path / f"cantilever_{n[0]}_{n[1]}_{n[2]}.rules"
+    path.write_text(CANTILEVER.format(young=young, nu=nu, rho=rho, nx=n[0], ny=n[1], nz=n[2],
+                                      lx=size[0], ly=size[1], lz=size[2], clamp=h / 100))
+    runner = _run(path)
+    points, cells = box_cells(*n, size, "tet")
+    order = _vertex_order(runner, points)
+    u = np.asarray(runner.gmap.values("pos")) - np.asarray(runner.gmap.values("rest"))
+    return u[order], points, cells["tetra"]
+
+
+def skfem_static(points: np.ndarray, tets: np.ndarray, young: float, nu: float,
+                 body: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """scikit-fem's P1 displacement (P, 3) m under the body force density ``body`` (3,)
+    N/m³ with the vertices ``fixed`` (P,) bool clamped: the consistent load ∫ N_a b."""
+    from skfem import Basis, ElementTetP1, ElementVector, LinearForm, MeshTet, asm, condense
+    from skfem import solve as fem_solve
+    from skfem.models.elasticity import lame_parameters, linear_elasticity
+
+    mesh = MeshTet(np.ascontiguousarray(points.T), np.ascontiguousarray(tets.T))
+    basis = Basis(mesh, ElementVector(ElementTetP1()))
+    lam, mu = lame_parameters(young, nu)
+    stiffness = asm(linear_elasticity(lam, mu), basis)
+
+    @LinearForm
+    def load(v, _):
+        return body[0] * v[0] + body[1] * v[1] + body[2] * v[2]
+
+    dofs = basis.nodal_dofs[:, fixed].ravel()
+    u = fem_solve(*condense(stiffness, asm(load, basis), D=dofs))
+    return u[basis.nodal_dofs].T.copy()
+
+
+def test_static_cantilever_equals_scikit_fem(tmp_path: Path) -> None:
+    """box(8, 2, 2) of 0.8 × 0.2 × 0.2 m, E = 1 MPa, ν = 0.3, ρ = 1000 kg/m³, clamped at
+    x = 0.  The lumped ρV/4 per corner is the consistent P1 load of a constant body force,
+    so both solve K u = f with the same K and f: the tolerance 1e-6 (max over vertices of
+    |Δu| / max |u|; measured 1.2e-13) covers the static solve's residual tolerance (1e-12
+    relative) times the stiffness matrix's condition number, with a wide margin: a wrong
+    load, modulus or element would differ by far more than 1e-6."""
+    young, nu, rho = 1e6, 0.3, 1000.0
+    u, points, tets = gmrules_cantilever(tmp_path, (8, 2, 2), (0.8, 0.2, 0.2), young, nu, rho)
+    ref = skfem_static(points, tets, young, nu, np.array([0.0, -rho * G, 0.0]),
+                       points[:, 0] < 1e-9)
+    scale = np.abs(ref).max()
+    assert scale > 0.05  # a real sag (m), not a vacuous comparison
+    assert np.abs(u - ref).max() <= 1e-6 * scale
+
+
+STRETCH = """gmap 3
+use "std/fem_tet"
+param young = {young!r}, poisson = {nu!r}, sigma = {sigma!r}, kr = {kr!r}
+
+# rollers on the planes y = 0 and z = 0: a penalty on the normal component only, zero on
+# the uniaxial state u = ε (x, -ν y, -ν z) (no reaction there: the lateral contraction is
+# free); they hold the rotations, the fixed corner vertex the translation along x
+attribute roller_y(v: vertex) when v.rest.y < 1e-6 {{
+    v.force += vec3(0, -kr * (v.pos.y - v.rest.y), 0)
+}}
+attribute roller_z(v: vertex) when v.rest.z < 1e-6 {{
+    v.force += vec3(0, 0, -kr * (v.pos.z - v.rest.z))
+}}
+
+# a uniform traction sigma (Pa) along ±x on the end faces x = L and x = 0 (balanced: the
+# fixed corner carries no load): a third of each triangle's area to each corner (the
+# consistent load of linear triangles)
+attribute end_traction(f: face) when f.rest.x > {xl!r} and f.a0.rest.x > {xl!r}
+                                     and f.a1.a0.rest.x > {xl!r} {{
+    let area = norm(cross(f.a0.rest - f.rest, f.a1.a0.rest - f.rest)) / 2
+    let share = vec3(sigma * area / 3, 0, 0)
+    f.force += share
+    f.a0.force += share
+    f.a1.a0.force += share
+}}
+attribute start_traction(f: face) when f.rest.x < 1e-6 and f.a0.rest.x < 1e-6
+                                       and f.a1.a0.rest.x < 1e-6 {{
+    let area = norm(cross(f.a0.rest - f.rest, f.a1.a0.rest - f.rest)) / 2
+    let share = vec3(-sigma * area / 3, 0, 0)
+    f.force += share
+    f.a0.force += share
+    f.a1.a0.force += share
+}}
+
+scene bar {{
+    mesh box(4, 2, 2, size=({lx!r}, {ly!r}, {lz!r}), kind="tet")
+    init {{ rest_state; tet_rest }}
+    fix v.pos.x < 1e-6 and v.pos.y < 1e-6 and v.pos.z < 1e-6
+    step {{
+        force = vec3(0, 0, 0)
+        {model}
+        roller_y
+        roller_z
+        end_traction
+        start_traction
+        integrate static(tol=1e-12, maxiter=20)
+    }}
+    run 1 steps
+}}
+"""
+
+STRETCH_MODELS = [
+    "tet_linear",
+    pytest.param("tet_corotational", marks=pytest.mark.slow),
+    pytest.param("tet_stvk", marks=pytest.mark.slow),
+    pytest.param("tet_neohookean", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("model", STRETCH_MODELS)
+def test_bar_stretch_recovers_young_and_poisson(tmp_path: Path, model: str) -> None:
+    """A 0.8 × 0.2 × 0.3 m bar (E = 2e5 Pa, ν = 0.3) pulled by σ = E · 1e-6 on both end
+    faces, on rollers at y = 0 and z = 0, its corner vertex (0, 0, 0) held (as SOFA's
+    LinearElasticity_test, with the lateral contraction free): the measured ε_x = u_x / L
+    and ε_y = u_y / H on the far faces give E = σ / ε_x within 1e-4 and ν = -ε_y / ε_x
+    within 2e-4 (the nonlinear models' extra terms are O(ε) = 1e-6 relative; the penalty
+    and the fixed vertex carry no load on the exact state, so they cost the linear model
+    nothing but round-off)."""
+    young, nu = 2e5, 0.3
+    lx, ly, lz = 0.8, 0.2, 0.3
+    sigma = young * 1e-6
+    path = tmp_path / f"{model}.rules"
+    path.write_text(STRETCH.format(young=young, nu=nu, sigma=sigma, kr=young * 0.1,
+                                   xl=lx - 1e-6, lx=lx, ly=ly, lz=lz, model=model))
+    runner = _run(path)
+    rest = np.asarray(runner.gmap.values("rest"))
+    u = np.asarray(runner.gmap.values("pos")) - rest
+    far_x, far_y = rest[:, 0] > lx - 1e-6, rest[:, 1] > ly - 1e-6
+    eps_x = float(np.mean(u[far_x, 0])) / lx
+    eps_y = float(np.mean(u[far_y, 1])) / ly
+    assert young * 1e-6 / eps_x == pytest.approx(young, rel=1e-4)
+    assert -eps_y / eps_x == pytest.approx(nu, rel=2e-4)
+    # the state is uniform: every vertex on u = ε (x, -ν y, -ν z)
+    exact = rest * np.array([1.0, -nu, -nu]) * sigma / young
+    assert np.abs(u - exact).max() <= 2e-4 * sigma / young * lx
+
+
+def timoshenko_tip(length: float, height: float, young: float, nu: float,
+                   rho: float) -> float:
+    """Tip deflection (m) of a square-section cantilever under its own weight: Euler–Bernoulli
+    q L⁴ / (8 E I) plus Timoshenko's shear term q L² / (2 κ G A), κ = 5/6, q = ρ g A."""
+    area, inertia = height**2, height**4 / 12
+    q = rho * G * area
+    shear = young / (2 * (1 + nu))
+    return q * length**4 / (8 * young * inertia) + q * length**2 / (2 * 5 / 6 * shear * area)
+
+
+@pytest.mark.slow
+def test_tet_cantilever_converges_to_timoshenko(tmp_path: Path) -> None:
+    """box(10n, n, n) of 1 × 0.1 × 0.1 m, ν = 0 (no anticlastic effect), E = 1 MPa: the
+    relative error of the mean tip sag (the vertices at x = L) falls at every refinement,
+    at a rate of at least 1.5 on the last pair.  Measured: errors 0.755, 0.450, 0.175, 0.051
+    for n = 1, 2, 4, 8 (as scikit-fem on the same meshes), rates 0.75, 1.36, 1.77:
+    constant-strain tets lock in bending, so the error is large on coarse meshes and
+    approaches O(h²) on fine ones.  About 50 s (n = 8: 17 328 dofs)."""
+    length, height, young, nu, rho = 1.0, 0.1, 1e6, 0.0, 1000.0
+    exact = timoshenko_tip(length, height, young, nu, rho)
+    errors = []
+    for n in (1, 2, 4, 8):
+        u, points, _ = gmrules_cantilever(tmp_path, (10 * n, n, n), (length, height, height),
+                                          young, nu, rho)
+        tip = -float(np.mean(u[points[:, 0] > length - 1e-9, 1]))
+        errors.append(abs(tip - exact) / exact)
+    assert all(b < a for a, b in itertools.pairwise(errors)), errors
+    rate = math.log2(errors[-2] / errors[-1])
+    assert rate >= 1.5, (errors, rate)
