@@ -235,3 +235,76 @@ def test_tet_cantilever_converges_to_timoshenko(tmp_path: Path) -> None:
     assert all(b < a for a, b in itertools.pairwise(errors)), errors
     rate = math.log2(errors[-2] / errors[-1])
     assert rate >= 1.5, (errors, rate)
+
+
+MANUFACTURED = """gmap 3
+use "std/fem_hex"
+param young = {young!r}, poisson = {nu!r}, amp = {amp!r}, h = {h!r}
+
+# the body force b = -div σ(u*) of u* = amp φ c, φ = sin πx sin πy sin πz, c = (1, 2, 3),
+# on the unit cube: div σ = μ Δu + (λ + μ) ∇ div u, Δφ = -3π² φ, ∇ div u = amp Hess(φ) c;
+# lumped onto the vertices as b(X) h³ (the cell volume of an interior vertex)
+attribute manufactured_load(v: vertex) {{
+    let X = v.rest
+    let mu = young / (2 * (1 + poisson))
+    let lam = young * poisson / ((1 + poisson) * (1 - 2 * poisson))
+    let sx = sin(pi * X.x)
+    let sy = sin(pi * X.y)
+    let sz = sin(pi * X.z)
+    let cx = cos(pi * X.x)
+    let cy = cos(pi * X.y)
+    let cz = cos(pi * X.z)
+    let phi = sx * sy * sz
+    let hess = pi * pi * mat3(vec3(-phi, cx * cy * sz, cx * sy * cz),
+                              vec3(cx * cy * sz, -phi, sx * cy * cz),
+                              vec3(cx * sy * cz, sx * cy * cz, -phi))
+    let c = amp * vec3(1, 2, 3)
+    let b = 3 * pi * pi * mu * phi * c - (lam + mu) * mul(hess, c)
+    v.force += b * h * h * h
+}}
+
+scene manufactured {{
+    mesh box({n}, {n}, {n})
+    init {{ rest_state }}
+    fix v.pos.x < 1e-9 or v.pos.x > 1 - 1e-9 or v.pos.y < 1e-9 or v.pos.y > 1 - 1e-9
+        or v.pos.z < 1e-9 or v.pos.z > 1 - 1e-9
+    step {{
+        force = vec3(0, 0, 0)
+        hex_linear
+        manufactured_load
+        integrate static(tol=1e-12)
+    }}
+    run 1 steps
+}}
+"""
+
+
+def _u_star(rest: np.ndarray, amp: float) -> np.ndarray:
+    """u* (P, 3) m at the rest points (P, 3): amp sin πx sin πy sin πz (1, 2, 3)."""
+    phi = np.prod(np.sin(np.pi * rest), axis=1)
+    return amp * phi[:, None] * np.array([1.0, 2.0, 3.0])
+
+
+@pytest.mark.slow
+def test_hex_linear_converges_at_second_order(tmp_path: Path) -> None:
+    """A manufactured solution on the unit cube, box(n, n, n) of trilinear hexes
+    (``hex_linear``, E = 1e5 Pa, ν = 0.3), u* = 1e-3 sin πx sin πy sin πz (1, 2, 3) m, zero
+    on the boundary (held there), the body force b = -div σ(u*) lumped as b(X_a) h³ on
+    each interior vertex.  Lumping keeps second order on this uniform grid: it differs
+    from the consistent load ∫ N_a b by h⁵ Δb / 12 + O(h⁷) per vertex, an O(h²) relative
+    perturbation of the load, hence of the nodal solution.  The max nodal error over
+    max |u*| falls at a rate ≥ 1.8 at each refinement.  Measured: errors 1.78, 0.286,
+    0.0647 for n = 2, 4, 8 (0.0158 for n = 16, too slow to keep: 4 minutes), rates 2.63,
+    2.15 (2.04)."""
+    young, nu, amp = 1e5, 0.3, 1e-3
+    errors = []
+    for n in (2, 4, 8):
+        path = tmp_path / f"manufactured_{n}.rules"
+        path.write_text(MANUFACTURED.format(young=young, nu=nu, amp=amp, h=1 / n, n=n))
+        runner = _run(path)
+        rest = np.asarray(runner.gmap.values("rest"))
+        u = np.asarray(runner.gmap.values("pos")) - rest
+        exact = _u_star(rest, amp)
+        errors.append(float(np.abs(u - exact).max() / np.abs(exact).max()))
+    rates = [math.log2(a / b) for a, b in itertools.pairwise(errors)]
+    assert min(rates) >= 1.8, (errors, rates)
