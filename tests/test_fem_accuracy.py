@@ -3,8 +3,13 @@
 - A tet cantilever under gravity (``std/fem_tet`` ``tet_linear``, ``std/mass3d`` masses,
   ``integrate static``) against scikit-fem's P1 elasticity on the same mesh: the same
   discrete problem, so the displacements agree to the solvers' round-off.
-- A bar in uniaxial tension recovers E and ν for the four tet models (small-strain limit).
+- A bar in uniaxial tension recovers E and ν for the four tet models (small-strain limit;
+  the nonlinear models slow: their Jacobian kernels take long to compile the first time).
 - Under refinement, the linear tet cantilever's tip sag converges to Timoshenko's (slow).
+- Trilinear hexes and bilinear plane-stress quads converge at O(h²) on a manufactured
+  solution (slow: first compiles).
+- A clamped hex beam's first bending frequency, explicit dynamics, against Euler–Bernoulli
+  (slow).
 
 Units: SI (m, Pa, N, kg/m³).  Meshes ``box(…, kind="tet")``; the generator's
 ``box_cells`` gives the same points and tets to the reference, matched by position.
@@ -305,6 +310,145 @@ def test_hex_linear_converges_at_second_order(tmp_path: Path) -> None:
         rest = np.asarray(runner.gmap.values("rest"))
         u = np.asarray(runner.gmap.values("pos")) - rest
         exact = _u_star(rest, amp)
+        errors.append(float(np.abs(u - exact).max() / np.abs(exact).max()))
+    rates = [math.log2(a / b) for a, b in itertools.pairwise(errors)]
+    assert min(rates) >= 1.8, (errors, rates)
+
+
+HEX_BEAM = """gmap 3
+use "std/fem_hex"
+param young = {young!r}, poisson = 0.0, density = {rho!r}
+
+# each Gauss point's mass density × |det J| to the vertex of its corner (as
+# examples/hex_beam.rules): the 2×2×2 rule integrates det J exactly
+attribute gauss_mass(c: <a1,a2>) {{
+    let p = 1 / 6 + sqrt(3) / 12
+    let q = 1 / 6 - sqrt(3) / 12
+    let r = 1 / 12
+    let J = outer(c.rest, vec3(-p, -p, -p)) + outer(c.a0.rest, vec3(p, -r, -r))
+        + outer(c.a1.a0.rest, vec3(-r, p, -r)) + outer(c.a2.a1.a0.rest, vec3(-r, -r, p))
+        + outer(c.a0.a1.a0.rest, vec3(r, r, -q)) + outer(c.a2.a0.a1.a0.rest, vec3(r, -q, r))
+        + outer(c.a1.a0.a2.a1.a0.rest, vec3(-q, r, r))
+        + outer(c.a0.a1.a0.a2.a1.a0.rest, vec3(q, q, q))
+    c.mass += density * abs(det(J))
+}}
+
+scene beam {{
+    mesh box({nx}, {ny}, {ny}, size=({length!r}, {height!r}, {height!r}))
+    init {{ rest_state; mass = 0; gauss_mass }}
+    fix v.pos.x < 1e-6
+    step {{
+        force = vec3(gx, gy, gz) * mass
+        hex_linear
+        integrate symplectic_euler
+    }}
+    run 1 steps
+}}
+"""
+
+
+def _first_bending_omega(tmp_path: Path, nx: int, ny: int, duration: float) -> float:
+    """ω (rad/s) of the tip's free oscillation about its sag: a 1 × 0.1 × 0.1 m hex beam
+    (E = 1 MPa, ν = 0, 1000 kg/m³) released at rest under gravity, symplectic Euler at
+    ``--dt auto`` (0.9 of the limit) for ``duration`` s, the period from the mean interval
+    between zero crossings (linearly interpolated) of the tip's mean y about its midrange."""
+    path = tmp_path / f"beam_{nx}.rules"
+    path.write_text(HEX_BEAM.format(young=1e6, rho=1000.0, nx=nx, ny=ny, length=1.0,
+                                    height=0.1))
+    probe = Runner(setup_scene(path), RunOptions(steps=1, dt="auto"))
+    probe.run()
+    dt = probe.dt
+    runner = Runner(setup_scene(path), RunOptions(steps=int(duration / dt), dt="auto"))
+    ys: list[float] = []
+
+    def record(done: int, total: int) -> None:
+        g = runner.gmap
+        ys.append(float(g.values("pos")[g.values("rest")[:, 0] > 1 - 1e-6, 1].mean()))
+
+    runner.opt.progress = record
+    runner.run()
+    y = np.array(ys)
+    y = y - (y.max() + y.min()) / 2
+    t = dt * np.arange(1, y.size + 1)
+    k = np.flatnonzero(np.sign(y[:-1]) != np.sign(y[1:]))
+    crossings = t[k] - y[k] * dt / (y[k + 1] - y[k])
+    assert crossings.size >= 4
+    return math.pi / float(np.mean(np.diff(crossings)))
+
+
+@pytest.mark.slow
+def test_hex_beam_first_bending_frequency(tmp_path: Path) -> None:
+    """The first bending frequency of a clamped hex_linear beam (L/H = 10) against
+    Euler–Bernoulli's ω1 = 1.8751² √(E I / (ρ A L⁴)) = 3.210 rad/s: within 3 % on
+    box(40, 4, 4), and closer than on box(20, 2, 2).  Measured: +5.2 % (20×2×2) and
+    +1.5 % (40×4×4): fully integrated trilinear hexes are too stiff in bending (shear
+    locking), which shear deformation (Timoshenko, −0.5 % here) does not offset."""
+    young, rho, height, length = 1e6, 1000.0, 0.1, 1.0
+    eb = 1.8751**2 * math.sqrt(young * height**4 / 12 / (rho * height**2 * length**4))
+    coarse = _first_bending_omega(tmp_path, 20, 2, 4.2) / eb - 1
+    fine = _first_bending_omega(tmp_path, 40, 4, 4.2) / eb - 1
+    assert abs(fine) <= 0.03, (coarse, fine)
+    assert abs(fine) < abs(coarse), (coarse, fine)
+
+
+MANUFACTURED_2D = """gmap 2
+use "std/fem_quad"
+param young = {young!r}, poisson = {nu!r}, thickness = {th!r}, amp = {amp!r}, h = {h!r}
+
+# b = -div σ(u*), plane stress, u* = amp φ (1, 2, 0), φ = sin πx sin πy on the unit square:
+# div σ = μ Δu + (λ* + μ) ∇ div u, λ* = E ν / (1 - ν²), Δφ = -2π² φ; lumped as b(X) t h²
+attribute manufactured_load(v: vertex) {{
+    let X = v.rest
+    let mu = young / (2 * (1 + poisson))
+    let lam = young * poisson / (1 - poisson * poisson)
+    let phi = sin(pi * X.x) * sin(pi * X.y)
+    let cc = cos(pi * X.x) * cos(pi * X.y)
+    let hess = pi * pi * mat3(vec3(-phi, cc, 0), vec3(cc, -phi, 0), vec3(0, 0, 0))
+    let c = amp * vec3(1, 2, 0)
+    let b = 2 * pi * pi * mu * phi * c - (lam + mu) * mul(hess, c)
+    v.force += b * thickness * h * h
+}}
+
+# the linear membrane has no stiffness out of its plane: a spring holds z at 0 (the exact
+# state's, so it adds no force there)
+attribute hold_plane(v: vertex) {{
+    v.force += vec3(0, 0, -young * thickness * v.pos.z)
+}}
+
+scene manufactured {{
+    mesh grid({n}, {n})
+    init {{ rest_state }}
+    fix v.pos.x < 1e-9 or v.pos.x > 1 - 1e-9 or v.pos.y < 1e-9 or v.pos.y > 1 - 1e-9
+    step {{
+        force = vec3(0, 0, 0)
+        quad_linear
+        hold_plane
+        manufactured_load
+        integrate static(tol=1e-12)
+    }}
+    run 1 steps
+}}
+"""
+
+
+@pytest.mark.slow
+def test_quad_linear_converges_at_second_order(tmp_path: Path) -> None:
+    """The plane-stress analogue on grid(n, n) of bilinear quads (``quad_linear``, E = 1e5
+    Pa, ν = 0.3, t = 1 mm): u* = 1e-3 sin πx sin πy (1, 2, 0) m, b = -div σ(u*) lumped as
+    b(X_a) t h² (O(h²) relative, as for the hexes); the max nodal error over max |u*|
+    falls at a rate ≥ 1.8 at each refinement n = 4, 8, 16.  Measured: errors 0.164,
+    0.0385, 0.00949, rates 2.09, 2.02."""
+    young, nu, amp = 1e5, 0.3, 1e-3
+    errors = []
+    for n in (4, 8, 16):
+        path = tmp_path / f"manufactured2d_{n}.rules"
+        path.write_text(MANUFACTURED_2D.format(young=young, nu=nu, th=1e-3, amp=amp,
+                                               h=1 / n, n=n))
+        runner = _run(path)
+        rest = np.asarray(runner.gmap.values("rest"))
+        u = np.asarray(runner.gmap.values("pos")) - rest
+        phi = np.sin(np.pi * rest[:, 0]) * np.sin(np.pi * rest[:, 1])
+        exact = amp * phi[:, None] * np.array([1.0, 2.0, 0.0])
         errors.append(float(np.abs(u - exact).max() / np.abs(exact).max()))
     rates = [math.log2(a / b) for a, b in itertools.pairwise(errors)]
     assert min(rates) >= 1.8, (errors, rates)
