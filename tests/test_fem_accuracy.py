@@ -228,7 +228,7 @@ def test_tet_cantilever_converges_to_timoshenko(tmp_path: Path) -> None:
     at a rate of at least 1.5 on the last pair.  Measured: errors 0.755, 0.450, 0.175, 0.051
     for n = 1, 2, 4, 8 (as scikit-fem on the same meshes), rates 0.75, 1.36, 1.77:
     constant-strain tets lock in bending, so the error is large on coarse meshes and
-    approaches O(h²) on fine ones.  About 50 s (n = 8: 17 328 dofs)."""
+    approaches O(h²) on fine ones.  About 11 s (50 s with the first compile)."""
     length, height, young, nu, rho = 1.0, 0.1, 1e6, 0.0, 1000.0
     exact = timoshenko_tip(length, height, young, nu, rho)
     errors = []
