@@ -1,7 +1,7 @@
 """Benchmark: std/fem_tet in gmrules against a hand-written numba kernel and scikit-fem.
 
 Three measurements on beams ``box(nx, ny, nz, kind="tet")`` (6 tets per hex, 24 darts per
-tet), clamped at x = 0, E = 1e5 Pa, ν = 0.3, ρ = 1000 kg/m³, gravity -9.81 m/s² along y:
+tet), clamped at x = 0, E = 1e7 Pa, ν = 0.3, ρ = 1000 kg/m³, gravity -9.81 m/s² along y:
 
 1. **explicit co-rotational step**: std/fem_tet's ``tet_corotational`` (R = qr_rotation(F)),
    std/mass3d's lumped masses, gravity and ``integrate symplectic_euler``, through the
@@ -26,13 +26,13 @@ tet), clamped at x = 0, E = 1e5 Pa, ν = 0.3, ρ = 1000 kg/m³, gravity -9.81 m/
 3. **one implicit Euler step**: ``tet_corotational`` with ``integrate implicit_euler`` at a
    dt of ``--implicit-factor`` (1000) times the explicit limit, from rest, on the first
    beam: Newton iterations, linear solves, the linear solver and the time (median of
-   ``--repeat`` steps, each from rest), broken down as in 2.
+   ``--implicit-repeat`` steps after the run's first, each from rest), broken down as in 2.
 
 The machine is shared: the load average is printed before and after.
 
 Run:  python benchmarks/bench_fem.py [--beams 25x10x20,50x20x20] [--static-beams B,...]
-      [--threads N]
-      [--pairs 15] [--block 10] [--repeat 5] [--quick]   (--quick: one small beam)
+      [--threads N] [--pairs 15] [--block 10] [--repeat 5] [--implicit-repeat 3]
+      [--skip explicit,static,implicit] [--quick]   (--quick: one small beam)
       GMRULES_CACHE=/path keeps the compiled kernels between runs (the first compile of
       the derivative kernels takes 10–60 s).
 
@@ -62,7 +62,7 @@ from gmrules.engine.run.stability import AUTO_DT_FRACTION
 from gmrules.physics import solvers
 
 HERE = Path(__file__).resolve().parent
-YOUNG, POISSON, DENSITY, GRAVITY = 1.0e5, 0.3, 1000.0, np.array([0.0, -9.81, 0.0])
+YOUNG, POISSON, DENSITY, GRAVITY = 1.0e7, 0.3, 1000.0, np.array([0.0, -9.81, 0.0])
 SPACING = 0.04  # hex edge (m)
 
 
@@ -307,8 +307,7 @@ def implicit(folder: Path, dims: tuple[int, int, int], limit: float,
     first = solver_stats(runner)
     step = from_rest(runner)
     with run_threads(choose_threads(runner.gmap.n_darts, threads)):
-        step()  # warm-up
-        parts = [step() for _ in range(args.repeat)]
+        parts = [step() for _ in range(args.implicit_repeat)]
     x = _vals(runner.gmap, "pos") - _vals(runner.gmap, "rest")
     return {"dt": dt, "first": first, "disp": float(np.abs(x).max()),
             **{k: statistics.median(p[k] for p in parts)
@@ -345,6 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pairs", type=int, default=15, help="interleaved block pairs")
     p.add_argument("--block", type=int, default=10, help="steps per block")
     p.add_argument("--repeat", type=int, default=5, help="static and implicit steps timed")
+    p.add_argument("--implicit-repeat", type=int, default=3, help="implicit steps timed")
     p.add_argument("--check-steps", type=int, default=100)
     p.add_argument("--implicit-factor", type=float, default=1000.0)
     p.add_argument("--threads", type=int, default=0,
@@ -359,6 +359,7 @@ def main(argv: list[str] | None = None) -> int:
         numba.set_num_threads(threads)
     if args.quick:
         args.beams, args.pairs, args.block, args.repeat = "10x4x4", 5, 5, 2
+        args.implicit_repeat = 2
         args.check_steps = 20
     beams = [tuple(int(n) for n in b.split("x")) for b in args.beams.split(",")]
     static_beams = [tuple(int(n) for n in b.split("x"))
@@ -400,7 +401,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"({args.implicit_factor:g}× the explicit limit {limit:.3g} s):")
             print(f"  solver (first step): {m['first']}; max displacement "
                   f"{m['disp']:.3e} m")
-            print(f"  median of {args.repeat}: {m['total']:.3f} s (min {m['min']:.3f}; "
+            print(f"  median of {args.implicit_repeat}: {m['total']:.3f} s (min {m['min']:.3f}; "
                   f"derived Jacobian {m['jacobian']:.3f} s in {int(m['jac_calls'])} calls, "
                   f"linear solves {m['solve']:.3f} s, rest {m['rest']:.3f} s)")
     print(f"\nload average after: {_load_avg()}")
