@@ -26,13 +26,15 @@ tet), clamped at x = 0, E = 1e7 Pa, ν = 0.3, ρ = 1000 kg/m³, gravity -9.81 m/
 3. **one implicit Euler step**: ``tet_corotational`` with ``integrate implicit_euler`` at a
    dt of ``--implicit-factor`` (1000) times the explicit limit, from rest, on the first
    beam: Newton iterations, linear solves, the linear solver and the time (median of
-   ``--implicit-repeat`` steps after the run's first, each from rest), broken down as in 2.
+   ``--implicit-repeat`` steps after the run's first, each from rest), broken down as in 2;
+   with ``--implicit-direct`` also with every linear solve direct (``integrate
+   implicit_euler(direct_max=10000000)``; by default CG above 1000 free dofs).
 
 The machine is shared: the load average is printed before and after.
 
 Run:  python benchmarks/bench_fem.py [--beams 25x10x20,50x20x20] [--static-beams B,...]
       [--threads N] [--pairs 15] [--block 10] [--repeat 5] [--implicit-repeat 3]
-      [--skip explicit,static,implicit] [--quick]   (--quick: one small beam)
+      [--implicit-direct] [--skip explicit,static,implicit] [--quick]   (--quick: one small beam)
       GMRULES_CACHE=/path keeps the compiled kernels between runs (the first compile of
       the derivative kernels takes 10–60 s).
 
@@ -296,11 +298,13 @@ def _static_timing(step: Callable[[], dict[str, float]], skfem: Callable[[], obj
 
 
 def implicit(folder: Path, dims: tuple[int, int, int], limit: float,
-             args: argparse.Namespace, threads: int | None) -> dict[str, object]:
-    """One implicit Euler step from rest at ``--implicit-factor`` × the explicit limit."""
+             args: argparse.Namespace, threads: int | None,
+             integrator: str = "implicit_euler") -> dict[str, object]:
+    """One implicit Euler step from rest at ``--implicit-factor`` × the explicit limit
+    (``integrator``: the integrate line, options included)."""
     dt = args.implicit_factor * limit
     path = folder / "implicit.rules"
-    path.write_text(scene_text(dims, "tet_corotational", "implicit_euler", dt))
+    path.write_text(scene_text(dims, "tet_corotational", integrator, dt))
     runner = Runner(setup_scene(path), RunOptions(steps=1, backend="numba", dt=dt,
                                                   threads=threads))
     runner.run()  # compiles (or loads) the derivative kernels
@@ -345,6 +349,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--block", type=int, default=10, help="steps per block")
     p.add_argument("--repeat", type=int, default=5, help="static and implicit steps timed")
     p.add_argument("--implicit-repeat", type=int, default=3, help="implicit steps timed")
+    p.add_argument("--implicit-direct", action="store_true",
+                   help="also the implicit step with every solve direct (direct_max=1e7)")
     p.add_argument("--check-steps", type=int, default=100)
     p.add_argument("--implicit-factor", type=float, default=1000.0)
     p.add_argument("--threads", type=int, default=0,
@@ -395,15 +401,19 @@ def main(argv: list[str] | None = None) -> int:
             dims = beams[0]
             if limit is None:
                 limit = explicit_limit(folder, dims, threads)  # type: ignore[arg-type]
-            m = implicit(folder, dims, limit, args, threads)  # type: ignore[arg-type]
             print(f"\n3. one implicit Euler step (tet_corotational) from rest on "
-                  f"box({'x'.join(map(str, dims))}), dt = {m['dt']:.3g} s "
-                  f"({args.implicit_factor:g}× the explicit limit {limit:.3g} s):")
-            print(f"  solver (first step): {m['first']}; max displacement "
-                  f"{m['disp']:.3e} m")
-            print(f"  median of {args.implicit_repeat}: {m['total']:.3f} s (min {m['min']:.3f}; "
-                  f"derived Jacobian {m['jacobian']:.3f} s in {int(m['jac_calls'])} calls, "
-                  f"linear solves {m['solve']:.3f} s, rest {m['rest']:.3f} s)")
+                  f"box({'x'.join(map(str, dims))}), dt = {args.implicit_factor * limit:.3g} s"
+                  f" ({args.implicit_factor:g}× the explicit limit {limit:.3g} s):")
+            variants = ["implicit_euler"] + (["implicit_euler(direct_max=10000000)"]
+                                             if args.implicit_direct else [])
+            for integ in variants:
+                m = implicit(folder, dims, limit, args, threads, integ)  # type: ignore[arg-type]
+                print(f"  integrate {integ}: solver (first step) {m['first']}; max "
+                      f"displacement {m['disp']:.3e} m")
+                print(f"    median of {args.implicit_repeat}: {m['total']:.3f} s (min "
+                      f"{m['min']:.3f}; derived Jacobian {m['jacobian']:.3f} s in "
+                      f"{int(m['jac_calls'])} calls, linear solves {m['solve']:.3f} s, rest "
+                      f"{m['rest']:.3f} s)")
     print(f"\nload average after: {_load_avg()}")
     return 0
 
