@@ -40,7 +40,7 @@ INVARIANT = ["corot_qr", "corot_polar", "stvk", "snh"]
 
 def _setup(tmp_path: Path, mesh: str, polar: int) -> SceneSetup:
     path = tmp_path / f"tet{polar}.rules"
-    path.write_text(f'gmap 3\nuse "std/fem_tet"\nparam young = {E}, poisson = {NU}, '
+    path.write_text(f'gmap 3\nuse "std/fem_tet"\nparam young = {E}, poisson = {NU}'
                     f"\nscene t {{ mesh {mesh} }}\n")
     return setup_scene(path)
 
