@@ -29,41 +29,12 @@ from gmrules.engine.compile.threads import choose_threads, run_threads
 from gmrules.engine.run import bridge
 from gmrules.engine.run.scene import SceneSetup, setup_scene
 
-PER_TET = """
-embedding dminv : mat3 on volume new default
-embedding vol : float on volume new default
-
-attribute tet_rest(t: volume) {
-    let x0 = t.rest
-    let dm = transpose(mat3(t.a0.rest - x0, t.a1.a0.rest - x0, t.a2.a1.a0.rest - x0))
-    t.dminv = inv(dm)
-    t.vol = abs(det(dm)) / 6
-}
-
-attribute tet_linear(t: volume) {
-    let x0 = t.pos
-    let ds = transpose(mat3(t.a0.pos - x0, t.a1.a0.pos - x0, t.a2.a1.a0.pos - x0))
-    let F = mul(ds, t.dminv)
-    let eps = (F + transpose(F)) / 2 - I3
-    let mu = young / (2 * (1 + poisson))
-    let lam = young * poisson / ((1 + poisson) * (1 - 2 * poisson))
-    let P = 2 * mu * eps + lam * trace(eps) * I3
-    let H = -t.vol * mul(P, transpose(t.dminv))
-    let h0 = mul(H, vec3(1, 0, 0))
-    let h1 = mul(H, vec3(0, 1, 0))
-    let h2 = mul(H, vec3(0, 0, 1))
-    t.a0.force += h0
-    t.a1.a0.force += h1
-    t.a2.a1.a0.force += h2
-    t.force -= h0 + h1 + h2
-}
-"""
 INVARIANT = frozenset({"rest", "tensor_ii", "tensor_ij", "dminv", "vol"})
 
 
 def build(n: int, folder: Path) -> SceneSetup:
     path = folder / "tets.rules"
-    path.write_text(f'gmap 3\nuse "std/mass_tensor"\n{PER_TET}\n'
+    path.write_text('gmap 3\nuse "std/mass_tensor"\nuse "std/fem_tet"\n'  # its tet_linear
                     f'scene s {{ mesh box({n}, {n}, {n}, kind="tet") }}\n')
     s = setup_scene(path)
     g = s.gmap
