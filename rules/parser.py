@@ -21,6 +21,7 @@ from gmrules.rules import ast
 from gmrules.rules import mistakes as _mistakes
 from gmrules.rules.errors import Diagnostic, RulesSyntaxError
 from lark import Lark, Token, Tree
+from lark import __version__ as lark_version
 from lark.exceptions import (
     UnexpectedCharacters,
     UnexpectedEOF,
@@ -87,23 +88,36 @@ class _KeywordAsName(Exception):  # noqa: N818 - internal signal, never escapes 
         self.token = token
 
 
-@functools.cache
-def _lark() -> Lark:
-    """The LALR parser for grammar.lark, built once per process.
+_OPTIONS: dict[str, Any] = {
+    "parser": "lalr",
+    "lexer": "contextual",
+    "propagate_positions": True,
+    "maybe_placeholders": True,
+}
+
+
+def build_lark() -> Lark:
+    """The LALR parser for grammar.lark, its tables built from the grammar (0.1–0.3 s).
 
     Never from a disk cache: lark's ``cache=True`` unpickles a file from the shared temporary
-    folder, which any local user can plant.  Building costs about 70 ms of the CLI's start
-    (``gmrules check`` takes about 1.4 s), so no cache is kept at all.
+    folder, which any local user can plant.
     """
-    return Lark.open(
-        "grammar.lark",
-        rel_to=__file__,
-        parser="lalr",
-        lexer="contextual",
-        propagate_positions=True,
-        maybe_placeholders=True,
-        lexer_callbacks={"NAME": _check_keyword},
-    )
+    return Lark.open("grammar.lark", rel_to=__file__, lexer_callbacks={"NAME": _check_keyword},
+                     **_OPTIONS)
+
+
+@functools.cache
+def _lark() -> Lark:
+    """The LALR parser for grammar.lark, built once per process: from the tables shipped in
+    :mod:`gmrules.rules.grammar_tables` when they are those of this grammar and this lark
+    (about 10 ms, see :mod:`gmrules.rules.tables`), else by :func:`build_lark`."""
+    from gmrules.rules import grammar_tables as shipped
+    from gmrules.rules.tables import grammar_digest
+
+    if lark_version == shipped.LARK_VERSION and grammar_digest() == shipped.GRAMMAR_SHA256:
+        return Lark._load_from_dict(shipped.DATA, shipped.MEMO,
+                                    lexer_callbacks={"NAME": _check_keyword})
+    return build_lark()
 
 
 def _raw_parse(text: str) -> Tree:
