@@ -5,6 +5,7 @@ report; resume; safety of the generated source."""
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from gmrules.engine.compile.backend_numba import validate_source
 from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.errors import DivergenceError
 from gmrules.engine.run import Runner, RunOptions
+from gmrules.engine.run.fusing import _keeper
 from gmrules.engine.run.options import TIMED_EVERY
 from gmrules.engine.run.scene import setup_scene
 
@@ -247,15 +249,26 @@ def test_a_step_that_rewrites_keeps_a_whole_copy() -> None:
     assert _run(path, overrides, True, steps=5).fusion.keeping is None
 
 
-def test_no_keeping_when_an_item_outside_the_run_writes_the_state(tmp_path: Path) -> None:
+def test_items_after_the_integrator_run_in_the_fused_run(tmp_path: Path) -> None:
+    """``floor`` after the integrator (it writes ``pos``) is fused after the update, and the
+    run still keeps the state from before the step (only the integrator and ``floor``
+    write it, both at each vertex's own index)."""
     text = SPRING.replace("STEP", "").replace("INTEGRATOR", "symplectic_euler\n        floor")
     text = text.replace("write pos, vel, tmp", "write pos, vel")
     text += "attribute floor(v: vertex) { v.pos = vec3(v.pos.x, max(v.pos.y, -1), v.pos.z) }\n"
     path = tmp_path / "floor.rules"
     path.write_text(text)
     fused, plain = _run(path, {}, True), _run(path, {}, False)
-    assert fused.fusion.segments is not None and fused.fusion.keeping is None
+    (run,) = fused.fusion.runs
+    assert [i.name for i in run.after] == ["floor"] and run.integrate is not None
+    assert [i.name for i in run.all_items][-2:] == ["symplectic_euler", "floor"]
+    assert fused.fusion.keeping is run
     _assert_same_state(fused, plain)
+    # an item outside the run that writes the state: the run cannot keep it
+    keep = fused._last_good.names
+    assert _keeper([run], keep, SimpleNamespace(active=run.all_items)) is run
+    outside = SimpleNamespace(writes=frozenset({"pos"}))
+    assert _keeper([run], keep, SimpleNamespace(active=[*run.all_items, outside])) is None
 
 
 def test_auto_fusion_compiles_in_the_background(tmp_path: Path,

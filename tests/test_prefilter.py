@@ -12,6 +12,7 @@ from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.generators import grid
 from gmrules.engine.rewrite import apply as apply_mod
 from gmrules.engine.rewrite.apply import apply_rule, load_rules
+from gmrules.engine.run.at_test import AT_PREFIX
 from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.runner import Runner, setup_scene
 from gmrules.rules import ast
@@ -140,12 +141,12 @@ def test_matches_count_the_candidates_at_selected(symbols, monkeypatch) -> None:
         assert report.tried == (5 if on else report.candidates)
 
 
-def _cloth_state(tmp_path: Path, prefilter: bool, monkeypatch) -> GMap:
+def _cloth_state(tmp_path: Path, prefilter: bool, monkeypatch, fuse: bool = False) -> GMap:
     monkeypatch.setattr(apply_mod, "PREFILTER", prefilter)
     setup = setup_scene(EXAMPLES / "tearing_cloth.rules")
     warnings: list[str] = []
-    runner = Runner(setup, RunOptions(out_dir=tmp_path / str(prefilter), steps=400,
-                                      fuse=False, on_warning=warnings.append))
+    runner = Runner(setup, RunOptions(out_dir=tmp_path / f"{prefilter}{fuse}", steps=400,
+                                      fuse=fuse, on_warning=warnings.append))
     report = runner.run()
     assert report.rules["unsew_faces"].applied > 0
     # torn edges stay over-stretched: `at` selects them, they no longer match, but the
@@ -154,13 +155,17 @@ def _cloth_state(tmp_path: Path, prefilter: bool, monkeypatch) -> GMap:
     return runner.gmap
 
 
-def test_tearing_cloth_is_bit_identical_without_the_prefilter(tmp_path: Path,
-                                                              monkeypatch) -> None:
-    on = _cloth_state(tmp_path, True, monkeypatch)
+@pytest.mark.parametrize("fuse", [False, True], ids=["unfused", "fused"])
+def test_tearing_cloth_is_bit_identical_without_the_prefilter(tmp_path: Path, monkeypatch,
+                                                              fuse: bool) -> None:
+    """With the pre-filter, ``at`` is a kernel of the step (fused with ``spring_strain``
+    when the step is fused) writing the hidden ``at:unsew_faces``; without it, ``at`` is
+    evaluated after matching every candidate.  Same tears, same state, bit for bit."""
+    on = _cloth_state(tmp_path, True, monkeypatch, fuse)
     off = _cloth_state(tmp_path, False, monkeypatch)
     np.testing.assert_array_equal(on.alphas, off.alphas)
-    assert sorted(on.embeddings) == sorted(off.embeddings)
-    for name in on.embeddings:
+    assert sorted(on.embeddings) == sorted([*off.embeddings, f"{AT_PREFIX}unsew_faces"])
+    for name in off.embeddings:
         np.testing.assert_array_equal(on.values(name), off.values(name))
 
 

@@ -98,7 +98,8 @@ def test_rerun_init_on_touched_rows(tmp_path: Path) -> None:
 
 
 def _unsew_once(calls: list[Any]) -> Any:
-    def fake_apply(gmap: Any, rule: Any, symbols: Any, mode: str, at: Any, params: Any) -> Any:
+    def fake_apply(gmap: Any, rule: Any, symbols: Any, mode: str, at: Any, params: Any,
+                   selected: Any = None) -> Any:
         calls.append(rule.name)
         alpha2 = gmap.alphas[2]
         inner = np.flatnonzero(alpha2 != np.arange(alpha2.size))

@@ -1,5 +1,6 @@
-"""A run of consecutive numba kernels of a step, with the single-stage integrator after them,
-as one generated function (see :mod:`gmrules.engine.compile.fusion` for how its loops are grouped).
+"""A run of consecutive numba kernels of a step, with the single-stage integrator among them
+(after the force kernels, before the kernels that read the new state), as one generated
+function (see :mod:`gmrules.engine.compile.fusion` for how its loops are grouped).
 
 Running items one by one costs, per item, Python work (arguments, parameters, checks) and
 at least one parallel loop.  :class:`FusedStep` pays the Python work once per step: its
@@ -23,7 +24,7 @@ import hashlib
 import re
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -96,11 +97,13 @@ def _own(res: Resource, k: int) -> Resource:
 
 
 class FusedStep:
-    """Kernels of a step (and optionally the integrator after them) as one function.
+    """Kernels of a step (and optionally the integrator among them) as one function.
 
     Args:
         kernels: the compiled kernels, in step order (numba back end).
         integrator: a name from :data:`gmrules.physics.fused.ROWS`, or None.
+        split: how many of ``kernels`` run before the integrator (default: all of them);
+            the others read the state it wrote (``spring_strain`` after the update).
         gmap: the G-map (for the vertex orbit and which integrator inputs exist).
         keep: embeddings whose values at the start of the run the function copies into
             :attr:`kept`, in the loop that first writes them, just before that write (so
@@ -123,9 +126,10 @@ class FusedStep:
     """
 
     def __init__(self, kernels: Sequence[Kernel], integrator: str | None, gmap: GMap,
-                 keep: Sequence[str] = ()) -> None:
+                 keep: Sequence[str] = (), split: int | None = None) -> None:
         self.kernels = list(kernels)
         self.integrator = integrator
+        self.split = len(self.kernels) if split is None else split
         self.kept: dict[str, np.ndarray] = {}
         self.compile_s = 0.0
         self.calls = 0
@@ -135,6 +139,9 @@ class FusedStep:
         owners: list[int] = []
         self._args: list[str] = []
         for k, kernel in enumerate(self.kernels):
+            if k == self.split and integrator is not None:
+                phases.append(self._integrator_phase(gmap))
+                owners.append(-1)
             prog = kernel._program
             local = {j: self._emb(("emb", e)) for j, e in enumerate(prog.layout.embs)}
             names = arg_names(prog.layout)
@@ -145,7 +152,7 @@ class FusedStep:
                                     p.counter and _rename(p.counter, k, local),
                                     {_own(r, k): a for r, a in p.access.items()}))
                 owners.append(k)
-        if integrator is not None:
+        if integrator is not None and self.split == len(self.kernels):
             phases.append(self._integrator_phase(gmap))
             owners.append(-1)
         order = schedule(phases)
@@ -372,9 +379,11 @@ class FusedRun:
     """Step items run as one :class:`FusedStep`.
 
     Attributes:
-        items: the kernel items, in step order (``program.bad[k]`` is ``items[k]``'s).
+        items: the kernel items before the integrator (all of them without one), in step
+            order.
         integrate: the built-in integrate item run inside, or None.
-        program: the fused function.
+        program: the fused function (``program.bad[k]`` is :attr:`kernel_items`\\ ``[k]``'s).
+        after: the kernel items after the integrator, in step order.
         counted: calls already added to the run's report.
         counted_s: seconds of them (:attr:`FusedStep.seconds`).
     """
@@ -382,21 +391,29 @@ class FusedRun:
     items: list[Any]
     integrate: Any | None
     program: FusedStep
+    after: list[Any] = field(default_factory=list)
     counted: int = 0
     counted_s: float = 0.0
 
     @property
+    def kernel_items(self) -> list[Any]:
+        """The kernel items, in step order (the integrator left out)."""
+        return [*self.items, *self.after]
+
+    @property
     def all_items(self) -> list[Any]:
-        """The items, integrator last."""
-        return [*self.items, *([self.integrate] if self.integrate is not None else [])]
+        """Every item, in step order."""
+        return [*self.items, *([self.integrate] if self.integrate is not None else []),
+                *self.after]
 
     def describe(self, orbit_name: Any) -> list[str]:
         """One line per loop: its domain and the item parts it runs, in body order
         (``orbit_name(orbit) -> str`` names a domain)."""
         out = []
         domains = self.program.domains
+        kernels = self.kernel_items
         for k, group in enumerate(self.program.groups):
-            parts = [f"{self.integrate.name if m < 0 else self.items[m].name} ({kind})"
+            parts = [f"{self.integrate.name if m < 0 else kernels[m].name} ({kind})"
                      for m, kind in group]
             out.append(f"loop {k + 1} over {orbit_name(domains[k])}: {', '.join(parts)}")
         return out
@@ -409,10 +426,11 @@ def _fusable_item(item: Any) -> bool:
 
 
 def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> list[Any]:
-    """The step's items with each maximal run of numba kernel items (and a fusable
-    built-in ``integrate`` right after it, see :func:`fusable_integrator`) replaced by a
-    :class:`FusedRun`, when it holds two items or more; other items (``apply``, numpy
-    kernels, multi-stage integrators) stay as they are.
+    """The step's items with each maximal run of numba kernel items (with a fusable
+    built-in ``integrate`` after kernel items, see :func:`fusable_integrator`, and the
+    kernel items right after it) replaced by a :class:`FusedRun`, when it holds two items
+    or more; other items (``apply``, numpy kernels, multi-stage integrators) stay as they
+    are.
 
     Args:
         active: the plan's kept step items (:class:`~gmrules.engine.run.scheduler.PlanItem`).
@@ -421,25 +439,30 @@ def fused_runs(active: Sequence[Any], gmap: GMap, keep: Sequence[str] = ()) -> l
     """
     out: list[Any] = []
     run: list[Any] = []
+    after: list[Any] = []
+    integrate: list[Any] = []
 
-    def close(integrate: Any | None) -> None:
-        if len(run) + (integrate is not None) < 2:  # one kernel alone: nothing to fuse
-            out.extend(run)
-            if integrate is not None:
-                out.append(integrate)
+    def close() -> None:
+        integ = integrate[0] if integrate else None
+        if len(run) + len(after) + (integ is not None) < 2:  # one item alone: not fused
+            out.extend([*run, *integrate, *after])
         else:
-            name = integrate.name if integrate is not None else None
-            kernels = [i.kernel.impl for i in run]
-            out.append(FusedRun(list(run), integrate, FusedStep(kernels, name, gmap, keep)))
+            name = integ.name if integ is not None else None
+            kernels = [i.kernel.impl for i in [*run, *after]]
+            program = FusedStep(kernels, name, gmap, keep, split=len(run))
+            out.append(FusedRun(list(run), integ, program, list(after)))
         run.clear()
+        after.clear()
+        integrate.clear()
 
     for item in active:
         if _fusable_item(item):
-            run.append(item)
-        elif item.kind == "integrate" and run and fusable_integrator(item.name, gmap):
-            close(item)
+            (after if integrate else run).append(item)
+        elif item.kind == "integrate" and run and not integrate and \
+                fusable_integrator(item.name, gmap):
+            integrate.append(item)
         else:
-            close(None)
+            close()
             out.append(item)
-    close(None)
+    close()
     return out

@@ -172,15 +172,19 @@ def _prefilters(plan: RulePlan, at: object, symbols: Symbols, gmap: GMap
 
 
 def _preselect(plan: RulePlan, gmap: GMap, symbols: Symbols, params: dict[str, float],
-               guard: bool, at: ast.Expr | None) -> np.ndarray:
+               guard: bool, at: ast.Expr | None, selected: np.ndarray | None = None
+               ) -> np.ndarray:
     """bool array (C,) over the hook's orbits: those where ``at`` holds on one of its darts
-    (as :func:`_select_at` on a row) and, with ``guard``, the guard holds at its smallest
-    dart (as :func:`_guard`).  Evaluated on every live dart at once."""
+    (as :func:`_select_at` on a row; ``selected`` when given, else evaluated on every live
+    dart at once) and, with ``guard``, the guard holds at its smallest dart (as
+    :func:`_guard`)."""
     orbit = _orbit(plan)
     index = gmap.cell_index(orbit)
     hook = plan.hooks[0]
     sel = np.ones(index.count, dtype=bool)
-    if at is not None:
+    if selected is not None:
+        sel[:] = selected
+    elif at is not None:
         labels = index.labels[:gmap.size]
         live = np.flatnonzero(labels >= 0)
         hit = np.asarray(rule_eval.evaluate(at, gmap, symbols, params, {hook: live}, live.size,
@@ -193,6 +197,25 @@ def _preselect(plan: RulePlan, gmap: GMap, symbols: Symbols, params: dict[str, f
         held = np.asarray(rule_eval.evaluate(plan.guard, gmap, symbols, params, {hook: reps},
                                              ids.size, orbit), dtype=bool).reshape(ids.size)
         sel[ids[~held]] = False
+    return sel
+
+
+def _checked_selection(gmap: GMap, plan: RulePlan, at: object, selected: np.ndarray
+                       ) -> np.ndarray:
+    """``selected`` as a bool array (C,), after checking that it can stand for ``at``.
+
+    Raises:
+        ValueError: several hooks, ``at`` not an expression, or not one value per orbit of
+            the hook's type.
+    """
+    if plan.multi_hook or not isinstance(at, ast.Expr):
+        raise ValueError(f"rule {plan.name}: 'selected' stands for an 'at' expression of a "
+                         "one-hook rule")
+    sel = np.asarray(selected, dtype=bool)
+    count = gmap.cell_index(_orbit(plan)).count
+    if sel.shape != (count,):
+        raise ValueError(f"rule {plan.name}: 'selected' has shape {sel.shape}, not "
+                         f"({count},): one value per orbit of the hook's type")
     return sel
 
 
@@ -350,6 +373,7 @@ def apply_rule(
     anchor: str = "match",
     orbits: Iterable[Iterable[int]] = (),
     budget: MemoryBudget | None = None,
+    selected: np.ndarray | None = None,
 ) -> ApplyReport:
     """Apply a topological rule in batch (see the module docstring).
 
@@ -365,6 +389,11 @@ def apply_rule(
         anchor: ``"match"`` or ``"hook"``: how ``at`` darts select matches (one hook).
         orbits: more orbit types to report touched cells for.
         budget: the memory limit of the rewrite (default: ``gmap.memory_budget``).
+        selected: bool array (C,) over the hook's orbits (cell ids of its orbit type): where
+            the ``at`` expression holds, computed beforehand (by the step's kernel that tests
+            it, :mod:`gmrules.engine.run.at_test`); it replaces evaluating ``at``, which must
+            then be an expression that reads only the hook's own embeddings.  None: ``at``
+            is evaluated here.
 
     Returns:
         the :class:`ApplyReport`.
@@ -381,9 +410,14 @@ def apply_rule(
     t0 = time.perf_counter()
     rule, symbols = _resolve(rule, symbols, gmap.dim)
     plan = cached_plan(rule, gmap.dim)
+    if selected is not None:
+        selected = _checked_selection(gmap, plan, at, selected)
+        if not _not_known_unmatched(gmap, plan, selected).any():
+            return _nothing(gmap, plan, selected.size, orbits, t0)
     values = rule_eval.param_values(symbols, params) if (symbols.params or params) else {}
     _ensure_embeddings(gmap, plan, symbols, at, values)
     pre_guard, pre_at = _prefilters(plan, at, symbols, gmap)
+    pre_at = pre_at or selected is not None
     tried = None
     if plan.multi_hook:
         tuples = _tuples(plan, at)
@@ -391,7 +425,8 @@ def apply_rule(
         m = match_tuples(gmap, plan, tuples)
         at = None
     elif pre_guard or pre_at:
-        pre = _preselect(plan, gmap, symbols, values, pre_guard, at if pre_at else None)
+        pre = _preselect(plan, gmap, symbols, values, pre_guard, at if pre_at else None,
+                         selected)
         tried = int(pre.sum())
         fresh = _not_known_unmatched(gmap, plan, pre)
         if not fresh.any():

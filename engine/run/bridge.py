@@ -196,9 +196,11 @@ def evaluate_rows(expr: ast.Expr, gmap: GMap, symbols: Symbols, params: dict[str
 
 
 def apply_topological(gmap: GMap, rule: ast.Rule, symbols: Symbols, mode: str,
-                      at: ast.Expr | None, params: dict[str, float]) -> Any:
-    """Apply a topological rule; returns the rewriter's ``ApplyReport``."""
-    return apply_rule(gmap, rule, symbols, mode, at, params)
+                      at: ast.Expr | None, params: dict[str, float],
+                      selected: np.ndarray | None = None) -> Any:
+    """Apply a topological rule; returns the rewriter's ``ApplyReport``.  ``selected``:
+    where ``at`` holds, computed by the step (see :func:`apply_rule`)."""
+    return apply_rule(gmap, rule, symbols, mode, at, params, selected=selected)
 
 
 def left_graph_matches(gmap: GMap, rule: ast.Rule) -> int:

@@ -224,9 +224,10 @@ class StepItems:
         assert part.rule is not None
         node = part.node
         t0 = time.perf_counter()
+        selected = self.gmap.values(part.selected_by) if part.selected_by else None
         rep = bridge.apply_topological(self.gmap, part.rule, self.setup.symbols,
                                        getattr(node, "mode", "all"), getattr(node, "at", None),
-                                       self.kernel_params())
+                                       self.kernel_params(), selected)
         applied = int(getattr(rep, "applied", 0))
         self._count(part.name, int(getattr(rep, "matches", 0)), t0, applied)
         if not applied:
@@ -297,12 +298,19 @@ class StepItems:
     def _fused_divergence(self, seg: FusedRun) -> None:
         """Name the first item of a fused run that wrote NaN/Inf, as the unfused run does
         (a value a later item of the step overwrote is reported without cells)."""
-        for item, bad in zip(seg.items, seg.program.bad, strict=True):
-            if bad:
-                self._check_finite(item.name, item.writes)
-                names = sorted(item.writes)
-                raise self._diverged(f"{', '.join(names)} got NaN/Inf values from "
-                                     f"{item.name} (overwritten later in the step)",
-                                     item.name, names[0], np.empty(0, dtype=np.int64))
+        bad = seg.program.bad
+        for item, count in zip(seg.items, bad, strict=False):
+            self._fused_bad(item, count)
         if seg.integrate is not None:
             self._check_finite(seg.integrate.name, ("pos", "vel"))
+        for item, count in zip(seg.after, bad[len(seg.items):], strict=True):
+            self._fused_bad(item, count)
+
+    def _fused_bad(self, item: PlanItem, bad: int) -> None:
+        """Raise for a fused item that wrote ``bad`` (> 0) NaN/Inf values."""
+        if bad:
+            self._check_finite(item.name, item.writes)
+            names = sorted(item.writes)
+            raise self._diverged(f"{', '.join(names)} got NaN/Inf values from "
+                                 f"{item.name} (overwritten later in the step)",
+                                 item.name, names[0], np.empty(0, dtype=np.int64))

@@ -38,6 +38,7 @@ import numpy as np
 from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.run import bridge
+from gmrules.engine.run.at_test import at_test
 from gmrules.engine.run.scene import FIXED, SceneSetup
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules import ast
@@ -75,6 +76,11 @@ class PlanItem:
         force: True for the force items the integrator re-runs at its stages.
         parts: for ``apply { r1; r2 }`` (a program), one ``apply`` item per rule, in order;
             empty for a single ``apply``, which is its own one part (:attr:`applies`).
+        selected_by: for an ``apply`` (or a program's first part) whose ``at`` a kernel of
+            the step tests (:mod:`gmrules.engine.run.at_test`), the hidden ``bool``
+            embedding holding the result; None otherwise.
+        at_test: this item is such a test (it runs just before its ``apply``, and is never
+            a force item).
     """
 
     phase: str
@@ -91,6 +97,8 @@ class PlanItem:
     why: str = ""
     force: bool = False
     parts: tuple[PlanItem, ...] = ()
+    selected_by: str | None = None
+    at_test: bool = False
 
     @property
     def active(self) -> bool:
@@ -415,9 +423,34 @@ def _mark_force_items(step: list[PlanItem]) -> str | None:
         return None
     where = builtin[0].index
     for item in step:
-        if item.index < where and item.active and item.kind in ("rule", "assign"):
+        if item.index < where and item.active and item.kind in ("rule", "assign") \
+                and not item.at_test:
             item.force = True
     return builtin[0].name
+
+
+def _with_at_tests(step: list[PlanItem], symbols: Symbols, gmap: GMap) -> list[PlanItem]:
+    """``step`` with the ``at`` test of each ``apply`` that has one (see
+    :mod:`gmrules.engine.run.at_test`) just before it; items renumbered in order."""
+    out: list[PlanItem] = []
+    for item in step:
+        first = item.applies[0] if item.applies else None
+        test = at_test(first.node, first.rule, symbols) \
+            if first is not None and isinstance(first.node, ast.Apply) and first.rule else None
+        if test is not None:
+            assert first is not None
+            test.add_to(gmap)
+            low = bridge.lower_item(test.rule, test.symbols)
+            out.append(PlanItem("step", 0, "rule", low.name, item.node, low.reads, low.writes,
+                                lowered=low, at_test=True))
+            first.selected_by = test.embedding
+            first.reads = first.reads | {test.embedding}
+            if first is not item:
+                item.reads = item.reads | {test.embedding}
+        out.append(item)
+    for k, item in enumerate(out):
+        item.index = k
+    return out
 
 
 # ------------------------------------------------------------------------------- plan
@@ -444,7 +477,8 @@ def build_plan(setup: SceneSetup, backend: str = "numba",
         if item.kind not in ("rule", "assign"):
             raise SceneError(f"init may hold rules and assignments, not '{item.kind}' "
                              f"({item.name})")
-    step = [_classify(n, "step", k, symbols) for k, n in enumerate(setup.step)]
+    step = _with_at_tests([_classify(n, "step", k, symbols) for k, n in enumerate(setup.step)],
+                          symbols, setup.gmap)
     skip_analysis(step, init, outputs)
     integrator = _mark_force_items(step)
     written = set().union(*(i.writes for i in step if i.active)) if step else set()
