@@ -31,7 +31,10 @@ from __future__ import annotations
 
 from gmrules.rules import ast
 
-__all__ = ["is_node_path", "placement_problem", "policy_expr"]
+__all__ = ["PLACEMENT_CALLS", "is_node_path", "placement_problem", "policy_expr"]
+
+PLACEMENT_CALLS = ("mix", "mean")
+"""The functions a placement calls (``mix(n0, n1, t)``, ``mean(n0.<orbit>)``)."""
 
 
 def is_node_path(e: ast.Expr) -> bool:

@@ -47,7 +47,8 @@ def test_every_engine_export_resolves_and_unknown_names_fail() -> None:
 def _modules() -> list[str]:
     out = []
     for folder, package in (("engine", "gmrules.engine"), ("rules", "gmrules.rules"),
-                            ("physics", "gmrules.physics"), ("testing", "gmrules.testing")):
+                            ("physics", "gmrules.physics"), ("testing", "gmrules.testing"),
+                            ("editors", "gmrules.editors")):
         for path in sorted((ROOT / folder).rglob("*.py")):
             if path.name == "__main__.py":
                 continue
@@ -88,12 +89,13 @@ def test_importing_the_engine_is_cheap() -> None:
 def test_the_run_command_imports_only_what_it_needs(tmp_path: Path) -> None:
     """``gmrules run`` of the README's scene (3 steps) imports neither ``explain`` nor the
     printer, nor scipy.sparse (static and implicit solves only), networkx or hypothesis
-    (numba itself loads scipy.linalg for its BLAS)."""
+    (numba itself loads scipy.linalg for its BLAS), nor the editors' lexer and Pygments."""
     scene = ROOT / "examples" / "tearing_cloth.rules"
     code = ("import sys; from gmrules.engine.cli.main import main; "
             f"code = main(['run', {str(scene)!r}, '--steps', '3', '--out', {str(tmp_path)!r}]); "
             "print(code, sorted(m for m in ('scipy.sparse', 'networkx', "
-            "'hypothesis', 'gmrules.engine.run.explain', 'gmrules.rules.printer') "
+            "'hypothesis', 'gmrules.engine.run.explain', 'gmrules.rules.printer', "
+            "'gmrules.editors', 'pygments') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300)
