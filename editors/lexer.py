@@ -49,7 +49,6 @@ class RulesLexer(RegexLexer):
     aliases: ClassVar[list[str]] = ["rules", "gmrules"]
     filenames: ClassVar[list[str]] = ["*.rules"]
     mimetypes: ClassVar[list[str]] = ["text/x-gmrules"]
-    url = "https://pypi.org/project/gmrules/"
 
     tokens: ClassVar[dict] = {
         "root": [
