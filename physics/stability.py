@@ -167,7 +167,8 @@ def lanczos(
             eigenvector the start lacks (a new stiff spot elsewhere) is still found.
 
     Returns:
-        the :class:`PowerResult`; ``vector`` is the top Ritz vector.
+        the :class:`PowerResult`; ``vector`` is the top Ritz vector.  Its ``omega`` is NaN
+        when a product is not finite (NaN/Inf forces).
     """
     if iters < 1:
         raise ValueError(f"iters must be >= 1, got {iters!r}")
@@ -181,6 +182,8 @@ def lanczos(
     for k in range(1, iters + 1):
         r = s * np.asarray(matvec(s * basis[-1]), dtype=np.float64)  # B q_k
         diag.append(float(np.sum(basis[-1] * r)))
+        if not np.all(np.isfinite(r)):  # NaN/Inf forces: no estimate (as the power iteration)
+            return PowerResult(math.nan, basis[-1], k, False)
         for _ in range(2):  # twice is enough (Giraud et al., 2005)
             for q in basis:
                 r -= np.sum(q * r) * q

@@ -5,6 +5,7 @@ and agrees with a converged cold estimate, also when the rewrite changes ω_max 
 from __future__ import annotations
 
 import functools
+import math
 from pathlib import Path
 
 import numpy as np
@@ -100,9 +101,44 @@ def test_warm_re_estimate_after_a_tear_agrees_with_a_converged_cold_one(
     g.set_values("kf", kf)
     again = _estimate(runner, warm)
     assert max(warm.iterations.values()) < 20
-    monkeypatch.setattr(st, "power_iteration", converged)
+    _converged_cold(monkeypatch)
     cold = _estimate(runner, None)
     if stiffen > 1:
         assert cold.omega_max > 2 * first.omega_max
     assert again.omega_max == pytest.approx(cold.omega_max, rel=1e-5)
     assert again.damping == pytest.approx(cold.damping, rel=1e-5)
+
+
+def _converged_cold(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make the runner's cold estimates converged power iterations (the reference)."""
+    def cold_or_warm(matvec, inv_mass, n, iters, start=None, mix=0.1):
+        if start is None:
+            return converged(matvec, inv_mass, n)
+        return lanczos(matvec, inv_mass, n, iters, start=start, mix=mix)
+
+    monkeypatch.setattr(st, "lanczos", cold_or_warm)
+
+
+def test_cold_estimate_is_within_1e_4_of_the_converged_one(tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """The cold estimate (Lanczos, at most COLD_ITERS products from seeded noise) against
+    converged power iterations, on the small cloth: ω_max and the damping rate."""
+    runner = _cloth(tmp_path)
+    quick = _estimate(runner, None)
+    _converged_cold(monkeypatch)
+    exact = _estimate(runner, None)
+    assert quick.omega_max <= exact.omega_max * (1 + 1e-9)  # a lower bound
+    assert quick.omega_max == pytest.approx(exact.omega_max, rel=1e-4)
+    assert quick.damping == pytest.approx(exact.damping, rel=1e-4)
+
+
+def test_lanczos_gives_nan_not_an_error_on_non_finite_products() -> None:
+    """A force item that writes NaN makes the estimate NaN (the runner then reports
+    non-finite values) instead of a LinAlgError from the tridiagonal eigensolver."""
+    def matvec(u: np.ndarray) -> np.ndarray:
+        return np.full_like(u, np.nan)
+
+    for start in (None, np.ones((4, 3))):
+        res = lanczos(matvec, np.ones(4), 4, 10, start=start)
+        assert math.isnan(res.omega) and not res.converged

@@ -21,7 +21,7 @@ from gmrules.engine.gmap import GMap
 from gmrules.engine.run.scene import FIXED
 from gmrules.engine.run.scheduler import Plan, PlanItem
 from gmrules.physics.integrators import INTEGRATORS
-from gmrules.physics.stability import critical_dt, fd_matvec, lanczos, power_iteration
+from gmrules.physics.stability import critical_dt, fd_matvec, lanczos
 
 __all__ = ["AUTO_DT_FRACTION", "Stability", "WarmStart", "choose_dt", "estimate_stability",
            "inverse_masses", "vertex_arrays"]
@@ -36,8 +36,13 @@ STATIC_DT = 1.0
 """The time step (s) of a static scene that declares none (one load step per second)."""
 
 WARM_ITERS = 20
-"""Most products of a warm-started estimate (Lanczos from the previous vectors; the cold
-power iteration does up to 50)."""
+"""Most products of a warm-started estimate (Lanczos from the previous vectors)."""
+
+COLD_ITERS = 30
+"""Most products of a cold estimate (Lanczos from seeded noise).  Lanczos is never below the
+power iteration with as many products (its Krylov space holds every power iterate), and on
+the tearing cloth 30 products land within 1e-4 of ω_max where 50 power iterations were
+0.7 % short (``tests/test_stability_warm.py``)."""
 
 WARM_MIX = 0.1
 """Weight of the seeded noise added to a warm start (both unit vectors)."""
@@ -188,7 +193,7 @@ def estimate_stability(plan: Plan, gmap: GMap, params: dict[str, float], dt: flo
     def estimate(which: str) -> float:
         matvec = fd_matvec(force_of(which), saved[which].astype(np.float64))
         start = warm.start(gmap, which) if warm is not None else None
-        res = (power_iteration(matvec, inv_mass, inv_mass.size) if start is None else
+        res = (lanczos(matvec, inv_mass, inv_mass.size, COLD_ITERS) if start is None else
                lanczos(matvec, inv_mass, inv_mass.size, WARM_ITERS, start=start, mix=WARM_MIX))
         vectors[which], counts[which] = res.vector, res.iterations
         return res.omega
