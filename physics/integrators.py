@@ -164,6 +164,9 @@ class Integrator:
             needs the forces' Jacobian (:mod:`gmrules.physics.solvers`); None otherwise.
         options: the keyword options of ``solve`` and their defaults (``integrate
             NAME(key=value, ...)`` in a scene).
+        polynomial: for a Runge–Kutta scheme, the coefficients of its stability polynomial
+            R(z) (constant first: one step multiplies u' = λu by R(λ dt)), from which the
+            damped limit is computed (:mod:`gmrules.physics.rk_limit`); empty otherwise.
     """
 
     name: str
@@ -174,6 +177,7 @@ class Integrator:
     fused: Callable[..., float] | None = None
     solve: Callable[..., tuple[ArrayF, ArrayF, Any]] | None = None
     options: Mapping[str, float] = field(default_factory=dict)
+    polynomial: tuple[float, ...] = ()
 
     @property
     def needs_jacobian(self) -> bool:
@@ -200,11 +204,13 @@ def register_integrator(integrator: Integrator, replace: bool = False) -> Integr
 #   the static solve has no time step to limit (factor inf).
 _NEWTON = {"tol": TOL, "maxiter": MAXITER}
 for _integ in (
-    Integrator("explicit_euler", explicit_euler, 1, 1, 0.0, explicit_euler_inplace),
+    Integrator("explicit_euler", explicit_euler, 1, 1, 0.0, explicit_euler_inplace,
+               polynomial=(1.0, 1.0)),
     Integrator("symplectic_euler", symplectic_euler, 1, 1, 2.0, symplectic_euler_inplace),
     Integrator("verlet", velocity_verlet, 2, 2, 2.0),
-    Integrator("rk2", rk2, 2, 2, 0.0),
-    Integrator("rk4", rk4, 4, 4, 2.0 * math.sqrt(2.0)),
+    Integrator("rk2", rk2, 2, 2, 0.0, polynomial=(1.0, 1.0, 0.5)),
+    Integrator("rk4", rk4, 4, 4, 2.0 * math.sqrt(2.0),
+               polynomial=(1.0, 1.0, 0.5, 1.0 / 6.0, 1.0 / 24.0)),
     Integrator("implicit_euler", None, 1, 0, math.inf, solve=backward_euler,
                options={**_NEWTON, "direct_max": DIRECT_MAX}),
     Integrator("static", None, 0, 0, math.inf, solve=static_solve, options=dict(_NEWTON)),

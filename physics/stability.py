@@ -16,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .integrators import INTEGRATORS
+from .rk_limit import rk_limit
 
 __all__ = [
     "PowerResult",
@@ -284,10 +285,11 @@ def critical_dt(omega_max: float, integrator_name: str, damping: float = 0.0) ->
 
     With damping (x'' = −ω² x − c x'), symplectic Euler's step matrix has trace
     2 − ω²dt² − c dt and determinant 1 − c dt, and Jury's conditions give
-    ω² dt² + 2 c dt ≤ 4, i.e. dt ≤ (√(c² + 4ω²) − c) / ω² (→ 2/ω for c = 0, → 2/c for ω = 0).
-    Other schemes use the same form scaled by stability_factor / 2, an approximation that is
-    exact without damping.  Damping and stiffness maxima of a system are taken from separate
-    estimates, so the limit is a bound for the worst mode of each.
+    ω² dt² + 2 c dt ≤ 4, i.e. dt ≤ (√(c² + 4ω²) − c) / ω² (→ 2/ω for c = 0, → 2/c for ω = 0);
+    Verlet uses the same form.  Runge–Kutta schemes (explicit Euler, RK2, RK4) use their
+    stability polynomial (:func:`gmrules.physics.rk_limit.rk_limit`).  Damping and stiffness
+    maxima of a system are taken from separate estimates, so the limit is one that every mode
+    with ω ≤ ω_max and c ≤ c_max satisfies (for symplectic Euler, the mode with both).
 
     Args:
         omega_max: Highest angular frequency, rad/s (≥ 0).
@@ -306,7 +308,10 @@ def critical_dt(omega_max: float, integrator_name: str, damping: float = 0.0) ->
         raise ValueError(f"omega_max must be finite and >= 0 rad/s, got {omega_max!r}")
     if not (math.isfinite(damping) and damping >= 0.0):
         raise ValueError(f"damping must be finite and >= 0 1/s, got {damping!r}")
-    factor = INTEGRATORS[integrator_name].stability_factor
+    integ = INTEGRATORS[integrator_name]
+    factor = integ.stability_factor
+    if integ.polynomial and damping > 0.0 and (factor > 0.0 or omega_max == 0.0):
+        return rk_limit(integ.polynomial, omega_max, damping)
     if factor <= 0.0:
         return 0.0
     if damping == 0.0:

@@ -162,3 +162,48 @@ def test_damping_only_lowers_the_limit() -> None:
     assert critical_dt(10.0, "explicit_euler", damping=5.0) == 0.0
     with pytest.raises(ValueError):
         critical_dt(10.0, "verlet", damping=-1.0)
+
+
+def _step_radius(name: str, omega: float, c: float, dt: float) -> float:
+    """Spectral radius of one step of the registered integrator ``name`` (its own code) on
+    x'' = −ω² x − c x': the step is linear, so its matrix is its action on (x, v) = e1, e2."""
+    from gmrules.physics.integrators import INTEGRATORS
+
+    step = INTEGRATORS[name].step
+
+    def accel(x, v, t):
+        return -omega**2 * x - c * v
+
+    cols = []
+    for x0, v0 in ((1.0, 0.0), (0.0, 1.0)):
+        x, v = step(np.array([[x0, 0.0, 0.0]]), np.array([[v0, 0.0, 0.0]]), 0.0, dt, accel)
+        cols.append([x[0, 0], v[0, 0]])
+    return float(np.max(np.abs(np.linalg.eigvals(np.array(cols).T))))
+
+
+@pytest.mark.parametrize(("omega", "c"), [(10.0, 3.0), (10.0, 10.0), (10.0, 50.0),
+                                          (10.0, 0.1), (0.0, 4.0)])
+def test_damped_rk4_limit_holds_for_every_mode_below_the_maxima(omega: float, c: float
+                                                                ) -> None:
+    """critical_dt(ω_max, rk4, c_max) is stable for every mode (ω ≤ ω_max, c ≤ c_max) by
+    RK4's own step, and 1 % more is unstable for one of them (the bound is sharp)."""
+    from gmrules.physics.stability import critical_dt
+
+    dt = critical_dt(omega, "rk4", damping=c)
+    modes = [(w, d) for w in np.linspace(0.0, omega, 41) for d in np.linspace(0.0, c, 41)]
+    assert max(_step_radius("rk4", w, d, 0.999 * dt) for w, d in modes) <= 1.0 + 1e-9
+    assert max(_step_radius("rk4", w, d, 1.01 * dt) for w, d in modes) > 1.0 + 1e-9
+
+
+def test_damped_rk4_limit_beats_the_scaled_symplectic_form() -> None:
+    """With damping c = 0.3 ω the top mode alone allows ω dt = 2.96 on RK4; the bound over
+    every mode below the maxima is the undamped 2√2 (the undamped mode at ω_max), where the
+    symplectic-Euler-shaped formula used before gave 2.44 (14 % short)."""
+    from gmrules.physics.rk_limit import mode_limit
+    from gmrules.physics.stability import critical_dt
+
+    rk4 = (1.0, 1.0, 0.5, 1.0 / 6.0, 1.0 / 24.0)
+    assert mode_limit(rk4, np.array([0.3]))[0] == pytest.approx(2.9595, abs=2e-3)
+    assert _step_radius("rk4", 1.0, 0.3, 2.95) <= 1.0 + 1e-12
+    assert _step_radius("rk4", 1.0, 0.3, 2.97) > 1.0
+    assert critical_dt(1.0, "rk4", damping=0.3) == pytest.approx(2 * math.sqrt(2), rel=1e-9)
