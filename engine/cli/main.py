@@ -41,6 +41,7 @@ from gmrules.engine.cli import apply as cli_apply
 from gmrules.engine.cli import bench as cli_bench
 from gmrules.engine.cli import check as cli_check
 from gmrules.engine.cli import compile as cli_compile
+from gmrules.engine.cli import convert as cli_convert
 from gmrules.engine.cli import explain as cli_explain
 from gmrules.engine.cli import info as cli_info
 from gmrules.engine.cli import run as cli_run
@@ -62,6 +63,7 @@ SUBCOMMANDS: dict[str, ModuleType] = {
     "apply": cli_apply,
     "bench": cli_bench,
     "sweep": cli_sweep,
+    "convert": cli_convert,
 }
 
 

@@ -20,12 +20,15 @@ from collections.abc import Callable
 
 from gmrules.engine.errors import OutputError
 
-__all__ = ["MARK", "atomic_write", "check_target", "describe_os_error", "no_nul",
+__all__ = ["JBA_HEAD", "MARK", "atomic_write", "check_target", "describe_os_error", "no_nul",
            "stale_temporaries",
            "written_by_gmrules"]
 
 MARK = "written by gmrules"
 """The comment gmrules puts into the text files it writes itself (``.pvd``, ``.xdmf``)."""
+
+JBA_HEAD = b"Jerboa JBA Generic Format\nversion 1\nname gmrules\n"
+"""How a JBA file gmrules wrote starts (:mod:`~gmrules.engine.mesh.jba`)."""
 
 _SNIFF = 4096
 """Bytes read from an existing file to recognise it."""
@@ -44,8 +47,9 @@ def no_nul(path: str | os.PathLike, what: str) -> str:
 
 def written_by_gmrules(path: str) -> bool:
     """Whether the regular file ``path`` looks like one gmrules wrote: a checkpoint (a zip
-    holding ``meta.npy`` and ``alphas.npy``), a text file with :data:`MARK`, or a mesh file
-    meshio wrote (its name in the first 4 KiB, as vtu, vtk, obj, off, ply, msh... put it)."""
+    holding ``meta.npy`` and ``alphas.npy``), a text file with :data:`MARK`, a JBA file
+    that starts with :data:`JBA_HEAD`, or a mesh file meshio wrote (its name in the first
+    4 KiB, as vtu, vtk, obj, off, ply, msh... put it)."""
     try:
         with open(path, "rb") as f:
             head = f.read(_SNIFF)
@@ -54,7 +58,7 @@ def written_by_gmrules(path: str) -> bool:
                 return {"meta.npy", "alphas.npy"} <= set(z.namelist())
     except (OSError, zipfile.BadZipFile):
         return False
-    return MARK.encode() in head or b"meshio" in head
+    return MARK.encode() in head or b"meshio" in head or head.startswith(JBA_HEAD)
 
 
 def check_target(path: str, what: str, overwrite: bool = False,

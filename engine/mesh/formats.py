@@ -9,7 +9,10 @@ import meshio
 from gmrules.engine.errors import OutputError
 from gmrules.engine.mesh.files import no_nul
 
-__all__ = ["SERIES_SUFFIXES", "check_output_path", "mesh_suffixes"]
+__all__ = ["JBA_SUFFIX", "SERIES_SUFFIXES", "check_output_path", "mesh_suffixes"]
+
+JBA_SUFFIX = ".jba"
+"""Suffix of a Jerboa G-map file (:mod:`~gmrules.engine.mesh.jba`), written as one file."""
 
 SERIES_SUFFIXES = (".pvd", ".xdmf", ".xmf")
 """Suffixes of a time series (:class:`~gmrules.engine.mesh.write.TimeSeriesWriter`)."""
@@ -44,14 +47,16 @@ def check_output_path(path: str | os.PathLike, what: str, series: bool) -> str:
     text = no_nul(path, what)
     name = os.path.basename(text)
     writable = mesh_suffixes()
-    formats = (f"use {'.pvd or .xdmf (time series) or ' if series else ''}one of the formats "
-               f"meshio writes: {', '.join(writable)}")
+    formats = (f"use {'.pvd or .xdmf (time series) or ' if series else '.jba (Jerboa) or '}"
+               f"one of the formats meshio writes: {', '.join(writable)}")
     if text == "" or name in ("", ".", "..") or text.endswith(("/", os.sep)):
         raise OutputError(f"{what} {text!r} has no file name; give a file such as "
                           f"out/frames{'.pvd' if series else '.vtu'} (the format comes from "
                           f"the suffix: {formats})", text)
     suffix = _suffix(name)
     if suffix in SERIES_SUFFIXES and series:
+        return text
+    if suffix == JBA_SUFFIX and not series:
         return text
     if suffix not in writable and suffix != ".pvd":
         got = f"suffix {suffix!r}" if suffix else "no suffix"

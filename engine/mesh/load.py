@@ -7,12 +7,14 @@ import os
 from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.mesh.build import read_mesh
 from gmrules.engine.mesh.generators import from_spec, is_spec
+from gmrules.engine.mesh.jba import is_jba, read_jba
 
 __all__ = ["load_mesh"]
 
 
 def load_mesh(source: str | os.PathLike, budget: MemoryBudget | None = None) -> GMap:
-    """A G-map from a generator spec (``"box:10x4x4:tet"``) or a mesh file.
+    """A G-map from a generator spec (``"box:10x4x4:tet"``) or a mesh file: a Jerboa
+    ``.jba`` G-map (:func:`~gmrules.engine.mesh.jba.read_jba`) or any file meshio reads.
 
     Args:
         source: the spec or the path.
@@ -21,10 +23,12 @@ def load_mesh(source: str | os.PathLike, budget: MemoryBudget | None = None) -> 
 
     Raises:
         MeshError: ``"spec"`` for a malformed spec, ``"io"`` for a missing or unreadable
-            file, or the errors of :func:`build_gmap`.
+            file, ``"format"`` for a corrupt JBA file, or the errors of :func:`build_gmap`.
         MemoryBudgetError: the G-map would not fit (checked before allocating it).
     """
     text = os.fspath(source)
     if is_spec(text) and not os.path.exists(text):
         return from_spec(text, budget)
+    if is_jba(text):
+        return read_jba(text, budget)
     return read_mesh(text, budget)

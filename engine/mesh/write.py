@@ -40,6 +40,7 @@ from gmrules.engine.errors import MeshError, OutputError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.build import signed_volume
 from gmrules.engine.mesh.files import MARK, atomic_write, describe_os_error
+from gmrules.engine.mesh.jba import is_jba, write_jba
 from gmrules.engine.mesh.vtu import write_vtu
 
 __all__ = ["TimeSeriesWriter", "link_or_copy", "to_meshio", "write_mesh"]
@@ -214,7 +215,9 @@ def _is_xdmf(path: str) -> bool:
 
 def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | None = None,
                cell_data: Sequence[str] | None = None, overwrite: bool = False) -> str:
-    """Write a G-map to one mesh file (format from the extension), atomically.
+    """Write a G-map to one mesh file (format from the extension), atomically: a ``.jba``
+    file is Jerboa's G-map (:func:`~gmrules.engine.mesh.jba.write_jba`, every embedding),
+    any other suffix a meshio format (:func:`to_meshio`).
 
     XDMF files are written with inline XML data, but meshio's single-file XDMF writer imports
     h5py all the same, so a single ``.xdmf`` file needs the ``xdmf`` extra
@@ -232,6 +235,8 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
             ``.xdmf`` file without h5py; see :func:`to_meshio`.
     """
     path = os.fspath(path)
+    if is_jba(path):
+        return write_jba(gmap, path, overwrite)
     if _is_xdmf(path) and importlib.util.find_spec("h5py") is None:
         raise MeshError(f"cannot write {path!r}: a single XDMF file needs h5py "
                         "(pip install 'gmrules[xdmf]'); write .vtu, or a .pvd/.xdmf time "
