@@ -349,6 +349,8 @@ def _store_orbit(g: GMap, orbit: tuple[int, ...], per_dart: np.ndarray, values: 
                  name: str, point: bool, ids: np.ndarray, fail: _Fail) -> tuple[int, ...]:
     """The orbit to keep an embedding on: its own, or the cell orbit holding it when every
     value agrees over each cell (pos must end on the vertex orbit)."""
+    if g.size == 0:
+        return g.orbit_type("vertex") if point else orbit
     sub = g.cell_index(orbit).labels
     bad = ((per_dart >= 0) & (per_dart != _spread(per_dart, sub)))
     if bad.any():
@@ -441,11 +443,11 @@ def _section(g: GMap, name: str, darts: np.ndarray) -> str:
     labels = emb.labels[darts]
     order = np.argsort(labels, kind="stable")
     cells, first = np.unique(labels[order], return_index=True)
-    last = np.r_[first[1:], order.size] - 1
+    last = (np.append(first[1:], order.size) - 1) if cells.size else first
     suffix = np.full(order.size, " ", dtype=object)
     suffix[last] = " \n"
     dart_text = np.char.add(np.arange(darts.size)[order].astype(str), suffix.astype(str))
-    values = emb.values[cells].reshape(cells.size, -1)
+    values = emb.values[cells].reshape(cells.size, _WIDTH[emb.type])
     if emb.type == "bool":
         cols = np.where(values, "true", "false")
     elif emb.type == "int":
