@@ -116,7 +116,7 @@ def test_convert_meshio_to_jba_and_back(tmp_path: Path, capsys) -> None:
     assert "quad.jba: 2-G-map, #Darts=8, #0-cells=4, #1-cells=4, #2-cells=1" in out
     g = read_jba(tmp_path / "quad.jba")
     assert g.embeddings["T"].orbit == g.orbit_type("vertex")
-    by_point = {tuple(p): t for p, t in zip(g.values("pos").tolist(), g.values("T"))}
+    by_point = {tuple(p): t for p, t in zip(g.values("pos").tolist(), g.values("T"), strict=True)}
     assert by_point == {(0, 0, 0): 1.0, (1, 0, 0): 2.0, (1, 1, 0): 3.0, (0, 1, 0): 4.0}
     code, _, err = _cli(capsys, "convert", tmp_path / "quad.jba", tmp_path / "back.vtu")
     assert code == 0, err
@@ -128,7 +128,7 @@ def test_convert_meshio_to_jba_and_back(tmp_path: Path, capsys) -> None:
     cycle = order[start:] + order[:start]
     assert cycle in ([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)],
                      [(0, 0, 0), (0, 1, 0), (1, 1, 0), (1, 0, 0)])
-    got = {tuple(p): t for p, t in zip(back.points.tolist(), back.point_data["T"])}
+    got = {tuple(p): t for p, t in zip(back.points.tolist(), back.point_data["T"], strict=True)}
     assert got == by_point
 
 

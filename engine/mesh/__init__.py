@@ -4,7 +4,8 @@
 :mod:`~gmrules.engine.mesh.write` turns a G-map back into meshio cells, single files and
 time series, :mod:`~gmrules.engine.mesh.generators` builds grids, boxes and polylines, and
 :mod:`~gmrules.engine.mesh.jba` reads and writes
-Jerboa's JBA G-maps, and :func:`load_mesh` takes either a generator spec or a file.  It imports the G-map room only.
+Jerboa's JBA G-maps, and :func:`load_mesh` takes either a generator spec or a file.  It
+imports the G-map room only.
 
 Example:
     >>> from gmrules.engine.mesh import load_mesh

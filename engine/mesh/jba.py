@@ -122,7 +122,10 @@ def parse_jba(text: str, path: str = "<string>", budget: MemoryBudget | None = N
     return g
 
 
-def _header(lines: list[str], fail: _Fail) -> tuple[int, list[tuple[str, tuple[int, ...], str, int]], int]:
+_Ebd = tuple[str, tuple[int, ...], str, int]
+
+
+def _header(lines: list[str], fail: _Fail) -> tuple[int, list[_Ebd], int]:
     """(dimension, [(name, orbit, Java type, line)], index of the dart-count line)."""
     if not lines or lines[0].strip() != JBA_MAGIC:
         raise fail(1, f"not a JBA file: the first line is not {JBA_MAGIC!r}")
