@@ -43,6 +43,7 @@ from gmrules.engine.cli import check as cli_check
 from gmrules.engine.cli import compile as cli_compile
 from gmrules.engine.cli import convert as cli_convert
 from gmrules.engine.cli import explain as cli_explain
+from gmrules.engine.cli import import_jme as cli_import_jme
 from gmrules.engine.cli import info as cli_info
 from gmrules.engine.cli import run as cli_run
 from gmrules.engine.cli import sweep as cli_sweep
@@ -64,6 +65,7 @@ SUBCOMMANDS: dict[str, ModuleType] = {
     "bench": cli_bench,
     "sweep": cli_sweep,
     "convert": cli_convert,
+    "import-jme": cli_import_jme,
 }
 
 

@@ -20,11 +20,12 @@ A JBA file is a G-map, not a cell list: the darts and alphas are taken as they a
 (:func:`parse_jba` maps the dart ids, which need not be contiguous, to 0..n-1 in file
 order) and checked with :func:`~gmrules.engine.gmap.validity.first_violation`.  The point
 embedding (``pos``, or ``point``, on ``<a1..an>``, the vertex orbit) becomes ``pos : vec3
-on vertex``; other embeddings whose Java type is known (:data:`JAVA_TYPES`: 3D vectors,
-double, float, int, boolean) are kept on their orbit (on the cell orbit that holds it
-when their values agree over that cell, e.g. ``<a1,a2>`` of a 3-G-map whose volumes are
-not sewn is the vertex); the others (colours, labels...) are skipped with a
-:class:`~gmrules.engine.errors.MeshWarning` that names them.  A corrupt file is a
+on vertex``; other embeddings whose Java type is known
+(:data:`~gmrules.rules.java_types.JAVA_TYPES`: 3D vectors, double, float, int, boolean)
+are kept on their orbit (on the cell orbit that holds it when their values agree over that
+cell, e.g. ``<a1,a2>`` of a 3-G-map whose volumes are not sewn is the vertex); the others
+(colours, labels...) are skipped with a :class:`~gmrules.engine.errors.MeshWarning` that
+names them.  A corrupt file is a
 :class:`~gmrules.engine.errors.MeshError` naming the file, the line and the dart.
 """
 
@@ -38,26 +39,15 @@ from gmrules.engine.errors import MeshError, MeshWarning
 from gmrules.engine.gmap import CELL_ORBITS, GMap, MemoryBudget
 from gmrules.engine.gmap.validity import first_violation
 from gmrules.engine.mesh.files import JBA_HEAD, atomic_write
+from gmrules.rules.java_types import WRITE_TYPES, gmrules_type
 
-__all__ = ["JAVA_TYPES", "JBA_MAGIC", "is_jba", "jba_text", "parse_jba", "read_jba",
+__all__ = ["JBA_MAGIC", "is_jba", "jba_text", "parse_jba", "read_jba",
            "write_jba"]
 
 JBA_MAGIC = "Jerboa JBA Generic Format"
 """The first line of every JBA file."""
 
-JAVA_TYPES: dict[str, str] = {
-    **dict.fromkeys(("Vec3", "Vector3", "Point3", "Normal3", "Vec3D", "Point3D",
-                     "Vector3D", "Point", "Vector"), "vec3"),
-    **dict.fromkeys(("Double", "Float", "double", "float"), "float"),
-    **dict.fromkeys(("Integer", "Long", "Short", "int", "long"), "int"),
-    **dict.fromkeys(("Boolean", "boolean"), "bool"),
-    **dict.fromkeys(("Mat3", "Matrix3"), "mat3"),
-}
-"""Simple names of the Java types kept (the package is ignored) -> gmrules type."""
-
 _WIDTH = {"vec3": 3, "float": 1, "int": 1, "bool": 1, "mat3": 9}
-_WRITE_TYPE = {"vec3": "gmrules.Vec3", "float": "java.lang.Double",
-               "int": "java.lang.Integer", "bool": "java.lang.Boolean", "mat3": "gmrules.Mat3"}
 _POINT_NAMES = ("pos", "point", "position", "points")
 _MAX_BYTES = 1 << 30
 
@@ -262,7 +252,7 @@ def _embeddings(g: GMap, lines: list[str], at: int, ebds: list, ids: np.ndarray,
         if len(body) < 2 * count:
             raise fail(at + 1 + len(body) + 1, f"the file ends inside the values of "
                                                f"{name!r} (truncated)")
-        gtype = JAVA_TYPES.get(jtype.rsplit(".", 1)[-1])
+        gtype = gmrules_type(jtype)
         if gtype is None:
             skipped.append(f"{name} ({jtype or 'no type'})")
         else:
@@ -418,7 +408,7 @@ def jba_text(gmap: GMap) -> str:
     names = sorted(g.embeddings, key=lambda n: (n != "pos", n))
     head = [JBA_HEAD.decode().rstrip("\n"), f"dimension {g.dim}", f"nbebd {len(names)}"]
     head += [f"ebdid {i} {n} {_orbit_text(g.embeddings[n].orbit)} "
-             f"{_WRITE_TYPE[g.embeddings[n].type]}" for i, n in enumerate(names)]
+             f"{WRITE_TYPES[g.embeddings[n].type]}" for i, n in enumerate(names)]
     head.append(f"{darts.size} 0")
     parts = ["\n".join(head), "\n", _rows(table.astype(str))]
     for n in names:
