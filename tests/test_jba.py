@@ -62,6 +62,35 @@ def test_tetrahedron_point_embedding_becomes_pos() -> None:
     assert signed_volume(mesh.points, block.data, "tetra") == pytest.approx([1 / 6])
 
 
+def test_a_per_dart_boolean_and_a_face_vector_are_kept() -> None:
+    text = (DATA / "triangle.jba").read_text()
+    text = text.replace("nbebd 3", "nbebd 5").replace(
+        "ebdid 2 shade", "ebdid 3 orient <> java.lang.Boolean\n"
+        "ebdid 4 normal <a0, a1> tests.Normal3\nebdid 2 shade")
+    text += "orient 6\n" + "".join(f"{d} \n{'true' if d % 2 else 'FALSE'}\n"
+                                    for d in range(100, 106))
+    text += "normal 1\n100 101 102 103 104 105 \n0.0 0.0 1.0\n"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        g = parse_jba(text, "t.jba")
+    assert g.embeddings["orient"].orbit == () and g.embeddings["orient"].type == "bool"
+    assert g.dart_values("orient", np.arange(6)).tolist() == [False, True] * 3
+    assert g.embeddings["normal"].orbit == g.orbit_type("face")
+    assert g.values("normal").tolist() == [[0, 0, 1]]
+
+
+def test_an_open_map_converts_to_jba_but_not_to_cells(tmp_path: Path, capsys) -> None:
+    src = tmp_path / "open.jba"
+    src.write_text("Jerboa JBA Generic Format\nversion 1\nname x\ndimension 2\nnbebd 1\n"
+                   "ebdid 0 pos <a1, a2> Vec3\n2 0\n0 1 0 0\n1 0 1 1\n"
+                   "pos 2\n0 \n0 0 0\n1 \n1 0 0\n")
+    code, out, _ = _cli(capsys, "info", src)
+    assert code == 0 and "free darts: a0=0, a1=2, a2=2" in out
+    code, _, err = _cli(capsys, "convert", src, tmp_path / "open.vtu")
+    assert code == 1 and err.startswith("gmrules: error: ")
+    assert not (tmp_path / "open.vtu").exists()
+
+
 def test_pos_on_a1_a2_of_a_3_map_with_free_a3_is_the_vertex() -> None:
     text = (DATA / "tetrahedron.jba").read_text().replace("<a1, a2, a3>", "<a1, a2>")
     g = parse_jba(text, "t.jba")

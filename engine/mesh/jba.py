@@ -321,7 +321,7 @@ def _values(rows: list[str], gtype: str, line0: int, name: str, fail: _Fail) -> 
     tokens = "\n".join(rows).split()
     try:
         if gtype == "bool":
-            flat = np.array([t.lower() for t in tokens], dtype=object)
+            flat = np.char.lower(np.array(tokens, dtype=str))
             if not np.isin(flat, ["true", "false"]).all():
                 raise ValueError
             arr = flat == "true"
