@@ -36,11 +36,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="the rules file (std/NAME for the standard library)")
     parser.add_argument("rule", metavar="RULE", help="the topological rule to apply")
     parser.add_argument("mesh", metavar="MESH",
-                        help="a mesh file meshio reads or a generator spec (grid:4x4:tri)")
+                        help="a mesh file (.jba, or one meshio reads) or a generator spec "
+                             "(grid:4x4:tri)")
     parser.add_argument("-n", "--rounds", type=int, default=1, metavar="ROUNDS",
                         help="apply the rule this many times, each in one batch (default 1)")
     parser.add_argument("-o", "--output", required=True, metavar="OUT",
-                        help="the mesh file to write (format from the extension)")
+                        help="the mesh file to write (format from the extension; .jba: a "
+                             "Jerboa G-map)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace OUT even if it is not a file gmrules wrote")
     add_memory_argument(parser)

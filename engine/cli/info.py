@@ -1,7 +1,8 @@
 """``gmrules info MESH [--json]``: what a mesh becomes as a G-map.
 
-MESH is a mesh file meshio reads or a generator spec (``grid:30x30``, ``grid:30x30:tri``,
-``box:10x4x4:tet``, ``line:10``).  The text output follows CGAL's ``display_characteristics``::
+MESH is a mesh file (a Jerboa ``.jba`` G-map, or a format meshio reads) or a generator spec
+(``grid:30x30``, ``grid:30x30:tri``, ``box:10x4x4:tet``, ``line:10``).  The text output
+follows CGAL's ``display_characteristics``::
 
     $ gmrules info grid:3x2
     grid:3x2: 2-G-map
@@ -39,7 +40,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the arguments of ``gmrules info``."""
     parser.add_argument(
         "mesh", metavar="MESH",
-        help="a mesh file (any format meshio reads) or a generator spec such as grid:30x30, "
+        help="a mesh file (a Jerboa .jba G-map, or any format meshio reads) or a generator "
+             "spec such as grid:30x30, "
              "grid:30x30:tri, box:10x4x4:tet, line:10",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
