@@ -11,7 +11,7 @@ import meshio
 import numpy as np
 import pytest
 from gmrules.engine.cli import main
-from gmrules.engine.errors import MeshWarning
+from gmrules.engine.errors import MeshError, MeshWarning
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh import load_mesh, read_jba, write_jba
 from gmrules.engine.mesh.build import signed_volume
@@ -96,6 +96,30 @@ def test_pos_on_a1_a2_of_a_3_map_with_free_a3_is_the_vertex() -> None:
     g = parse_jba(text, "t.jba")
     assert g.embeddings["pos"].orbit == (1, 2, 3)
     assert g.count_cells("vertex") == 4
+
+
+def _pos_on_a1_a2(g: GMap, shift: float = 0.0) -> str:
+    """The JBA text of a 3-G-map whose positions are written on <a1,a2> (one value per
+    vertex-in-volume), the first such orbit moved by ``shift`` in x."""
+    h = g.copy()
+    per_dart = g.dart_values("pos", np.arange(g.size))
+    sub = h.cell_index((1, 2))
+    values = per_dart[sub.reps].copy()
+    values[0, 0] += shift
+    del h.embeddings["pos"]
+    h.add_embedding("pos", "vec3", (1, 2), values=values)
+    return jba_text(h)
+
+
+def test_pos_on_a1_a2_of_sewn_volumes_is_kept_on_vertices_when_it_agrees() -> None:
+    g = load_mesh("box:2x1x1:tet")
+    assert g.count_cells((1, 2)) > g.count_cells("vertex")  # the volumes are sewn
+    h = parse_jba(_pos_on_a1_a2(g))
+    assert h.embeddings["pos"].orbit == (1, 2, 3)
+    np.testing.assert_array_equal(h.dart_values("pos", h.darts()),
+                                  g.dart_values("pos", g.darts()))
+    with pytest.raises(MeshError, match=r"differs between the darts of one vertex"):
+        parse_jba(_pos_on_a1_a2(g, shift=0.5), "moved.jba")
 
 
 def test_written_text_reads_back_to_the_same_map() -> None:

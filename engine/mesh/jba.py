@@ -185,29 +185,20 @@ def _darts(lines: list[str], first: int, n: int, dim: int, fail: _Fail
         raise fail(first + len(rows) + 1, f"the file ends after {len(rows)} of its {n} darts "
                                           "(truncated)")
     width = dim + 2
-    tokens = "\n".join(rows).split()
-    try:
-        table = np.array(tokens, dtype=np.int64)
-    except (ValueError, OverflowError):
-        table = None
+    table = _integers("\n".join(rows))
     if table is None or table.size != n * width:
         raise _bad_dart_line(rows, first, width, fail)
     table = table.reshape(n, width)
-    ids = table[:, 0]
-    order = np.argsort(ids, kind="stable")
-    ranked = ids[order]
-    dup = np.flatnonzero(ranked[1:] == ranked[:-1])
-    if dup.size:
-        k = int(order[dup[0] + 1])
-        raise fail(first + k + 1, f"dart {ids[k]} appears twice")
-    targets = table[:, 1:].T
-    idx = np.minimum(np.searchsorted(ranked, targets), max(n - 1, 0))
-    bad = ranked[idx] != targets if n else np.zeros(targets.shape, dtype=bool)
+    ids, targets = table[:, 0], table[:, 1:].T
+    if np.array_equal(ids, np.arange(n)):  # ids 0..n-1 in order: they are the positions
+        bad, alphas = (targets < 0) | (targets >= n), targets
+    else:
+        bad, alphas = _positions(ids, targets, first, fail)
     if bad.any():
         i, k = (int(v[0]) for v in np.nonzero(bad))
         raise fail(first + k + 1, f"dart {ids[k]}: a{i} points to dart {targets[i, k]}, "
                                   "which the file does not have")
-    alphas = order[idx].astype(np.int32)
+    alphas = alphas.astype(np.int32)
     problem = first_violation(alphas, np.ones(n, dtype=bool), np.arange(n))
     if problem is not None:
         what, darts = problem
@@ -215,6 +206,32 @@ def _darts(lines: list[str], first: int, n: int, dim: int, fail: _Fail
         more = f" (and {darts.size - 1} more darts)" if darts.size > 1 else ""
         raise fail(first + k + 1, f"dart {ids[k]}: {what}{more}: not a G-map")
     return ids, alphas
+
+
+def _integers(text: str) -> np.ndarray | None:
+    """The whitespace-separated integers of ``text`` (int64), parsed in C; a malformed text
+    gives fewer numbers than it has words, or None."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numpy warns when it stops at a malformed word
+        try:
+            return np.fromstring(text, dtype=np.int64, sep=" ")
+        except (ValueError, OverflowError):
+            return None
+
+
+def _positions(ids: np.ndarray, targets: np.ndarray, first: int, fail: _Fail
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(targets that name no dart, the targets as positions) for ids in any order."""
+    n = ids.size
+    order = np.argsort(ids, kind="stable")
+    ranked = ids[order]
+    dup = np.flatnonzero(ranked[1:] == ranked[:-1])
+    if dup.size:
+        k = int(order[dup[0] + 1])
+        raise fail(first + k + 1, f"dart {ids[k]} appears twice")
+    idx = np.minimum(np.searchsorted(ranked, targets), max(n - 1, 0))
+    bad = ranked[idx] != targets if n else np.zeros(targets.shape, dtype=bool)
+    return bad, order[idx]
 
 
 def _bad_dart_line(rows: list[str], first: int, width: int, fail: _Fail) -> MeshError:
@@ -275,8 +292,9 @@ def _attach(g: GMap, name: str, orbit: tuple[int, ...], gtype: str, body: list[s
     groups, darts = _groups(dart_rows, line0, ids, fail)
     values = _values(value_rows, gtype, line0 + 1, name, fail)
     per_dart = np.full(g.size, -1, dtype=np.int64)
-    if np.unique(darts).size != darts.size:
-        d = darts[np.flatnonzero(np.bincount(darts, minlength=g.size)[darts] > 1)[0]]
+    twice = np.bincount(darts, minlength=g.size)[darts] > 1
+    if twice.any():
+        d = darts[np.flatnonzero(twice)[0]]
         raise fail(line0, f"embedding {name!r}: dart {ids[d]} has two values")
     per_dart[darts] = groups
     point = name in _POINT_NAMES and gtype == "vec3" and "pos" not in g.embeddings
@@ -295,47 +313,66 @@ def _attach(g: GMap, name: str, orbit: tuple[int, ...], gtype: str, body: list[s
 
 def _groups(rows: list[str], line0: int, ids: np.ndarray, fail: _Fail
             ) -> tuple[np.ndarray, np.ndarray]:
-    """(group of each listed dart, dart position) of the dart lines of one embedding."""
-    tokens = np.array("\n;\n".join(rows).split(), dtype=object)
-    sep = tokens == ";"
-    group = np.cumsum(sep)[~sep]
-    try:
-        listed = np.array(tokens[~sep].tolist(), dtype=np.int64)
-    except (ValueError, OverflowError):
-        k = next(k for k, r in enumerate(rows) if not all(w.isdigit() for w in r.split()))
-        raise fail(line0 + 2 * k, f"a line of darts holds dart ids, not {rows[k].strip()!r}"
-                   ) from None
-    ranked = np.sort(ids)
-    pos = np.argsort(ids, kind="stable")
-    idx = np.minimum(np.searchsorted(ranked, listed), max(ids.size - 1, 0))
-    bad = ranked[idx] != listed if ids.size else np.ones(listed.shape, dtype=bool)
+    """(group of each listed dart, dart position) of the dart lines of one embedding: the
+    lines are parsed at once, -1 between two lines and -2 at the end (ids are >= 0)."""
+    if not rows:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    nums = _integers("\n-1\n".join(rows) + "\n-2")
+    if nums is None or nums.size == 0 or nums[-1] != -2 or \
+            int(np.count_nonzero(nums == -1)) != len(rows) - 1:
+        k = next((k for k, r in enumerate(rows) if not all(w.isdigit() for w in r.split())),
+                 0)
+        raise fail(line0 + 2 * k, f"a line of darts holds dart ids, not {rows[k].strip()!r}")
+    nums = nums[:-1]
+    sep = nums == -1
+    group, listed = np.cumsum(sep)[~sep], nums[~sep]
+    n = ids.size
+    if np.array_equal(ids, np.arange(n)):
+        bad, pos = (listed < 0) | (listed >= n), listed
+    else:
+        order = np.argsort(ids, kind="stable")
+        ranked = ids[order]
+        idx = np.minimum(np.searchsorted(ranked, listed), max(n - 1, 0))
+        bad = ranked[idx] != listed if n else np.ones(listed.shape, dtype=bool)
+        pos = order[idx]
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise fail(line0 + 2 * int(group[k]), f"dart {listed[k]} is not in the file")
-    return group, pos[idx]
+    return group, pos
 
 
 def _values(rows: list[str], gtype: str, line0: int, name: str, fail: _Fail) -> np.ndarray:
     """The values (count, *item shape) of one embedding's value lines."""
     width = _WIDTH[gtype]
-    tokens = "\n".join(rows).split()
-    try:
-        if gtype == "bool":
-            flat = np.char.lower(np.array(tokens, dtype=str))
-            if not np.isin(flat, ["true", "false"]).all():
-                raise ValueError
-            arr = flat == "true"
-        else:
-            arr = np.array(tokens, dtype=np.float64 if gtype != "int" else np.int64)
-    except (ValueError, OverflowError):
-        arr = None
+    text = "\n".join(rows)
+    if gtype == "bool":
+        flat = np.char.lower(np.array(text.split(), dtype=str))
+        arr = flat == "true" if np.isin(flat, ["true", "false"]).all() else None
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy warns when it stops at a malformed word
+            arr = np.fromstring(text + "\n-2", dtype=np.float64 if gtype != "int" else
+                                np.int64, sep=" ")
+        arr = arr[:-1] if arr.size and arr[-1] == -2 else None
     if arr is None or arr.size != width * len(rows) or \
             (gtype != "bool" and not np.isfinite(arr).all()):
-        k = next((k for k, r in enumerate(rows) if len(r.split()) != width), 0)
+        k = next((k for k, r in enumerate(rows) if len(r.split()) != width or
+                  not np.isfinite(_floats(r)).all()), 0)
         raise fail(line0 + 2 * k, f"embedding {name!r}: a {gtype} value is {width} finite "
                                   f"number(s), not {rows[k].strip()!r}")
     return arr.reshape((len(rows), 3, 3) if gtype == "mat3" else
                        (len(rows), 3) if gtype == "vec3" else (len(rows),))
+
+
+def _floats(row: str) -> np.ndarray:
+    """The numbers of one value line (nan for a word that is not one; error path only)."""
+    out = []
+    for w in row.split():
+        try:
+            out.append(float(w))
+        except ValueError:
+            out.append(float("nan"))
+    return np.array(out)
 
 
 def _store_orbit(g: GMap, orbit: tuple[int, ...], per_dart: np.ndarray, values: np.ndarray,
@@ -410,49 +447,47 @@ def jba_text(gmap: GMap) -> str:
     head += [f"ebdid {i} {n} {_orbit_text(g.embeddings[n].orbit)} "
              f"{WRITE_TYPES[g.embeddings[n].type]}" for i, n in enumerate(names)]
     head.append(f"{darts.size} 0")
-    parts = ["\n".join(head), "\n", _rows(table.astype(str))]
+    row = " ".join(["%d"] * table.shape[1]) + "\n"
+    parts = ["\n".join(head), "\n", (row * table.shape[0]) % tuple(table.ravel().tolist())]
     for n in names:
         parts.append(_section(g, n, darts))
     return "".join(parts)
 
 
-def _lines(cols: np.ndarray) -> np.ndarray:
-    """Each row of a 2D string array as one line (columns separated by spaces, a newline
-    at the end), a 1D string array."""
-    line = cols[:, 0].astype(str)
-    for j in range(1, cols.shape[1]):
-        line = np.char.add(np.char.add(line, " "), cols[:, j])
-    return np.char.add(line, "\n")
-
-
-def _rows(cols: np.ndarray) -> str:
-    """Text of a 2D string array, one line per row."""
-    return "".join(_lines(cols).tolist()) if cols.shape[0] else ""
+_VALUE_FORMAT = {"bool": "%s", "int": "%d", "float": "%r"}
+"""printf format of one value component (``%r`` of a Python float: the shortest text that
+reads back to the same double)."""
 
 
 def _section(g: GMap, name: str, darts: np.ndarray) -> str:
-    """``NAME COUNT`` then, per cell, a line of its darts and a line of its value."""
+    """``NAME COUNT`` then, per cell, a line of its darts and a line of its value.
+
+    The text is one ``%`` formatting of a format string assembled from pieces (``"%d "``
+    per dart, the value's format per cell) with the darts and values in the same order,
+    so that no Python loop runs per dart or per cell."""
     emb = g.embedding(name)
     labels = emb.labels[darts]
     order = np.argsort(labels, kind="stable")
     cells, first = np.unique(labels[order], return_index=True)
-    last = (np.append(first[1:], order.size) - 1) if cells.size else first
-    suffix = np.full(order.size, " ", dtype=object)
-    suffix[last] = " \n"
-    dart_text = np.char.add(np.arange(darts.size)[order].astype(str), suffix.astype(str))
-    values = emb.values[cells].reshape(cells.size, _WIDTH[emb.type])
+    n, k, w = order.size, cells.size, _WIDTH[emb.type]
+    if k == 0:
+        return f"{name} 0\n"
+    last = np.append(first[1:], n) - 1
+    cell_of = np.repeat(np.arange(k), last - first + 1)  # the cell of each sorted dart
+    one = _VALUE_FORMAT.get(emb.type, "%r")
+    fmts = np.empty(n + k, dtype=object)
+    dart_fmt = np.full(n, "%d ", dtype=object)
+    dart_fmt[last] = "%d \n"
+    fmts[np.arange(n) + cell_of] = dart_fmt
+    fmts[last + np.arange(1, k + 1)] = " ".join([one] * w) + "\n"
+    values = emb.values[cells].reshape(k, w)
     if emb.type == "bool":
-        cols = np.where(values, "true", "false")
-    elif emb.type == "int":
-        cols = values.astype(str)
-    else:
-        cols = np.char.mod("%.17g", values)
-    pieces = np.empty(order.size + cells.size, dtype=object)
-    slots = np.arange(order.size) + np.searchsorted(first, np.arange(order.size), "right") - 1
-    pieces[slots] = dart_text
-    if cells.size:
-        pieces[last + np.arange(1, cells.size + 1)] = _lines(cols)
-    return f"{name} {cells.size}\n" + "".join(pieces.tolist())
+        values = np.array(["false", "true"], dtype=object)[values.astype(np.int64)]
+    args = np.empty(n + k * w, dtype=object)
+    args[np.arange(n) + cell_of * w] = order.tolist()  # the new id of a dart is its index
+    at = (last + 1 + np.arange(k) * w)[:, None] + np.arange(w)
+    args[at.ravel()] = values.ravel().tolist()
+    return f"{name} {k}\n" + "".join(fmts.tolist()) % tuple(args.tolist())
 
 
 def write_jba(gmap: GMap, path: str | os.PathLike, overwrite: bool = False) -> str:
