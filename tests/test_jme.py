@@ -103,6 +103,11 @@ def test_check_gives_the_topological_verdict(tmp_path: Path, capsys) -> None:
     assert main(["check", str(out / "HalfUnsew.rules")]) == 1
     got, _ = capsys.readouterr()
     assert "preserved node 'n1' loses a3" in got
+    # two single-dart hooks (empty orbits) sewn along a3 alone: the cycle condition fails
+    assert "rule SewDarts(d0: <>, d1: <>) {" in (out / "SewDarts.rules").read_text()
+    assert main(["check", str(out / "SewDarts.rules")]) == 1
+    got, _ = capsys.readouterr()
+    assert "a0a3a0a3 is not a cycle at 'd0'" in got
 
 
 def test_a_translated_rule_applies_to_a_jba_mesh(tmp_path: Path, capsys) -> None:
