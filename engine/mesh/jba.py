@@ -119,21 +119,25 @@ def _header(lines: list[str], fail: _Fail) -> tuple[int, list[_Ebd], int]:
     """(dimension, [(name, orbit, Java type, line)], index of the dart-count line)."""
     if not lines or lines[0].strip() != JBA_MAGIC:
         raise fail(1, f"not a JBA file: the first line is not {JBA_MAGIC!r}")
-    dim, nbebd, ebds, i = None, None, [], 1
+    dim, nbebd, ebds, i, dim_line = None, None, [], 1, 0
     while i < len(lines) and lines[i].split()[:1] in (["version"], ["name"], ["dimension"],
                                                        ["nbebd"], ["ebdid"]):
         key, _, rest = lines[i].strip().partition(" ")
         if key == "dimension":
-            dim = _int(rest, i + 1, "the dimension", fail)
+            dim, dim_line = _int(rest, i + 1, "the dimension", fail), i + 1
         elif key == "nbebd":
             nbebd = _int(rest, i + 1, "the embedding count", fail)
         elif key == "ebdid":
-            ebds.append(_ebdid(rest, i + 1, dim, fail))
+            ebds.append(_ebdid(rest, i + 1, fail))
         i += 1
     if dim is None:
         raise fail(i + 1, "no 'dimension N' line in the header")
     if dim not in (1, 2, 3):
-        raise fail(i + 1, f"dimension {dim}: gmrules reads 1-, 2- and 3-G-maps")
+        raise fail(dim_line, f"dimension {dim}: gmrules reads 1-, 2- and 3-G-maps")
+    for name, orbit, _, line in ebds:
+        if orbit and orbit[-1] > dim:
+            raise fail(line, f"embedding {name!r}: 'a{orbit[-1]}' is not an alpha of a "
+                             f"{dim}-G-map")
     if nbebd is not None and nbebd != len(ebds):
         raise fail(i, f"'nbebd {nbebd}' but {len(ebds)} 'ebdid' lines")
     return dim, ebds, i
@@ -146,8 +150,7 @@ def _int(text: str, line: int, what: str, fail: _Fail) -> int:
         raise fail(line, f"{what} {text.strip()!r} is not an integer") from None
 
 
-def _ebdid(rest: str, line: int, dim: int | None, fail: _Fail
-           ) -> tuple[str, tuple[int, ...], str, int]:
+def _ebdid(rest: str, line: int, fail: _Fail) -> _Ebd:
     """``ID NAME <aI, ...> TYPE`` -> (name, orbit, type, line)."""
     head, lt, tail = rest.partition("<")
     inside, gt, jtype = tail.partition(">")
@@ -158,10 +161,8 @@ def _ebdid(rest: str, line: int, dim: int | None, fail: _Fail
     for item in inside.replace(" ", "").split(","):
         if item == "":
             continue
-        if not (item.startswith("a") and item[1:].isdigit()) or \
-                (dim is not None and int(item[1:]) > dim):
-            raise fail(line, f"embedding {words[1]!r}: {item!r} is not an alpha of a "
-                             f"{dim}-G-map")
+        if not (item.startswith("a") and item[1:].isdigit()):
+            raise fail(line, f"embedding {words[1]!r}: {item!r} is not an alpha (a0, a1...)")
         orbit.append(int(item[1:]))
     return words[1], tuple(sorted(set(orbit))), jtype.strip(), line
 

@@ -39,7 +39,12 @@ CASES = {
     "duplicate dart": (_edit(FIRST_DART + 1, "0 0 2 1"), r"dart 0 appears twice"),
     "not a JBA file": ("solid cube\n", r":1: not a JBA file"),
     "empty file": ("", r":1: not a JBA file"),
-    "dimension 7": (SQUARE.replace("dimension 2", "dimension 7"), r"dimension 7"),
+    "dimension 7": (SQUARE.replace("dimension 2", "dimension 7"), r":4: dimension 7"),
+    "dimension after the embeddings": (
+        SQUARE.replace("dimension 2\n", "").replace("nbebd 2\n", "nbebd 2\ndimension 2\n")
+        .replace("<a1, a2> java.lang.Double", "<a1, a3> java.lang.Double"),
+        r":7: embedding 'mass': 'a3' is not an alpha of a 2-G-map"),
+    "orbit word": (SQUARE.replace("<a1, a2> java", "<a1, b2> java"), r"'b2' is not an alpha"),
     "nbebd disagrees": (SQUARE.replace("nbebd 2", "nbebd 3"), r"'nbebd 3' but 2 'ebdid'"),
     "bad value": (SQUARE.replace("1.0 1.0 0.0", "1.0 nan 0.0"), r"a vec3 value is 3 finite"),
     "value of a missing dart": (SQUARE.replace("9 10 \n0.0 1.0", "9 77 \n0.0 1.0"),
@@ -55,7 +60,7 @@ CASES = {
     "huge dart count": (SQUARE.replace("\n12 0\n", "\n999999999999 0\n"),
                         r"would need 999,999,999,999 darts"),
     "orbit of a4": (SQUARE.replace("<a1, a2> tests.Point3", "<a1, a4> tests.Point3"),
-                    r"'a4' is not an alpha of a 2-G-map"),
+                    r":6: embedding 'pos': 'a4' is not an alpha of a 2-G-map"),
 }
 
 
