@@ -7,7 +7,7 @@ embeddings only when the class's simple name (the package is ignored) is one of 
 
 from __future__ import annotations
 
-__all__ = ["JAVA_TYPES", "WRITE_TYPES", "gmrules_type"]
+__all__ = ["JAVA_TYPES", "POINT_NAMES", "WRITE_TYPES", "gmrules_type"]
 
 JAVA_TYPES: dict[str, str] = {
     **dict.fromkeys(("Vec3", "Vector3", "Point3", "Normal3", "Vec3D", "Point3D",
@@ -18,6 +18,10 @@ JAVA_TYPES: dict[str, str] = {
     **dict.fromkeys(("Mat3", "Matrix3"), "mat3"),
 }
 """Simple name of a Java class -> gmrules type."""
+
+POINT_NAMES = ("pos", "point", "position", "points")
+"""Names of Jerboa's point embedding: the first 3D vector of one of these names on the
+vertex orbit is gmrules' ``pos``."""
 
 WRITE_TYPES: dict[str, str] = {"vec3": "gmrules.Vec3", "float": "java.lang.Double",
                                "int": "java.lang.Integer", "bool": "java.lang.Boolean",

@@ -38,7 +38,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
 from gmrules.rules.errors import GmrulesError
-from gmrules.rules.java_types import gmrules_type
+from gmrules.rules.java_types import POINT_NAMES, gmrules_type
 
 __all__ = ["EMBEDDINGS_FILE", "MAX_BYTES", "JavaCode", "JmeError", "JmeImport", "JmeRule",
            "read_jme", "translate_jme"]
@@ -205,9 +205,12 @@ def _orbit_text(items: list[int | None]) -> str:
 def _embeddings(modeler: ET.Element, path: str, out: JmeImport, names: _Names
                 ) -> dict[str, tuple[str, str] | None]:
     """Fill ``out.embeddings``; returns JME name -> (`.rules` name, type) or None."""
-    lines = [f"# The embeddings of the Jerboa modeler {out.modeler!r} ({os.path.basename(path)}),",
+    lines = [f"# The embeddings of the Jerboa modeler {out.modeler!r} "
+             f"({os.path.basename(path)}),",
              "# written by gmrules import-jme.  pos is std/base's.", 'use "std/base"']
     types: dict[str, tuple[str, str] | None] = {}
+    taken = {"pos"}
+    vertex = list(range(1, out.dim + 1))
     for emb in modeler.iterfind("embeddings/embedding"):
         jname, jtype = emb.get("name", ""), emb.get("type", "")
         gtype = gmrules_type(jtype)
@@ -217,13 +220,14 @@ def _embeddings(modeler: ET.Element, path: str, out: JmeImport, names: _Names
             out.notes.append(f"embedding {jname!r} ({jtype or 'no type'}) is not declared: "
                              "gmrules holds bool, int, float, vec3 and mat3 values")
             continue
-        if jname == "pos":
+        point = jname in POINT_NAMES and gtype == "vec3" and orbit == vertex
+        if jname == "pos" or (point and "pos" not in [t[0] for t in types.values() if t]):
             types[jname] = ("pos", "vec3")
-            if gtype != "vec3" or orbit != list(range(1, out.dim + 1)):
-                out.notes.append(f"embedding 'pos' ({jtype} on {_orbit_text(orbit)}) is "
-                                 "std/base's vec3 on vertex")
+            if not point or jname != "pos":
+                out.notes.append(f"embedding {jname!r} ({jtype} on {_orbit_text(orbit)}) "
+                                 "is std/base's pos, a vec3 on vertices")
             continue
-        rname = names.identifier(jname, "embedding")
+        rname = names.identifier(jname, "embedding", taken)
         types[jname] = (rname, gtype)
         if None in orbit:
             raise JmeError(f"JME file {path}: embedding {jname!r} has -1 in its orbit")
@@ -318,7 +322,8 @@ def _rule(elem: ET.Element, path: str, dim: int, types: dict[str, tuple[str, str
     """Translate one ``<rule>`` into ``out.rules`` (or ``out.skipped``)."""
     jname = elem.get("name", "rule")
     where = f"JME file {path}: rule {jname!r}"
-    rname = names.identifier(jname, "rule", {r.name for r in out.rules})
+    taken = {r.name for r in out.rules} | {EMBEDDINGS_FILE[:-len(".rules")]}
+    rname = names.identifier(jname, "rule", taken)
     rename = _Rename(names, f"rule {jname!r}")
     left, left_arcs = _side(elem.find("left"), where, rename)
     right, right_arcs = _side(elem.find("right"), where, rename)

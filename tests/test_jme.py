@@ -144,3 +144,40 @@ def test_malformed_rules_are_errors_naming_the_rule() -> None:
         translate_jme(text.replace('orbit="0,1" kind="HOOK"', 'orbit="0,x" kind="HOOK"', 1))
     with pytest.raises(JmeError, match=r"dimension '5'"):
         translate_jme(text.replace('dimension="3"', 'dimension="5"'))
+
+
+_SMALL = """<?xml version="1.0"?>
+<jerboamodelereditor><modeler name="m" dimension="2">
+  <embeddings>
+    <embedding name="point" type="x.Point3" orbit="1,2"/>
+    <embedding name="k" type="java.lang.Float" orbit="0"/>
+    <embedding name="k!" type="java.lang.Integer" orbit="0,1"/>
+  </embeddings>
+  <rules>{rules}</rules>
+</modeler></jerboamodelereditor>"""
+
+_UNSEW = """<rule name="{name}"><left><nodes>
+  <node name="n0" orbit="0" kind="HOOK"/><node name="n1" orbit="0" kind="SIMPLE"/></nodes>
+  <arcs><arc dim="2" a="n0" b="n1"/></arcs></left>
+  <right><nodes><node name="n0" orbit="0"><expr ebd="point">return n0.point;</expr></node>
+  <node name="n1" orbit="0"/></nodes>
+  <arcs><arcloop dim="2" node="n0"/><arcloop dim="2" node="n1"/></arcs></right></rule>"""
+
+
+def test_point_is_pos_and_names_never_leave_their_folder(tmp_path: Path, capsys) -> None:
+    rules = "".join(_UNSEW.format(name=n) for n in ("embeddings", "../../evil", "a b"))
+    result = translate_jme(_SMALL.format(rules=rules), "m.jme")
+    assert _body(result.embeddings) == ['use "std/base"', "embedding k : float on <a0>",
+                                        "embedding k_ : int on <a0,a1>"]
+    assert "embedding 'point' (x.Point3 on <a1,a2>) is std/base's pos" in result.notes[0]
+    assert [r.name for r in result.rules] == ["embeddings_2", "______evil", "a_b"]
+    assert "    n0.pos = n0.pos" in result.rules[0].text
+    src = tmp_path / "m.jme"
+    src.write_text(_SMALL.format(rules=rules))
+    out = tmp_path / "out"
+    assert main(["import-jme", str(src), "-o", str(out)]) == 0
+    capsys.readouterr()
+    assert sorted(p.name for p in out.iterdir()) == [
+        "______evil.rules", "a_b.rules", "embeddings.rules", "embeddings_2.rules"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.jme", "out"]
+    assert errors_of(check_files([str(p) for p in out.iterdir()])) == []

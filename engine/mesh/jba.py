@@ -39,7 +39,7 @@ from gmrules.engine.errors import MeshError, MeshWarning
 from gmrules.engine.gmap import CELL_ORBITS, GMap, MemoryBudget
 from gmrules.engine.gmap.validity import first_violation
 from gmrules.engine.mesh.files import JBA_HEAD, atomic_write
-from gmrules.rules.java_types import WRITE_TYPES, gmrules_type
+from gmrules.rules.java_types import POINT_NAMES, WRITE_TYPES, gmrules_type
 
 __all__ = ["JBA_MAGIC", "is_jba", "jba_text", "parse_jba", "read_jba",
            "write_jba"]
@@ -48,7 +48,6 @@ JBA_MAGIC = "Jerboa JBA Generic Format"
 """The first line of every JBA file."""
 
 _WIDTH = {"vec3": 3, "float": 1, "int": 1, "bool": 1, "mat3": 9}
-_POINT_NAMES = ("pos", "point", "position", "points")
 _MAX_BYTES = 1 << 30
 
 
@@ -278,7 +277,7 @@ def _embeddings(g: GMap, lines: list[str], at: int, ebds: list, ids: np.ndarray,
         at += 1 + 2 * count
     if "pos" not in g.embeddings:
         raise fail(None, f"no point embedding: gmrules needs one named "
-                         f"{' or '.join(_POINT_NAMES)} of a 3D vector type on the vertex orbit")
+                         f"{' or '.join(POINT_NAMES)} of a 3D vector type on the vertex orbit")
     if skipped:
         warnings.warn(MeshWarning(f"{fail.path}: embeddings of types gmrules does not hold "
                                   f"were skipped: {', '.join(skipped)}", "jba-skipped", []),
@@ -298,7 +297,7 @@ def _attach(g: GMap, name: str, orbit: tuple[int, ...], gtype: str, body: list[s
         d = darts[np.flatnonzero(twice)[0]]
         raise fail(line0, f"embedding {name!r}: dart {ids[d]} has two values")
     per_dart[darts] = groups
-    point = name in _POINT_NAMES and gtype == "vec3" and "pos" not in g.embeddings
+    point = name in POINT_NAMES and gtype == "vec3" and "pos" not in g.embeddings
     store = _store_orbit(g, orbit, per_dart, values, name, point, ids, fail)
     index = g.cell_index(store)
     cell_value = np.full(index.count, -1, dtype=np.int64)
