@@ -53,8 +53,8 @@ if TYPE_CHECKING:
         write_mesh,
     )
     from gmrules.engine.rewrite.apply import ApplyReport, apply_named, apply_rule, load_rules
-    from gmrules.engine.run.explain import explain
     from gmrules.engine.run.options import RunOptions
+    from gmrules.engine.run.plan_text import explain
     from gmrules.engine.run.report import RunReport
     from gmrules.engine.run.runner import Runner, run_scene
     from gmrules.engine.run.scene import SceneSetup, setup_scene
@@ -72,7 +72,7 @@ _HOMES = {
                      "write_mesh"], "gmrules.engine.mesh"),
     **dict.fromkeys(["ApplyReport", "apply_named", "apply_rule", "load_rules"],
                     "gmrules.engine.rewrite.apply"),
-    "explain": "gmrules.engine.run.explain",
+    "explain": "gmrules.engine.run.plan_text",
     "RunOptions": "gmrules.engine.run.options",
     "RunReport": "gmrules.engine.run.report",
     **dict.fromkeys(["Runner", "run_scene"], "gmrules.engine.run.runner"),

@@ -94,7 +94,7 @@ def test_the_run_command_imports_only_what_it_needs(tmp_path: Path) -> None:
     code = ("import sys; from gmrules.engine.cli.main import main; "
             f"code = main(['run', {str(scene)!r}, '--steps', '3', '--out', {str(tmp_path)!r}]); "
             "print(code, sorted(m for m in ('scipy.sparse', 'networkx', "
-            "'hypothesis', 'gmrules.engine.run.explain', 'gmrules.rules.printer', "
+            "'hypothesis', 'gmrules.engine.run.plan_text', 'gmrules.rules.printer', "
             "'gmrules.editors', 'pygments') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -123,3 +123,17 @@ def test_every_room_is_in_the_layer_contract_and_the_architecture_note() -> None
 
 def test_the_readme_links_the_architecture_note() -> None:
     assert "ARCHITECTURE.md" in (ROOT / "README.md").read_text()
+
+
+def test_explain_is_the_function_whatever_was_imported_first() -> None:
+    """``gmrules.engine.run.explain`` is the function even after every module of the run
+    room was imported (a submodule named ``explain`` used to replace it once loaded, so
+    ``gmrules explain`` failed depending on what ran before)."""
+    code = ("import importlib, pkgutil, gmrules.engine.run as r; "
+            "[importlib.import_module(f'gmrules.engine.run.{m.name}') "
+            "for m in pkgutil.iter_modules(r.__path__)]; "
+            "from gmrules.engine.run import explain; print(callable(explain) and "
+            "explain.__module__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.strip() == "gmrules.engine.run.plan_text"

@@ -5,7 +5,7 @@ plans its items (what runs, what is skipped or hoisted); :mod:`~.bridge` lowers 
 them; :mod:`~.runner` is the time loop, :mod:`~.items` runs a step's items, and around them
 are the stable time step (:mod:`~.stability`), the divergence guard (:mod:`~.guard`), the
 files (:mod:`~.outputs`, :mod:`~.frames`, :mod:`~.checkpoint`), the last good state
-(:mod:`~.last_good`), fused steps (:mod:`~.fusing`) and ``explain`` (:mod:`~.explain`).
+(:mod:`~.last_good`), fused steps (:mod:`~.fusing`) and ``explain`` (:mod:`~.plan_text`).
 
 The names below are imported from their modules when first used (PEP 562), so that a
 command imports only the modules it needs.
@@ -18,15 +18,15 @@ from typing import TYPE_CHECKING
 from gmrules.rules.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from gmrules.engine.run.explain import explain
     from gmrules.engine.run.options import RunOptions
+    from gmrules.engine.run.plan_text import explain
     from gmrules.engine.run.report import RuleStats, RunReport
     from gmrules.engine.run.runner import Runner, run_scene
     from gmrules.engine.run.scene import SceneSetup, setup_scene
 
 #: public name -> the module that defines it
 _HOMES = {
-    "explain": "gmrules.engine.run.explain",
+    "explain": "gmrules.engine.run.plan_text",
     "RunOptions": "gmrules.engine.run.options",
     "RuleStats": "gmrules.engine.run.report",
     "RunReport": "gmrules.engine.run.report",
