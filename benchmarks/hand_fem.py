@@ -5,6 +5,9 @@ without gmrules (the tests have their own numpy references, ``tests/fem_referenc
   Gram–Schmidt on the columns of F, Nesme et al. 2005), scalar-coded numba: a parallel loop
   over tetrahedra writes each tet's four corner forces into a buffer, a parallel loop over
   vertices sums its corners (race-free, as a careful numba user writes it), then integrates.
+- :func:`corot_step_numpy`: the same step in whole-array numpy (batched 3×3 products, the
+  Gram–Schmidt rotation on all tets at once, one ``np.bincount`` scatter of the corner
+  forces; no Python loop over tets or vertices).
 - :func:`skfem_static`: the static P1 solution of linear elasticity with scikit-fem
   (assembly, condensation of the fixed vertices, sparse direct solve).
 
@@ -17,7 +20,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["corner_csr", "corot_forces", "corot_step", "rest_data", "skfem_static"]
+__all__ = ["corner_csr", "corot_forces", "corot_forces_numpy", "corot_step", "corot_step_numpy",
+           "rest_data", "scatter_index", "skfem_static"]
 
 
 def rest_data(pos: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,6 +133,52 @@ def corot_forces(pos: np.ndarray, tets: np.ndarray, dminv: np.ndarray, vol: np.n
     out = np.zeros_like(pos)
     np.add.at(out, tets.ravel(), buf.reshape(-1, 3))
     return out
+
+
+def scatter_index(tets: np.ndarray) -> np.ndarray:
+    """The flat force slot ``3 v + k`` (4T·3,) of every corner's component k, in the order
+    of ``corner forces (T, 4, 3)``.ravel(): the index of :func:`corot_forces_numpy`'s
+    single ``np.bincount``."""
+    return (3 * tets[:, :, None] + np.arange(3)).ravel()
+
+
+def corot_forces_numpy(pos: np.ndarray, tets: np.ndarray, dminv: np.ndarray, vol: np.ndarray,
+                       mu: float, lam: float, index: np.ndarray | None = None) -> np.ndarray:
+    """The elastic forces (N, 3) N of the co-rotational tets, whole-array numpy: the
+    formulas of ``_corner_forces`` (F = Ds Dm⁻¹, R by Gram–Schmidt on F's columns,
+    ε = sym(Rᵀ F) − I, σ = 2 μ ε + λ tr ε I, H = −V R σ Dm⁻ᵀ) on all tets at once.
+
+    ``index``: :func:`scatter_index` of ``tets`` (computed here when None).
+    """
+    x = pos[tets]                                     # (T, 4, 3)
+    ds = np.swapaxes(x[:, 1:] - x[:, :1], 1, 2)       # columns x_j − x_0
+    f = ds @ dminv                                    # (T, 3, 3)
+    r0 = f[:, :, 0] / np.linalg.norm(f[:, :, 0], axis=1)[:, None]
+    r1 = f[:, :, 1] - np.einsum("tk,tk->t", r0, f[:, :, 1])[:, None] * r0
+    r1 /= np.linalg.norm(r1, axis=1)[:, None]
+    rot = np.stack([r0, r1, np.cross(r0, r1)], axis=2)
+    s = np.swapaxes(rot, 1, 2) @ f                    # Rᵀ F
+    tr = np.trace(s, axis1=1, axis2=2) - 3.0
+    eye = np.eye(3)
+    sig = mu * (s + np.swapaxes(s, 1, 2)) - 2.0 * mu * eye + (lam * tr)[:, None, None] * eye
+    h = -vol[:, None, None] * ((rot @ sig) @ np.swapaxes(dminv, 1, 2))  # column j: corner j+1
+    corners = np.concatenate([-h.sum(axis=2)[:, None, :], np.swapaxes(h, 1, 2)], axis=1)
+    if index is None:
+        index = scatter_index(tets)
+    return np.bincount(index, corners.ravel(), minlength=pos.size).reshape(pos.shape)
+
+
+def corot_step_numpy(pos: np.ndarray, vel: np.ndarray, mass: np.ndarray, fixed: np.ndarray,
+                     tets: np.ndarray, dminv: np.ndarray, vol: np.ndarray, mu: float,
+                     lam: float, gravity: np.ndarray, dt: float,
+                     index: np.ndarray | None = None) -> None:
+    """One symplectic Euler step in place, whole-array numpy (the step of
+    :func:`corot_step`; ``index`` as in :func:`corot_forces_numpy`)."""
+    force = corot_forces_numpy(pos, tets, dminv, vol, mu, lam, index)
+    force += mass[:, None] * gravity
+    free = ~fixed
+    vel[free] += force[free] * (dt / mass[free])[:, None]
+    pos[free] += dt * vel[free]
 
 
 def skfem_static(pos: np.ndarray, tets: np.ndarray, young: float, poisson: float,
