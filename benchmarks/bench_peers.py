@@ -19,8 +19,8 @@ The implementations of each:
   ``hand_fem.corot_step_numpy``: ``np.bincount`` scatter, no Python loop over elements);
 - **warp**, **taichi** (optional: ``pip install warp-lang taichi``; "skipped: not
   installed" otherwise): the same model on the CPU in float64 (``peers_warp.py``,
-  ``peers_taichi.py``).  Warp's CPU launches are serial; Taichi runs on the run's thread
-  count.
+  ``peers_taichi.py``).  Warp's CPU launches are serial; Taichi runs on ``--threads``
+  threads (every available core by default: it is started once per process).
 
 Every implementation starts from gmrules' initial state (positions, masses, fixed vertices
 and, for the beam, the rest data read from the G-map).  First the agreement: after
@@ -127,7 +127,8 @@ def peers(threads: int) -> tuple[dict[str, ModuleType], list[str]]:
         if name == "taichi":
             mod.init(threads)
         found[name] = mod
-        lines.append(f"{name}: {mod.version()}")
+        loaded = f", kernels loaded in {mod.load():.1f} s" if hasattr(mod, "load") else ""
+        lines.append(f"{name}: {mod.version()}{loaded}")
     return found, lines
 
 
@@ -294,8 +295,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    command = "python benchmarks/bench_peers.py " + " ".join(
-        sys.argv[1:] if argv is None else argv)
+    command = " ".join(["python benchmarks/bench_peers.py",
+                        *(sys.argv[1:] if argv is None else argv)])
     threads = args.threads or None
     found, peer_lines = peers(args.threads or available_cores())
     before = _load_avg()
@@ -314,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     for m in models:
         print(f"\n{m.title}")
         for line in check_agreement(m, args.check_steps):
-            print(line)
+            print(line, flush=True)
         time_rounds(m, args.steps, args.repeat, int(m.impls[0].threads))
     after = _load_avg()
     import numba

@@ -25,7 +25,7 @@ import numpy as np
 import warp as wp
 
 DEVICE = "cpu"
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING  # no start-up banner, no per-module load lines
 if os.environ.get("GMRULES_CACHE"):
     wp.config.kernel_cache_dir = str(Path(os.environ["GMRULES_CACHE"]) / "warp")
 wp.init()
