@@ -62,8 +62,10 @@ from gmrules.engine.compile.threads import available_cores, choose_threads, run_
 from gmrules.engine.run import Runner, RunOptions
 
 HERE = Path(__file__).resolve().parent
-PEERS = {"warp": ("warp", "peers_warp"), "taichi": ("taichi", "peers_taichi")}
-"""Optional peer: (the package find_spec looks for, this folder's module that uses it)."""
+PEERS = {"warp": ("warp", "peers_warp", "warp-lang"),
+         "taichi": ("taichi", "peers_taichi", "taichi")}
+"""Optional peer: (the package find_spec looks for, this folder's module that uses it, the
+name pip installs it by)."""
 AGREE = 1e-9
 """Bound of max |x − x_gmrules| after the check steps, relative to the largest displacement."""
 
@@ -110,7 +112,6 @@ class Model:
     x0: np.ndarray
     dt: float
     impls: list[Impl]
-    notes: list[str] = field(default_factory=list)
     disagree: list[str] = field(default_factory=list)
 
 
@@ -118,10 +119,9 @@ def peers(threads: int) -> tuple[dict[str, ModuleType], list[str]]:
     """The optional peers that are installed (their modules loaded; Taichi started with
     ``threads`` threads) and a line for each skipped one."""
     found, lines = {}, []
-    for name, (package, module) in PEERS.items():
+    for name, (package, module, pip_name) in PEERS.items():
         if importlib.util.find_spec(package) is None:
-            lines.append(f"{name}: skipped: not installed (pip install "
-                         f"{'warp-lang' if name == 'warp' else name})")
+            lines.append(f"{name}: skipped: not installed (pip install {pip_name})")
             continue
         mod = _load(module)
         if name == "taichi":
