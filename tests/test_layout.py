@@ -88,12 +88,13 @@ def test_importing_the_engine_is_cheap() -> None:
 
 def test_the_run_command_imports_only_what_it_needs(tmp_path: Path) -> None:
     """``gmrules run`` of the README's scene (3 steps) imports neither ``explain`` nor the
-    printer, nor scipy.sparse (static and implicit solves only), networkx or hypothesis
-    (numba itself loads scipy.linalg for its BLAS), nor the editors' lexer and Pygments."""
+    printer, nor scipy.sparse (static and implicit solves only), scipy.linalg (numba's BLAS
+    probe is skipped, :mod:`gmrules.engine.gmap.numba_start`), networkx or hypothesis, nor
+    the editors' lexer and Pygments."""
     scene = ROOT / "examples" / "tearing_cloth.rules"
     code = ("import sys; from gmrules.engine.cli.main import main; "
             f"code = main(['run', {str(scene)!r}, '--steps', '3', '--out', {str(tmp_path)!r}]); "
-            "print(code, sorted(m for m in ('scipy.sparse', 'networkx', "
+            "print(code, sorted(m for m in ('scipy.sparse', 'scipy.linalg', 'networkx', "
             "'hypothesis', 'gmrules.engine.run.plan_text', 'gmrules.rules.printer', "
             "'gmrules.editors', 'pygments') "
             "if m in sys.modules))")
@@ -137,3 +138,18 @@ def test_explain_is_the_function_whatever_was_imported_first() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.strip() == "gmrules.engine.run.plan_text"
+
+
+def test_numba_starts_without_scipy_linalg_and_still_has_blas() -> None:
+    """After :func:`numba_start.start`, numba functions load without scipy.linalg, and
+    ``np.dot`` in numba code and scipy.linalg itself still work when first used."""
+    code = ("import sys; from gmrules.engine.gmap import numba_start; numba_start.start(); "
+            "import numba, numpy as np; "
+            "f = numba.njit(lambda a: a.sum()); f(np.ones(3)); "
+            "before = 'scipy.linalg' in sys.modules; "
+            "g = numba.njit(lambda a, b: np.dot(a, b)); "
+            "import scipy.linalg; "
+            "print(before, g(np.ones(3), np.ones(3)), float(scipy.linalg.det(np.eye(2))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, check=True)
+    assert out.stdout.split() == ["False", "3.0", "1.0"]

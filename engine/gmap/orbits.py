@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+from gmrules.engine.gmap import numba_start
+
+numba_start.start()  # before any numba function is loaded
 
 __all__ = ["CellIndex", "compute_cell_index", "normalize_orbit"]
 
