@@ -43,6 +43,7 @@ from gmrules.engine.cli import check as cli_check
 from gmrules.engine.cli import compile as cli_compile
 from gmrules.engine.cli import explain as cli_explain
 from gmrules.engine.cli import info as cli_info
+from gmrules.engine.cli import render as cli_render
 from gmrules.engine.cli import run as cli_run
 from gmrules.engine.cli import sweep as cli_sweep
 from gmrules.engine.errors import GmrulesWarning
@@ -62,6 +63,7 @@ SUBCOMMANDS: dict[str, ModuleType] = {
     "apply": cli_apply,
     "bench": cli_bench,
     "sweep": cli_sweep,
+    "render": cli_render,
 }
 
 
