@@ -88,12 +88,15 @@ def test_importing_the_engine_is_cheap() -> None:
 def test_the_run_command_imports_only_what_it_needs(tmp_path: Path) -> None:
     """``gmrules run`` of the README's scene (3 steps) imports neither ``explain`` nor the
     printer, nor scipy.sparse (static and implicit solves only), networkx or hypothesis
-    (numba itself loads scipy.linalg for its BLAS)."""
+    (numba itself loads scipy.linalg for its BLAS), nor matplotlib, Pillow, tqdm or the
+    renderer (``--preview``, a bar on a terminal only)."""
     scene = ROOT / "examples" / "tearing_cloth.rules"
     code = ("import sys; from gmrules.engine.cli.main import main; "
             f"code = main(['run', {str(scene)!r}, '--steps', '3', '--out', {str(tmp_path)!r}]); "
             "print(code, sorted(m for m in ('scipy.sparse', 'networkx', "
-            "'hypothesis', 'gmrules.engine.run.explain', 'gmrules.rules.printer') "
+            "'hypothesis', 'gmrules.engine.run.explain', 'gmrules.rules.printer', "
+            "'matplotlib', 'PIL', 'tqdm', 'gmrules.engine.study.render', "
+            "'gmrules.engine.mesh.surface') "
             "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300)

@@ -3,7 +3,7 @@
 ::
 
     gmrules render OUT.pvd|FRAME.vtu [-o out.png|out.gif] [--color FIELD|none]
-                   [--view iso|x|y|z] [--frames a:b:k] [--width PX] [--no-edges]
+                   [--view auto|iso|x|y|z] [--frames a:b:k] [--width PX] [--no-edges]
                    [--overwrite]
 
 A ``.png`` shows one frame: the last one selected (``--frames``, default: all, so the last
@@ -54,8 +54,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--color", metavar="FIELD|none", default="",
                         help="the point or cell field to colour by (default: vel when "
                              "present); none: one plain colour")
-    parser.add_argument("--view", choices=("iso", "x", "y", "z"), default="iso",
-                        help="look along x, y or z (from the + side), or iso (default)")
+    parser.add_argument("--view", choices=("auto", "iso", "x", "y", "z"), default="auto",
+                        help="look along x, y or z (from the + side), or iso; auto "
+                             "(default): along the axis a flat first frame lies across "
+                             "(z for a cloth in the xy plane), else iso")
     parser.add_argument("--frames", type=frames_argument, metavar="a:b:k",
                         help="the frames to draw (Python slice of the frame numbers; "
                              "a .png shows the last of them)")

@@ -5,12 +5,14 @@
     gmrules run SCENE.rules [--scene NAME] [--steps N] [--dt DT|auto] [-p k=v]...
                 [--backend numba|numpy] [--out DIR] [--checkpoint P [--checkpoint-every K]]
                 [--resume P] [--overwrite] [--threads N] [--report] [--json]
-                [--integrator NAME | --integrator auto --tol TOL]
+                [--integrator NAME | --integrator auto --tol TOL] [--quiet] [--preview]
     gmrules explain SCENE.rules [--scene NAME] [--dt DT|auto] [-p k=v]... [--backend ...]
 
-``run`` shows a progress bar on stderr when stderr is a terminal, prints warnings (a dt above
-the stability limit) on stderr as ``gmrules: warning: ...``, and ends with a one-line
-summary, the ``--report`` table, or ONE JSON object (``--json``,
+``run`` shows a progress bar on stderr when stderr is a terminal (steps, simulated time,
+steps/s, ETA, rewrites: :mod:`gmrules.engine.cli.progress`; none with ``--quiet`` or
+``--json``), prints warnings (a dt above the stability limit) on stderr as ``gmrules:
+warning: ...``, and ends with a one-line summary, the ``--report`` table, or ONE JSON
+object (``--json``,
 :meth:`~gmrules.engine.run.report.RunReport.as_json`: counts, times, warnings, stability
 estimates, fused loops, solver statistics, outputs).  When compiling took more than
 :data:`SHOW_COMPILE_S` seconds, the summary says so.  A diverging run exits 1 with the
@@ -21,6 +23,10 @@ prints its JSON object, whose ``"diverged"`` holds the same details.
 TOL`` lets a short pilot bench (:mod:`gmrules.engine.study.pilot`) choose the integrator and
 dt that reach a position error of TOL (m) with the fewest force evaluations, keeping the
 run's final time; the choice is printed on stderr.
+
+``--preview`` writes ``preview.gif`` beside the ``.pvd`` series at the end of the run (a few
+frames, small: :func:`gmrules.engine.study.render.preview_gif`); the summary says where,
+``--json`` holds it as ``"preview"``.
 
 ``explain`` lives in :mod:`gmrules.engine.cli.explain` (one module per sub-command) and
 shares the scene arguments defined here (:func:`add_scene_arguments`).
@@ -35,12 +41,15 @@ import os
 import shlex
 import sys
 import time
-from typing import TYPE_CHECKING, TextIO
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from gmrules.engine.cli.memory import add_memory_argument, budget_of
+from gmrules.engine.cli.progress import ProgressBar, TqdmBar, progress_bar
 from gmrules.engine.errors import DivergenceError
 
 if TYPE_CHECKING:  # the run room is imported when a command runs (gmrules --help is quick)
+    from gmrules.engine.run import Runner
     from gmrules.engine.run.report import RunReport
     from gmrules.engine.run.scene import SceneSetup
 
@@ -120,6 +129,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="--integrator auto: the position error to reach, m")
     parser.add_argument("--report", action="store_true", help="print per-rule counts and times")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress bar (it is shown only when stderr is a terminal, "
+                             "and never with --json)")
+    parser.add_argument("--preview", action="store_true",
+                        help="at the end, write preview.gif beside the .pvd series: a few "
+                             "frames, small (matplotlib: pip install 'gmrules[plot]')")
     add_memory_argument(parser)
 
 
@@ -128,28 +143,6 @@ def threads_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=_positive, metavar="N",
                         help="threads of the numba loops (1 to the cores available; default:"
                              " 1 for small meshes, else all)")
-
-
-class ProgressBar:
-    """A one-line progress bar on a terminal (redrawn at most ~10 times a second)."""
-
-    def __init__(self, stream: TextIO, width: int = 30) -> None:
-        self.stream, self.width = stream, width
-        self._last = 0.0
-        self._t0 = time.perf_counter()
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.perf_counter()
-        if done < total and now - self._last < 0.1:
-            return
-        self._last = now
-        frac = done / total if total else 1.0
-        bar = "#" * int(frac * self.width)
-        self.stream.write(f"\r[{bar:<{self.width}}] {done}/{total} steps "
-                          f"{now - self._t0:6.1f} s")
-        if done >= total:
-            self.stream.write("\n")
-        self.stream.flush()
 
 
 def overrides_of(args: argparse.Namespace) -> dict[str, float]:
@@ -177,13 +170,17 @@ def run(args: argparse.Namespace) -> int:
     from gmrules.engine.run.scene import parse_overrides, setup_scene
 
     setup = setup_scene(args.scene_file, args.scene, overrides_of(args), budget_of(args))
+    if args.preview:
+        _check_preview(setup)
     if args.integrator is not None:
         setup = _integrator(args, setup)
-    progress = ProgressBar(sys.stderr) if sys.stderr.isatty() else None
+    runner: Runner | None = None
+    bar = progress_bar(sys.stderr, lambda: _status(runner), args.quiet, args.json)
     options = RunOptions(steps=args.steps, dt=args.dt,
                          backend=args.backend, out_dir=args.out, checkpoint=args.checkpoint,
                          checkpoint_every=args.checkpoint_every, resume=args.resume,
-                         progress=progress, on_warning=_warn, fuse=fuse_option(args),
+                         progress=bar, on_warning=_warn if bar is None else _warn_on(bar),
+                         fuse=fuse_option(args),
                          overwrite=args.overwrite, overrides=parse_overrides(args.params),
                          threads=args.threads)
     runner = Runner(setup, options)
@@ -194,8 +191,15 @@ def run(args: argparse.Namespace) -> int:
             raise
         _diverged_json(runner.report, exc)
         raise
+    finally:
+        if bar is not None:
+            bar.close()
+    preview = _preview(args, report.outputs) if args.preview else None
     if args.json:
-        print(json.dumps(report.as_json()))
+        data = report.as_json()
+        if preview is not None:
+            data["preview"] = preview[0]
+        print(json.dumps(data))
     elif args.report:
         print(report.format())
     else:
@@ -205,7 +209,48 @@ def run(args: argparse.Namespace) -> int:
         print(f"scene {report.scene}: {report.steps} steps, t = {report.t:.4g} s, "
               f"dt = {report.dt:.4g} s, {report.wall_s:.2f} s{compiled}{files}")
         print(_where(report.outputs))
+        if preview is not None:
+            print(f"preview: {preview[0]} ({preview[1]} frames, {preview[2]:.1f} s)")
     return 0
+
+
+def _status(runner: Runner | None) -> tuple[float, int]:
+    """The simulated time and the rewrites so far (the matches rewritten), for the bar."""
+    if runner is None:
+        return float("nan"), 0
+    return float(runner.t), sum(st.applied for st in runner.report.rules.values())
+
+
+def _warn_on(bar: ProgressBar | TqdmBar) -> Callable[[str], None]:
+    def warn(message: str) -> None:
+        bar.write(f"gmrules: warning: {message}")
+
+    return warn
+
+
+def _check_preview(setup: SceneSetup) -> None:
+    """``--preview`` needs matplotlib and a ``.pvd`` series: checked before the run."""
+    from gmrules.engine.errors import StudyError
+    from gmrules.engine.study.render import need_matplotlib
+
+    need_matplotlib()
+    path = setup.run.path if setup.run is not None else None
+    if path is None or not str(path).lower().endswith(".pvd"):
+        raise StudyError("--preview draws the frames of a .pvd series, and this scene's run "
+                         f"writes {'none' if path is None else repr(str(path))}",
+                         hint="write the frames to a .pvd (run ... -> \"out/NAME.pvd\")")
+
+
+def _preview(args: argparse.Namespace, outputs: list[str]) -> tuple[str, int, float] | None:
+    """Write ``preview.gif`` beside the series; ``(path, frames, seconds)``."""
+    from gmrules.engine.study.render import preview_gif
+
+    series = next((p for p in outputs if p.lower().endswith(".pvd")), None)
+    if series is None:
+        return None
+    t0 = time.perf_counter()
+    path, frames = preview_gif(series, args.overwrite)
+    return path, frames, time.perf_counter() - t0
 
 
 def _integrator(args: argparse.Namespace, setup: SceneSetup) -> SceneSetup:

@@ -27,7 +27,8 @@ from gmrules.engine.mesh.files import MARK, atomic_write
 from gmrules.engine.mesh.series import Frame, read_frame
 from gmrules.engine.mesh.surface import Surface, field_names, field_on, surface_of
 
-__all__ = ["VIEWS", "Picture", "need_matplotlib", "render_gif", "render_png"]
+__all__ = ["PREVIEW_FRAMES", "PREVIEW_WIDTH", "VIEWS", "Picture", "auto_view", "need_matplotlib",
+           "preview_gif", "render_gif", "render_png"]
 
 VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
     # view -> (towards the viewer, up); gravity is -y in the shipped scenes, so y is up
@@ -52,14 +53,15 @@ class Picture:
     Attributes:
         field: the field to colour by; ``""``: the default (``vel`` if the frame has it,
             else its first field, else none); None: no field (one plain colour).
-        view: a key of :data:`VIEWS`.
+        view: a key of :data:`VIEWS`, or ``auto``: along the axis in which the first frame
+            is flat (a cloth in the xy plane is seen along z), else ``iso``.
         width: width of the picture, pixels (the height is 3/4 of it).
         edges: draw every polygon's edges (open edges are always drawn).
         cmap: a matplotlib colormap name.
     """
 
     field: str | None = ""
-    view: str = "iso"
+    view: str = "auto"
     width: int = 800
     edges: bool = True
     cmap: str = "viridis"
@@ -128,16 +130,18 @@ class _Scene:
 
     def __init__(self, frames: Sequence[Frame], picture: Picture) -> None:
         need_matplotlib()
-        if picture.view not in VIEWS:
+        if picture.view not in (*VIEWS, "auto"):
             raise StudyError(f"unknown view {picture.view!r}",
-                             hint=f"one of {', '.join(VIEWS)}")
+                             hint=f"one of auto, {', '.join(VIEWS)}")
         self.frames = list(frames)
-        self.rot = _rotation(*VIEWS[picture.view])
         self.meshes = [read_frame(f) for f in self.frames]
         self.surfaces = [surface_of(m) for m in self.meshes]
         for f, s in zip(self.frames, self.surfaces, strict=True):
             if s.empty:
                 raise StudyError(f"{f.path}: the frame has no cell to draw")
+        self.view = auto_view(self.surfaces[0].points) if picture.view == "auto" \
+            else picture.view
+        self.rot = _rotation(*VIEWS[self.view])
         self.field = self._field(picture.field)
         self.values = [field_on(m, s, self.field) if self.field else None
                        for m, s in zip(self.meshes, self.surfaces, strict=True)]
@@ -168,6 +172,17 @@ class _Scene:
         return (lo, hi) if hi > lo else (lo - 0.5, lo + 0.5)
 
 
+def auto_view(points: np.ndarray) -> str:
+    """``z``, ``x`` or ``y`` for points (P, 3) that are flat along that axis (its extent
+    below 1e-6 of the largest), else ``iso``."""
+    extent = np.ptp(points, axis=0) if len(points) else np.zeros(3)
+    flat = np.flatnonzero(extent <= 1e-6 * max(float(extent.max(initial=0.0)), 1e-300))
+    for axis in (2, 0, 1):
+        if axis in flat:
+            return "xyz"[axis]
+    return "iso"
+
+
 def _rotation(toward: tuple[float, float, float], up: tuple[float, float, float]) -> np.ndarray:
     """Rows: right, up, toward the viewer (3, 3), orthonormal."""
     f = np.asarray(toward, dtype=np.float64)
@@ -194,7 +209,8 @@ def _figure(scene: _Scene, picture: Picture, name: str) -> tuple[Any, Any]:
     from matplotlib.colors import Normalize
 
     dpi = 100
-    fig, ax = plt.subplots(figsize=(picture.width / dpi, 0.75 * picture.width / dpi), dpi=dpi)
+    fig, ax = plt.subplots(figsize=(picture.width / dpi, 0.75 * picture.width / dpi), dpi=dpi,
+                           layout="constrained")
     cmap = plt.get_cmap(picture.cmap)
     norm = Normalize(scene.vmin, scene.vmax)
     if scene.field:
@@ -202,7 +218,7 @@ def _figure(scene: _Scene, picture: Picture, name: str) -> tuple[Any, Any]:
         vector = scene.meshes[-1].point_data.get(scene.field, np.zeros((1, 1)))
         bar.set_label(f"|{scene.field}|" if np.ndim(vector) > 1 and
                       np.shape(vector)[1] > 1 else scene.field)
-    _axes(ax, scene, picture.view)
+    _axes(ax, scene, scene.view)
 
     def draw(i: int) -> None:
         for artist in [*ax.collections]:
@@ -240,12 +256,14 @@ def _draw_frame(ax: Any, scene: _Scene, i: int, picture: Picture, cmap: Any,
         colours = _face_colours(p, faces, None if values is None else values[0][order],
                                 cmap, norm)
         many = len(faces) > 20000
+        scale = picture.width / 800
         ax.add_collection(PolyCollection(
             p[faces, :2], facecolors=colours,
             edgecolors=(0.1, 0.1, 0.1, 0.35) if picture.edges and not many else "face",
-            linewidths=0.3))
+            linewidths=0.3 * scale))
         if len(s.edges):
-            ax.add_collection(LineCollection(p[s.edges, :2], colors="black", linewidths=1.4))
+            ax.add_collection(LineCollection(p[s.edges, :2], colors="black",
+                                             linewidths=max(0.6, 1.4 * scale)))
     if len(s.lines):
         lines = LineCollection(p[s.lines, :2], linewidths=3.0, capstyle="round")
         if values is None:
@@ -274,3 +292,34 @@ def _face_colours(p: np.ndarray, faces: np.ndarray, values: np.ndarray | None, c
 
 def _close(fig: Any) -> None:
     _pyplot().close(fig)
+
+
+PREVIEW_FRAMES = 20
+"""``gmrules run --preview`` draws at most this many frames, evenly spaced, the last one
+included."""
+
+PREVIEW_WIDTH = 360
+"""The width of ``preview.gif``, pixels."""
+
+
+def preview_gif(series: str | os.PathLike, overwrite: bool = False,
+                view: str = "auto") -> tuple[str, int]:
+    """Write ``preview.gif`` beside the ``.pvd`` ``series``: a few of its frames, small.
+
+    Returns:
+        ``(path, frames drawn)``.
+
+    Raises:
+        as :func:`render_png`.
+    """
+    from gmrules.engine.mesh.series import series_frames
+
+    frames = series_frames(series)
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), PREVIEW_FRAMES))
+                      .round().astype(np.int64))
+    chosen = [frames[int(i)] for i in picks]
+    out = os.path.join(os.path.dirname(os.path.abspath(series)), "preview.gif")
+    name = os.path.splitext(os.path.basename(series))[0]
+    render_gif(chosen, out, Picture(view=view, width=PREVIEW_WIDTH), name, overwrite,
+               frame_ms=max(_GIF_FRAME_MS, 2000 // len(chosen)))
+    return out, len(chosen)
