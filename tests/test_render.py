@@ -90,6 +90,15 @@ def test_default_output_beside_the_series_and_views(runs: dict[str, Path],
         _assert_drawn(series.with_suffix(".png"), (300, 225))
 
 
+def test_a_lone_vtu_frame_is_drawn(runs: dict[str, Path], tmp_path: Path) -> None:
+    """A frame given on its own has no time: the title is its name; the default picture
+    goes beside it."""
+    (frame,) = sorted(runs["jelly"].parent.glob("jelly_*.vtu"))[-1:]
+    assert series_frames(frame)[0].t is None
+    assert main(["render", str(frame), "--view", "x"]) == 0
+    _assert_drawn(frame.with_suffix(".png"), (800, 600))
+
+
 def test_a_gif_holds_the_selected_frames(rope: Path, tmp_path: Path) -> None:
     out = tmp_path / "rope.gif"
     assert main(["render", str(rope), "-o", str(out)]) == 0

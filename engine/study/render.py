@@ -225,8 +225,8 @@ def _figure(scene: _Scene, picture: Picture, name: str) -> tuple[Any, Any]:
             artist.remove()
         _draw_frame(ax, scene, i, picture, cmap, norm)
         t = scene.frames[i].t
-        when = f"t = {t:.4g} s" if t is not None else os.path.basename(scene.frames[i].path)
-        ax.set_title(f"{name}   {when}" if name else when)
+        title = name or os.path.splitext(os.path.basename(scene.frames[i].path))[0]
+        ax.set_title(f"{title}   t = {t:.4g} s" if t is not None else title)
 
     return fig, draw
 
