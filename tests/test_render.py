@@ -9,6 +9,7 @@ hand.  Bad inputs give ``gmrules: error:`` lines.
 
 from __future__ import annotations
 
+import itertools
 import sys
 from pathlib import Path
 
@@ -104,6 +105,12 @@ def test_a_gif_holds_the_selected_frames(rope: Path, tmp_path: Path) -> None:
     assert main(["render", str(rope), "-o", str(out)]) == 0
     with Image.open(out) as im:
         assert im.n_frames == 4 and im.size == (480, 360)
+        shots = []
+        for i in range(4):
+            im.seek(i)
+            shots.append(np.asarray(im.convert("RGB"), dtype=np.float64))
+    for a, b in itertools.pairwise(shots):  # the rope swings: each frame differs
+        assert np.abs(a - b).sum(axis=2).astype(bool).mean() > 0.002
     assert main(["render", str(rope), "-o", str(out), "--frames", "::2"]) == 0
     with Image.open(out) as im:
         assert im.n_frames == 2

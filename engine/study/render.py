@@ -109,9 +109,8 @@ def render_gif(frames: Sequence[Frame], path: str | os.PathLike, picture: Pictur
     scene = _Scene(frames, picture)
     fig, draw = _figure(scene, picture, name)
     images = []
-    for i in range(len(frames)):
-        draw(i)
-        fig.canvas.draw()
+    for redraw in _frames_on(fig, draw, len(frames)):
+        redraw()
         rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
         images.append(Image.fromarray(rgb).quantize(colors=255, dither=Image.Dither.NONE))
     _close(fig)
@@ -123,6 +122,34 @@ def render_gif(frames: Sequence[Frame], path: str | os.PathLike, picture: Pictur
 
     atomic_write(out, write, "picture", overwrite)
     return out
+
+
+def _frames_on(fig: Any, draw: Any, n: int) -> list[Any]:
+    """One callable per frame that leaves frame i drawn on the canvas.  The layout is
+    computed once and what does not change (axes, ticks, colour bar) drawn once; each frame
+    then draws only its mesh and its title over that background (blitting: the mesh stays
+    inside the axes, 5 % from their edges, so nothing it covers is redrawn)."""
+    ax = fig.axes[0]
+    draw(n - 1)
+    fig.canvas.draw()  # the layout, with a title and a mesh in place
+    fig.set_layout_engine("none")  # keeps the positions it computed
+    for artist in [*ax.collections]:
+        artist.remove()
+    ax.title.set_visible(False)
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
+    ax.title.set_visible(True)
+
+    def frame(i: int) -> Any:
+        def redraw() -> None:
+            fig.canvas.restore_region(background)
+            draw(i)
+            for artist in [*ax.collections, ax.title]:
+                ax.draw_artist(artist)
+
+        return redraw
+
+    return [frame(i) for i in range(n)]
 
 
 class _Scene:
