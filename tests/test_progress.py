@@ -70,6 +70,7 @@ def _assert_bar(text: str) -> None:
 
 
 def test_the_bar_appears_on_a_terminal(tmp_path: Path) -> None:
+    pytest.importorskip("tqdm")
     text = _stderr_of(_command(tmp_path), tty=True)
     _assert_bar(text)
     assert "\r" in text and "%|" in text  # tqdm's bar, redrawn in place
@@ -103,6 +104,7 @@ class _Terminal(io.StringIO):
 
 
 def test_progress_bar_choice() -> None:
+    pytest.importorskip("tqdm")
     info = lambda: (0.5, 3)  # noqa: E731
     assert progress_bar(io.StringIO(), info) is None  # not a terminal
     assert progress_bar(_Terminal(), info, quiet=True) is None
@@ -120,3 +122,8 @@ def test_built_in_bar_line_and_warnings() -> None:
     assert "\r[#####     ] 5/10 steps  t = 0.25 s" in text and "7 rewrites" in text
     assert "\r\033[Kgmrules: warning: something\n" in text  # the bar's line cleared first
     assert "\r[##########] 10/10 steps" in text and text.endswith("\n")
+
+
+def test_without_tqdm_the_choice_is_the_built_in_bar(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # import tqdm: ImportError
+    assert isinstance(progress_bar(_Terminal(), lambda: (0.0, 0)), ProgressBar)

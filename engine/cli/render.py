@@ -56,8 +56,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "present); none: one plain colour")
     parser.add_argument("--view", choices=("auto", "iso", "x", "y", "z"), default="auto",
                         help="look along x, y or z (from the + side), or iso; auto "
-                             "(default): along the axis a flat first frame lies across "
-                             "(z for a cloth in the xy plane), else iso")
+                             "(default): face-on to a flat first frame (along z for a "
+                             "cloth in the xy plane), else iso")
     parser.add_argument("--frames", type=frames_argument, metavar="a:b:k",
                         help="the frames to draw (Python slice of the frame numbers; "
                              "a .png shows the last of them)")

@@ -53,8 +53,8 @@ class Picture:
     Attributes:
         field: the field to colour by; ``""``: the default (``vel`` if the frame has it,
             else its first field, else none); None: no field (one plain colour).
-        view: a key of :data:`VIEWS`, or ``auto``: along the axis in which the first frame
-            is flat (a cloth in the xy plane is seen along z), else ``iso``.
+        view: a key of :data:`VIEWS`, or ``auto``: face-on to a flat first frame (along z
+            for a cloth in the xy plane, see :func:`auto_view`), else ``iso``.
         width: width of the picture, pixels (the height is 3/4 of it).
         edges: draw every polygon's edges (open edges are always drawn).
         cmap: a matplotlib colormap name.
