@@ -272,3 +272,21 @@ def test_the_blank_check_fails_on_a_picture_without_its_mesh(
     assert main(["render", str(runs["tearing_cloth"]), "-o", str(out)]) == 0
     with pytest.raises(AssertionError):
         _assert_drawn(out, (800, 600))
+
+
+def test_polygons_of_several_sizes_are_padded_and_drawn(tmp_path: Path) -> None:
+    """A hexagon and a triangle (a polygon block and a triangle block, as gmrules writes a
+    face of six sides): the triangle is padded to six corners, 6 + 3 open edges."""
+    ring = [[np.cos(a), np.sin(a), 0.0] for a in np.linspace(0, 2 * np.pi, 7)[:-1]]
+    points = np.array([*ring, [1.5, 0, 0], [2.5, 0, 0], [2.5, 1, 0]])
+    mesh = meshio.Mesh(points, [("polygon", np.array([[0, 1, 2, 3, 4, 5]])),
+                                ("triangle", np.array([[6, 7, 8]]))],
+                       point_data={"T": np.arange(9.0)})
+    frame = tmp_path / "shapes.vtu"
+    mesh.write(frame)
+    s = surface_of(meshio.read(frame))
+    assert s.faces.tolist() == [[0, 1, 2, 3, 4, 5], [6, 7, 8, 8, 8, 8]]
+    assert s.sizes.tolist() == [6, 3] and len(s.edges) == 9
+    np.testing.assert_allclose(field_on(mesh, s, "T")[0], [2.5, 7.0])
+    assert main(["render", str(frame), "--color", "T"]) == 0
+    _assert_drawn(frame.with_suffix(".png"), (800, 600))
