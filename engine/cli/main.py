@@ -45,6 +45,7 @@ from gmrules.engine.cli import convert as cli_convert
 from gmrules.engine.cli import explain as cli_explain
 from gmrules.engine.cli import import_jme as cli_import_jme
 from gmrules.engine.cli import info as cli_info
+from gmrules.engine.cli import render as cli_render
 from gmrules.engine.cli import run as cli_run
 from gmrules.engine.cli import sweep as cli_sweep
 from gmrules.engine.errors import GmrulesWarning
@@ -66,6 +67,7 @@ SUBCOMMANDS: dict[str, ModuleType] = {
     "sweep": cli_sweep,
     "convert": cli_convert,
     "import-jme": cli_import_jme,
+    "render": cli_render,
 }
 
 
