@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gmrules.engine.run import Runner, RunOptions, explain
+from gmrules.engine.run import options as run_options
 from gmrules.engine.run.scene import setup_scene
 from gmrules.rules.check import check_text
 from gmrules.rules.parser import parse
@@ -71,14 +72,18 @@ def test_mass_is_conserved_and_the_union_of_touched_cells_re_runs(tmp_path: Path
     np.testing.assert_allclose(mass, _from_scratch(runner), rtol=1e-12, atol=0)
 
 
-def test_init_re_runs_and_dt_is_checked_once_per_program(tmp_path: Path) -> None:
+def test_init_re_runs_and_dt_is_checked_once_per_program(tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    monkeypatch.setattr(run_options, "STABILITY_GAP", 1)  # an estimate after every event
     one = _run(tmp_path, PROGRAM)
     # once at the start, then once per step's event (two rules each)
     assert one.report.rules["init:lump_mass"].calls == 1 + 3
     assert len(one.report.stability) == 1 + 3
     two = _run(tmp_path, "apply unsew_faces once\n        apply triangle_1to3 once")
     assert two.report.rules["init:lump_mass"].calls == 1 + 2 * 3
-    assert len(two.report.stability) == 1 + 2 * 3
+    # two events in one step share one estimate even with a gap of one step
+    assert len(two.report.stability) == 1 + 3
     # the same rewrites, so the same mesh and masses
     np.testing.assert_array_equal(one.gmap.values("mass"), two.gmap.values("mass"))
 
@@ -140,3 +145,17 @@ attribute tally(v: vertex) { v.k = 1 }
 def test_each_rule_is_checked_as_a_single_apply(scene: str, code: str) -> None:
     diags = check_text(HEAD + f"scene s {{ mesh grid(2, 2)\n {scene} }}\n", "x.rules")
     assert [d.code for d in diags if d.severity == "error"] == [code]
+
+
+def test_estimates_after_rewrites_are_at_least_the_gap_apart(tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch
+                                                             ) -> None:
+    """Rewrites at steps 0, 1, 2: the estimate of step 0 comes right after the initial one,
+    so it is owed, shared by the three events and made at the end of the run (step 3); with
+    a gap of 2, the events of steps 0 and 2 owe theirs to step 2, then the end."""
+    default = _run(tmp_path, PROGRAM)
+    assert [s.step for s in default.report.stability] == [0, 3]
+    monkeypatch.setattr(run_options, "STABILITY_GAP", 2)
+    two = _run(tmp_path, PROGRAM)
+    assert [s.step for s in two.report.stability] == [0, 2, 3]
+    np.testing.assert_array_equal(default.gmap.values("pos"), two.gmap.values("pos"))

@@ -31,6 +31,7 @@ import numpy as np
 from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.errors import DivergenceError
 from gmrules.engine.run import bridge
+from gmrules.engine.run import options as run_options
 from gmrules.engine.run.fusing import Fusion
 from gmrules.engine.run.guard import EnergyGuard, divergence_error, nonfinite
 from gmrules.engine.run.integrate import fusable, integrate_arrays, integrate_in_place
@@ -80,6 +81,7 @@ class StepItems:
         self._timed = True  # this step runs its items one by one
         self._no_match_settled: set[int] = set()  # warned, or known to match
         self._warm = WarmStart()  # the last stability estimate's vectors
+        self.stability_due: int | None = None  # the step at which a rewrite's estimate is owed
         self._counted_s = 0.0  # time counted in the report by items, s
         self.jacobian_step: JacobianStep | None = None  # a Jacobian-based integrator's
         self._stage_t: float | None = None  # an integrator's stage time, while it asks
@@ -216,7 +218,25 @@ class StepItems:
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
         self._check_finite(item.name, self.gmap.embeddings)
-        self.stability_check(self.step)
+        self._stability_after_rewrite()
+
+    def _stability_after_rewrite(self) -> None:
+        """Re-estimate the stable time step now, or owe it until the last estimate is
+        :data:`~gmrules.engine.run.options.STABILITY_GAP` steps old (see there)."""
+        done = self.report.stability
+        last = done[-1].step if done else None
+        if last is None or self.step - last >= run_options.STABILITY_GAP:
+            self.stability_due = None
+            self.stability_check(self.step)
+        elif self.stability_due is None:
+            self.stability_due = last + run_options.STABILITY_GAP
+
+    def owed_stability(self, final: bool = False) -> None:
+        """Make the estimate a rewrite owes, when it is due (or, with ``final``, at all)."""
+        due = self.stability_due
+        if due is not None and (final or self.step >= due):
+            self.stability_due = None
+            self.stability_check(self.step)
 
     def _apply_one(self, part: PlanItem) -> Any:
         """Apply one rule and count it; the cells it touched (orbit type -> cell ids), or

@@ -9,13 +9,22 @@ from dataclasses import dataclass, field
 from gmrules.engine.run.guard import ENERGY_FACTOR, ENERGY_WINDOW
 from gmrules.engine.run.stability import AUTO_DT_FRACTION
 
-__all__ = ["AUTO_DT_FRACTION", "FUSE_MIN_STEPS", "TIMED_EVERY", "RunOptions"]
+__all__ = ["AUTO_DT_FRACTION", "FUSE_MIN_STEPS", "STABILITY_GAP", "TIMED_EVERY", "RunOptions"]
 
 FUSE_MIN_STEPS = 100
 """With ``fuse=None``, a run of this many steps or more runs its step fused."""
 
 TIMED_EVERY = 100
 """A fused run times its items one by one on one step in this many (and on its first)."""
+
+STABILITY_GAP = 100
+"""Steps between two estimates of the stable time step made after rewrites.  A rewrite
+re-estimates at once when the last estimate is at least this many steps old; otherwise the
+estimate is owed, and made when it is (the rewrites in between share it), or at the end of
+the run.  An estimate costs tens to hundreds of steps (finite-difference Lanczos products of
+the force items), and tears come in bursts: the tearing cloth tears in 41 of its 2000 steps
+(steps 185 to 637), which share 6 estimates instead of making 41.  The estimate only informs (a warning when dt is above the
+limit); the energy guard stops a run that diverges, whenever it does."""
 
 
 @dataclass

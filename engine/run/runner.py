@@ -156,6 +156,7 @@ class Runner(StepItems):
             raise
         self.step += 1
         self.t = t_good + self.dt
+        self.owed_stability()
 
     def _fuse(self, total: int) -> None:
         # a step that rewrites the topology keeps a whole copy, never the fused run
@@ -238,6 +239,7 @@ class Runner(StepItems):
                     self._checkpoint()
                 if self.opt.progress is not None:
                     self.opt.progress(self.step, total)
+            self.owed_stability(final=True)
             self._checkpoint()
         finally:
             self.outputs.close()
