@@ -127,6 +127,7 @@ import numba
 import numpy as np
 from gmrules.engine.compile.threads import choose_threads, run_threads
 from gmrules.engine.run import Runner, RunOptions, bridge
+from gmrules.engine.run import options as run_options
 from gmrules.engine.run.last_good import LastGood
 from gmrules.engine.run.scene import setup_scene
 
@@ -398,6 +399,9 @@ def tear(shipped: Path, n: int, fraction: float, settle: int, repeat: int, plain
 
 
 def main(argv: list[str] | None = None) -> int:
+    # every tear step pays its own stability estimate: the runner's STABILITY_GAP (estimates
+    # after rewrites at most every 100 steps) would move it out of the timed step
+    run_options.STABILITY_GAP = 0
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=100, help="squares per side (-p n=...)")
     p.add_argument("--fraction", type=float, default=0.01, help="edges torn by the batch")
