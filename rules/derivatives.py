@@ -10,6 +10,12 @@ taken, as automatic-differentiation tools do.  Comparisons and boolean operators
 tangent.  So a built-in whose expansion is made of these operations is differentiable for
 free; :func:`differentiable` says which ones are (those without a numba expansion are not).
 
+A built-in may instead bring a rule of its own (:func:`call_rule`: the closed-form tangent of
+``polar`` and ``eigvalsh``, :mod:`gmrules.rules.spectral_tangents`): the derivative kernels
+then emit its value by its expansion without tangents and its tangent by the rule, rather
+than differentiate every statement of the expansion (the unrolled Jacobi sweeps of
+``polar`` gave a kernel whose compile did not finish in 10 minutes).
+
 The expression text is generated code from fixed templates (never user text); it is parsed
 with :mod:`ast` to be differentiated, never evaluated here.
 
@@ -24,8 +30,10 @@ import functools
 from collections.abc import Callable
 
 from gmrules.rules.builtins import BUILTINS
+from gmrules.rules.spectral_tangents import CALL_RULES, CallRule
 
-__all__ = ["NotDifferentiable", "Tangent", "derive", "differentiable", "no_derivative"]
+__all__ = ["CallRule", "NotDifferentiable", "Tangent", "call_rule", "derive", "differentiable",
+           "no_derivative"]
 
 Tangent = dict[int, str]
 """Direction -> the tangent's expression text; a missing direction is 0."""
@@ -179,6 +187,13 @@ def derive(expr: str, leaf: Leaf) -> Tangent:
     return _Deriver(leaf).tangent(tree.body)
 
 
+def call_rule(name: str, sig: int) -> CallRule | None:
+    """The tangent rule of signature ``sig`` of built-in ``name`` as a whole, or None when its
+    derivative is that of its expansion's statements."""
+    rule = CALL_RULES.get(name)
+    return rule if rule is not None and len(BUILTINS[name].sigs) == 1 and sig == 0 else None
+
+
 def _probe(name: str, sig: int) -> bool:
     """Whether the expansion of signature ``sig`` of built-in ``name`` differentiates, with
     every argument component an input direction of its own."""
@@ -202,8 +217,16 @@ def _probe(name: str, sig: int) -> bool:
         tangents[out] = {d: f"{out}_{d}" for d in derive(expr, tangents.get)}
         return out
 
+    def plain(expr: str) -> str:  # a statement that is not differentiated
+        made[0] += 1
+        return f"t{made[0]}"
+
+    rule = call_rule(name, sig)
     try:
-        expand(args, emit)
+        if rule is None:
+            expand(args, emit)
+        else:
+            rule(args, [[tangents[c] for c in a] for a in args], plain)
     except NotDifferentiable:
         return False
     return True

@@ -9,7 +9,11 @@ direction the value depends on.  The directions are the M components of the inpu
 earlier rule computed) at each distinct cell (path, orbit) the rule reads it from: for K such
 cells there are M·K directions, direction ``M k + b`` being component b at read cell k.
 Every built-in whose expansion is made of differentiable elementary operations gets a
-derivative this way; a conditional takes the tangent of its branch.
+derivative this way; a conditional takes the tangent of its branch.  A built-in with a
+tangent rule of its own (:func:`gmrules.rules.derivatives.call_rule`: ``polar``,
+``eigvalsh``) is emitted by its expansion without tangents, then the rule's tangents from its
+arguments' ones: the Jacobi sweeps of ``polar`` are not differentiated statement by
+statement.
 
 For the S stores of a row into the output embedding (``force``, or a value of T components),
 the kernel writes ``jac[row, s, a, k, b]`` = ∂(component a of store s's value)/∂(component b
@@ -44,7 +48,7 @@ from gmrules.engine.compile.kernels import KernelError
 from gmrules.engine.compile.threads import parallel_loops
 from gmrules.rules import ir
 from gmrules.rules.builtins import BUILTINS
-from gmrules.rules.derivatives import NotDifferentiable, Tangent, derive
+from gmrules.rules.derivatives import CallRule, NotDifferentiable, Tangent, call_rule, derive
 
 if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel, Topology
@@ -106,6 +110,12 @@ class _DerivCodegen(_Codegen):
             tangent = derive(expr, self.tan.get)
         except NotDifferentiable as exc:
             raise NoDerivativeError(self.k.name, f"the operation {exc}") from None
+        self._set_tangent(name, tangent)
+        return name
+
+    def _set_tangent(self, name: str, tangent: Tangent) -> None:
+        """Record ``name``'s tangent, each direction's expression by a statement of its own
+        (``name_d``) unless it is a name or a number."""
         out: Tangent = {}
         for d, e in tangent.items():
             if _simple(e):
@@ -115,12 +125,29 @@ class _DerivCodegen(_Codegen):
                 self.line(f"{out[d]} = {e}")
         if out:
             self.tan[name] = out
-        return name
 
     def _node(self, node: ir.Node) -> list[str]:
-        if isinstance(node, ir.Call) and BUILTINS[node.func].expand[node.sig] is None:
-            raise NoDerivativeError(self.k.name, f"{node.func}()")
+        if isinstance(node, ir.Call):
+            if BUILTINS[node.func].expand[node.sig] is None:
+                raise NoDerivativeError(self.k.name, f"{node.func}()")
+            rule = call_rule(node.func, node.sig)
+            if rule is not None:
+                return self._call(node, rule)
         return super()._node(node)
+
+    def _call(self, node: ir.Call, rule: CallRule) -> list[str]:
+        """A built-in with a tangent rule: its statements, not differentiated, then the
+        rule's tangents; each result component gets a name of its own, so that no tangent
+        is recorded on an argument's name or a literal."""
+        args = [self.comps(a) for a in node.args]
+        dargs = [[self.tan.get(c, {}) for c in a] for a in args]
+        value, tangents = rule(args, dargs, super().emit)
+        out = []
+        for c, t in zip(value, tangents, strict=True):
+            name = super().emit(c)
+            self._set_tangent(name, t)
+            out.append(name)
+        return out
 
     def _reduce(self, node: ir.Reduce) -> list[str]:
         if node.emb == self.wrt:
