@@ -191,7 +191,9 @@ class Call:
 
 @dataclass(frozen=True)
 class Cond:
-    """``if(cond, a, b)``: both branches are computed, the row picks one."""
+    """``if(cond, a, b)``: both branches are computed, the row picks one (the numba back end
+    computes only the branch taken when ``cond`` is the same in every row: constants and
+    parameters)."""
 
     type: str
     cond: Node

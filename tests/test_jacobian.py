@@ -403,8 +403,9 @@ def test_the_checker_knows_the_jacobian_integrators() -> None:
 
 def test_differentiable_builtins() -> None:
     """A built-in without a numba expansion has no derivative (none today); every one made
-    of elementary operations has one, the unrolled Jacobi sweeps of eigh, eigvalsh and polar
-    included (probing them once inlined every tangent's text and ran out of memory)."""
+    of elementary operations has one, the unrolled Jacobi sweeps of eigh included (probing
+    them once inlined every tangent's text and ran out of memory), and polar and eigvalsh
+    by their own tangent rules."""
     no_numba = {n for n, b in BUILTINS.items() if all(e is None for e in b.expand)}
     assert no_derivative() == no_numba
     for name in ("norm", "normalize", "inv", "det", "qr_rotation", "atan2", "clamp", "abs",
@@ -423,14 +424,13 @@ scene s {{
 
 
 @pytest.mark.parametrize("rule", [
-    "tet_corotational", "tet_stvk", "tet_neohookean",
-    pytest.param("tet_corotational_polar", marks=pytest.mark.slow)])  # a long compile
+    "tet_corotational", "tet_stvk", "tet_neohookean", "tet_corotational_polar"])
 @pytest.mark.parametrize("dx", [0.0, 0.05], ids=["at-rest", "deformed"])
 def test_the_std_tet_models_against_finite_differences(tmp_path: Path, rule: str,
                                                        dx: float) -> None:
-    """The std/fem_tet models' stiffness, through qr_rotation, polar (its unrolled Jacobi
-    sweeps, at rest on F = I where every singular value is repeated), Green strain and the
-    neo-Hookean log term."""
+    """The std/fem_tet models' stiffness, through qr_rotation, polar (its tangent rule, at
+    rest on F = I where every singular value is repeated), Green strain and the neo-Hookean
+    log term."""
     st = state(tmp_path, FEM_TET.format(rule=rule), overrides={"young": 1e3, "poisson": 0.3})
     x0 = np.array(st.gmap.values("pos"), dtype=np.float64)
     x = x0 + dx * np.random.default_rng(3).standard_normal(x0.shape)

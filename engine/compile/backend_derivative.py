@@ -94,6 +94,7 @@ class _DerivCodegen(_Codegen):
         self.wrt_cells = cells
         self.size = ir.SIZES[k.emb_type(wrt)[0]]
         self.tan: dict[str, Tangent] = {}
+        self._sides: list[list[Tangent]] = []  # the tangents of the branches being joined
 
     def cell(self, path: int, orbit: tuple[int, ...]) -> str:
         name = super().cell(path, orbit)
@@ -148,6 +149,29 @@ class _DerivCodegen(_Codegen):
             self._set_tangent(name, t)
             out.append(name)
         return out
+
+    def _save(self) -> tuple[Any, ...]:
+        return (*super()._save(), dict(self.tan))
+
+    def _restore(self, saved: tuple[Any, ...]) -> None:
+        super()._restore(saved)
+        self.tan = saved[2]
+
+    def _join(self, out: list[str], values: list[str]) -> None:
+        super()._join(out, values)
+        self._sides.append([self.tan.get(v, {}) for v in values])
+
+    def _joined(self, out: list[str], sides: list[list[str]]) -> None:
+        """Each result's tangent in every direction either branch's has, 0 in the other."""
+        got = self._sides[-2:]
+        del self._sides[-2:]
+        pad = "    " * (self.depth + 1)
+        for j, o in enumerate(out):
+            dirs = sorted(got[0][j].keys() | got[1][j].keys())
+            for lines, tangents in zip(sides, got, strict=True):
+                lines += [f"{pad}{o}_{d} = {tangents[j].get(d, '0.0')}" for d in dirs]
+            if dirs:
+                self.tan[o] = {d: f"{o}_{d}" for d in dirs}
 
     def _reduce(self, node: ir.Reduce) -> list[str]:
         if node.emb == self.wrt:

@@ -132,6 +132,26 @@ def is_row_cell(k: ir.KernelIR, path: int, orbit: tuple[int, ...]) -> bool:
     return not k.paths[path].alphas and tuple(orbit) == tuple(k.orbit)
 
 
+def _lets_read(node: ir.Node) -> set[int]:
+    """The lets an expression reads directly."""
+    return {n.index for n in ir.walk(node) if isinstance(n, ir.LetRef)}
+
+
+def uniform(node: ir.Node, lets: Sequence[ir.Node]) -> bool:
+    """Whether an expression has the same value in every row: made of constants and
+    parameters (the clock included), through lets of such values, never an embedding or a
+    hoisted value."""
+    todo, seen = [node], set()
+    while todo:
+        for n in ir.walk(todo.pop()):
+            if isinstance(n, ir.Read | ir.Reduce | ir.HoistRef):
+                return False
+            if isinstance(n, ir.LetRef) and n.index not in seen:
+                seen.add(n.index)
+                todo.append(lets[n.index])
+    return True
+
+
 def plan_layout(k: ir.KernelIR) -> Layout:
     """The argument layout and write plans of a kernel."""
     orbit_of = {n: o for n, _, o in k.embeddings}
@@ -278,6 +298,8 @@ class _Codegen:
         if isinstance(node, ir.Binary):
             return self._binary(node)
         if isinstance(node, ir.Cond):
+            if uniform(node.cond, self.k.lets):
+                return self._branch(node)
             c = self.comps(node.cond)[0]
             a, b = self.comps(node.a), self.comps(node.b)
             return [self.emit(f"{x} if {c} else {y}") for x, y in zip(a, b, strict=True)]
@@ -286,6 +308,50 @@ class _Codegen:
         if expand is None:
             raise UnsupportedError(self.k.name, node.func)
         return list(expand([self.comps(a) for a in node.args], self.emit))
+
+    def _branch(self, node: ir.Cond) -> list[str]:
+        """``if(c, a, b)`` with a condition the same in every row (:func:`uniform`): an
+        ``if``/``else`` statement that computes only the branch taken, each branch's values
+        copied into names of the result.  What a branch computed is forgotten after it (its
+        names are not defined on the other path); the lets both branches read are computed
+        before the statement."""
+        c = self.comps(node.cond)[0]
+        a_lets, b_lets = _lets_read(node.a), _lets_read(node.b)
+        for j in sorted(a_lets & b_lets):
+            self.comps(ir.LetRef(self.k.lets[j].type, j))
+        out = [self.fresh() for _ in range(ir.SIZES[node.type])]
+        outer, sides = self.lines, []
+        for side in (node.a, node.b):
+            saved = self._save()
+            self.lines = []
+            self.depth += 1
+            values = self.comps(side)
+            self._join(out, values)
+            sides.append(self.lines)
+            self.depth -= 1
+            self._restore(saved)
+        self.lines = outer
+        self._joined(out, sides)
+        self.line(f"if {c}:")
+        self.lines += sides[0] or ["    " * (self.depth + 1) + "pass"]
+        self.line("else:")
+        self.lines += sides[1] or ["    " * (self.depth + 1) + "pass"]
+        return out
+
+    def _save(self) -> tuple[Any, ...]:
+        """What a branch of :meth:`_branch` may add and must forget."""
+        return dict(self.memo), dict(self.loaded)
+
+    def _restore(self, saved: tuple[Any, ...]) -> None:
+        self.memo, self.loaded = saved[0], saved[1]
+
+    def _join(self, out: list[str], values: list[str]) -> None:
+        """The end of a branch of :meth:`_branch`: its values into the result's names."""
+        for o, v in zip(out, values, strict=True):
+            self.line(f"{o} = {v}")
+
+    def _joined(self, out: list[str], sides: list[list[str]]) -> None:
+        """After both branches of :meth:`_branch` are generated (a hook for subclasses)."""
 
     def _binary(self, node: ir.Binary) -> list[str]:
         a, b = self.comps(node.left), self.comps(node.right)
