@@ -4,18 +4,21 @@ solves, and the rotation chosen by ``param corot_polar``.
 
 Tolerances.  Derived Jacobians against the finite-difference provider
 (engine/run/fd_jacobian.py, central differences with h = ε^(1/3) (1 + max |x|) ≈ 1e-5 m):
-1e-6 of the largest entry; the differences are good to about h² |f'''| / |f'| + ε |f| / h
-≈ 1e-9 relative here (measured: 3e-10 to 6e-9).  The closed-form tangent is exact for the
-computed R, itself within 1e-13 of the SVD's (tests/test_numba_eigen.py).  Static answers:
-polar and QR co-rotational tets are both linear elasticity to first order in the displacement
-gradient, so they differ from each other and from tet_linear by O(|∇u|) relatively: at a tip
-sag of 1e-4 of the length, 1e-3 relative.
+1e-6 of the largest entry; the differences are good to about h² |f‴| / |f′| + ε |f| / h
+(measured: 7e-10 to 5e-8 relative, the largest on inverted tets and eigvalsh, where
+Richardson-extrapolated differences agree with the derived Jacobian to 1e-9: the provider's
+own truncation).  The closed-form tangent is exact for the computed R, itself within 1e-13
+of the SVD's (tests/test_numba_eigen.py).  Static answers: polar and QR co-rotational tets
+are both linear elasticity to first order in the displacement gradient, so they differ from
+each other and from tet_linear by O(|∇u|) relatively: at a tip sag of 5.6e-5 of the length,
+tolerance 1e-3 (measured: 1.2e-5 against QR, 2.8e-5 against tet_linear).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -80,9 +83,22 @@ scene s {{
 """
 
 
-def _state(tmp_path: Path, rule: str, extra: str = "", **params: float) -> StepItems:
+SHEET = """gmap 2
+use "std/fem_tri"
+param young = 1e3, poisson = 0.3, thickness = 0.01
+{extra}
+scene s {{
+    mesh grid(3, 2, size=(0.3, 0.2))
+    init {{ rest_state; tri_rest }}
+    step {{ force = vec3(gx, gy, gz) * mass; {rule}; integrate implicit_euler }}
+}}
+"""
+
+
+def _state(tmp_path: Path, rule: str, extra: str = "", scene: str = SCENE, **params: float
+           ) -> StepItems:
     path = tmp_path / "scene.rules"
-    path.write_text(SCENE.format(rule=rule, extra=extra), encoding="utf-8")
+    path.write_text(scene.format(rule=rule, extra=extra), encoding="utf-8")
     st = StepItems(setup_scene(path, overrides=params), RunOptions())
     for item in st.plan.init:
         st.run_kernel(item)
@@ -236,9 +252,10 @@ def test_implicit_euler_steps_of_the_polar_cantilever(tmp_path: Path) -> None:
 def _forces(tmp_path: Path, rule: str, f: np.ndarray, backend: str, **params: float
             ) -> np.ndarray:
     path = tmp_path / "forces.rules"
-    path.write_text(SCENE.format(rule=rule, extra=""), encoding="utf-8")
+    tri = rule.startswith("tri")
+    path.write_text((SHEET if tri else SCENE).format(rule=rule, extra=""), encoding="utf-8")
     setup = setup_scene(path, overrides=params)
-    for name in ("rest_state", "tet_rest", rule):
+    for name in ("rest_state", "tri_rest" if tri else "tet_rest", rule):
         if name == rule:
             x = np.asarray(setup.gmap.values("pos"))
             setup.gmap.set_values("pos", x @ f.T)
@@ -248,16 +265,18 @@ def _forces(tmp_path: Path, rule: str, f: np.ndarray, backend: str, **params: fl
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_corot_polar_picks_the_rotation(tmp_path: Path, backend: str) -> None:
-    """On a sheared box (F = I + 0.4 e_x e_yᵀ, where QR and polar rotations differ) the
-    forces of tet_corotational are tet_corotational_polar's with corot_polar = 1 and differ
-    from them with the default 0 (then, as before, the QR rotation's: checked against the
-    reference implementation in tests/test_std_fem_tet.py)."""
+@pytest.mark.parametrize("kind", ["tet", "tri"])
+def test_corot_polar_picks_the_rotation(tmp_path: Path, kind: str, backend: str) -> None:
+    """On a sheared box or sheet (F = I + 0.4 e_x e_yᵀ, where QR and polar rotations differ)
+    the forces of tet_corotational (tri_corotational) are tet_corotational_polar's with
+    corot_polar = 1 and differ from them with the default 0 (then, as before, the QR
+    rotation's: checked against the reference implementation in tests/test_std_fem_tet.py
+    and test_std_fem_tri.py)."""
     shear = np.eye(3)
     shear[0, 1] = 0.4
-    qr = _forces(tmp_path, "tet_corotational", shear, backend)
-    switched = _forces(tmp_path, "tet_corotational", shear, backend, corot_polar=1)
-    polar = _forces(tmp_path, "tet_corotational_polar", shear, backend)
+    qr = _forces(tmp_path, f"{kind}_corotational", shear, backend)
+    switched = _forces(tmp_path, f"{kind}_corotational", shear, backend, corot_polar=1)
+    polar = _forces(tmp_path, f"{kind}_corotational_polar", shear, backend)
     scale = np.abs(polar).max()
     np.testing.assert_allclose(switched, polar, rtol=0, atol=1e-12 * scale)
     assert np.abs(qr - polar).max() > 0.01 * scale
@@ -270,3 +289,61 @@ def test_corot_polar_jacobian(tmp_path: Path) -> None:
     x0 = np.array(st.gmap.values("pos"), dtype=np.float64)
     x = x0 @ STATES["rotated"].T + 0.005 * np.random.default_rng(4).standard_normal(x0.shape)
     assert _against_fd(st, x) <= RTOL
+
+
+@pytest.mark.parametrize("rule", ["tri_corotational_polar", "tri_corotational"])
+def test_polar_membranes_against_the_fd_provider(tmp_path: Path, rule: str) -> None:
+    """std/fem_tri's polar membrane (and tri_corotational with corot_polar = 1), the sheet
+    rotated, stretched and moved out of its plane."""
+    st = _state(tmp_path, rule, scene=SHEET, corot_polar=1)
+    x0 = np.array(st.gmap.values("pos"), dtype=np.float64)
+    f = STATES["rotated"] @ np.diag([1.2, 0.9, 1.0])
+    x = x0 @ f.T + 0.01 * np.random.default_rng(5).standard_normal(x0.shape)
+    assert _against_fd(st, x) <= RTOL
+
+
+UNIFORM = """gmap 2
+use "std/mass_spring"
+param c = 1.0
+attribute pick(v: vertex) {
+    let active = c > 0.5
+    let inner = if(c > 1.5, 3 * v.pos, 2 * v.pos)
+    v.force += if(active, inner * v.pos.x, vec3(1, 2, 3))
+}
+scene s {
+    mesh grid(2, 1)
+    init { rest_state }
+    step { force = vec3(0, 0, 0); pick; integrate implicit_euler }
+}
+"""
+
+
+@pytest.mark.parametrize(("c", "factor"), [(0.0, 0.0), (1.0, 2.0), (2.0, 3.0)])
+def test_an_if_on_parameters_is_a_branch(tmp_path: Path, c: float, factor: float) -> None:
+    """``if`` on a parameter (directly or through a let, nested): the numba kernel and its
+    derivative kernel hold an ``if``/``else`` statement; the force is k x x_x with
+    k = factor (0: the constant branch, no tangent), its Jacobian
+    ∂(k x x_x)/∂x = k (x_x I + x e_xᵀ), and the numpy back end agrees."""
+    path = tmp_path / "pick.rules"
+    path.write_text(UNIFORM, encoding="utf-8")
+    setup = setup_scene(path, overrides={"c": c})
+    low = bridge.lower_item(setup.symbols.attributes["pick"], setup.symbols)
+    prog = DerivativeProgram(low.ir, "pos")
+    assert prog.source is not None
+    assert len(re.findall(r"^ +if t[0-9]+:$", prog.source, flags=re.MULTILINE)) == 2
+    forces = []
+    for backend in ("numba", "numpy"):
+        setup.gmap.set_values("force", np.zeros_like(np.asarray(setup.gmap.values("pos"))))
+        bridge.compile_item(low, backend).run(setup.gmap, setup.params)
+        forces.append(np.asarray(setup.gmap.values("force")))
+    x = np.asarray(setup.gmap.values("pos"))
+    want = factor * x * x[:, :1] if factor else np.tile([1.0, 2.0, 3.0], (len(x), 1))
+    np.testing.assert_allclose(forces[0], want, rtol=1e-15)
+    np.testing.assert_array_equal(forces[0], forces[1])
+    st = _state(tmp_path, "pick", scene=UNIFORM.replace("{", "{{").replace("}", "}}"), c=c)
+    x = x + 0.1 * np.random.default_rng(6).standard_normal(x.shape)
+    jac = derived_jacobian(st)(x, np.zeros_like(x)).dfdx.toarray()
+    for i in range(len(x)):
+        block = jac[3 * i:3 * i + 3, 3 * i:3 * i + 3]
+        ref = factor * (x[i, 0] * np.eye(3) + np.outer(x[i], [1.0, 0, 0]))
+        np.testing.assert_allclose(block, ref, rtol=1e-14, atol=1e-14)
