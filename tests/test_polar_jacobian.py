@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gmrules.engine.compile.backend_derivative import DerivativeProgram
+from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.compile.threads import run_threads
 from gmrules.engine.run import Runner, RunOptions, bridge
 from gmrules.engine.run.derived_jacobian import derived_jacobian
@@ -347,3 +348,35 @@ def test_an_if_on_parameters_is_a_branch(tmp_path: Path, c: float, factor: float
         block = jac[3 * i:3 * i + 3, 3 * i:3 * i + 3]
         ref = factor * (x[i, 0] * np.eye(3) + np.outer(x[i], [1.0, 0, 0]))
         np.testing.assert_allclose(block, ref, rtol=1e-14, atol=1e-14)
+
+
+FUSED = """gmap 3
+use "std/fem_tet"
+param young = 1e4, poisson = 0.3, dt = 1e-4
+scene beam {
+    mesh box(4, 2, 2, size=(0.8, 0.2, 0.2), kind="tet")
+    init { rest_state; tet_rest }
+    fix v.pos.x < 0.001
+    step { force = vec3(gx, gy, gz) * mass; tet_corotational; integrate symplectic_euler }
+}
+"""
+
+
+@pytest.mark.parametrize("corot_polar", [0.0, 1.0])
+def test_a_fused_step_with_the_branch_equals_the_unfused_run(tmp_path: Path,
+                                                            corot_polar: float) -> None:
+    """120 steps of tet_corotational fused (one generated function holding the if/else of
+    corot_polar) and one by one: bit for bit the same positions."""
+    path = tmp_path / "fused.rules"
+    path.write_text(FUSED, encoding="utf-8")
+    runs = []
+    for fuse in (True, False):
+        runner = Runner(setup_scene(path, overrides={"corot_polar": corot_polar}),
+                        RunOptions(steps=120, fuse=fuse))
+        runner.run()
+        runs.append(np.asarray(runner.gmap.values("pos")))
+        fused = sum(s.program.calls for s in runner.fusion.segments or ()
+                    if isinstance(s, FusedRun))
+        assert fused >= 118 if fuse else fused == 0
+    assert np.abs(runs[0] - np.asarray(runner.gmap.values("rest"))).max() > 1e-4
+    np.testing.assert_array_equal(runs[0], runs[1])
