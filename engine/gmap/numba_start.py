@@ -16,6 +16,7 @@ CPU target is already loaded.
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 __all__ = ["start"]
@@ -30,7 +31,7 @@ def start() -> None:
         return
     sys.modules[_LINALG] = None  # type: ignore[assignment]  # "import scipy.linalg" fails
     try:
-        __import__(_ARRAYMATH)
+        importlib.import_module(_ARRAYMATH)
     finally:
         if sys.modules.get(_LINALG, 0) is None:
             del sys.modules[_LINALG]
