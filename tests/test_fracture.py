@@ -1,0 +1,368 @@
+"""``std/fracture3d`` and ``std/fracture2d``: the stress criterion and the vertex split by a
+plane, and the two examples that use them.
+
+- The vertex stress against an analytic uniaxial stress state: a block stretched by ε along
+  an axis with the lateral contraction -ν ε (plane stress in 2D) carries σ = E ε a aᵀ, so
+  every vertex's largest eigenvalue is E ε and its eigenvector ±a.  Tolerances: 1e-9 · E ε
+  on the eigenvalue and on σ_v (the arithmetic of a few dozen operations and 4 Jacobi
+  sweeps: measured at 1e-15), 1e-9 on |n · a| - 1.
+- The split against an independent reference written here from the method's statement on
+  the generators' cell lists (no G-map navigation): the crown of each failing vertex, the
+  priority rule, and the resulting number of vertices (the stars of each point cut into
+  groups of cells joined through uncut faces) and of connected components (exact counts).
+- Batch = sequential and validity on random G-maps (``gmrules.testing.check_rule``).
+- The examples: after every step the G-map is valid, no float holds NaN/Inf (the helper
+  checks), the total mass is the initial one to 1e-12 relative, no element is inverted, and
+  the body ends in more connected components than it started with.
+- Momentum: a free, stretched block (no fixed vertex, no external force) that fractures
+  keeps its momentum to the helper's 1e-12 relative (internal forces sum to zero, a split
+  vertex's halves keep its velocity).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+from fem_cases import BACKENDS, rotation, run_rule, setup, vertex_of_point
+from gmrules.engine.gmap import GMap
+from gmrules.engine.mesh.generators import box_cells, grid_cells
+from gmrules.engine.rewrite.apply import apply_rule, load_rules
+from gmrules.rules.check import check_files
+from gmrules.rules.loader import std_folder
+from gmrules.testing import assert_conserves, check_rule
+from gmrules.testing.scenes import run_checked
+from gmrules.testing.strategies import assert_valid
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+E, NU, EPS = 2.0e5, 0.3, 1e-3
+TOUGH = 1.0
+
+
+@pytest.mark.parametrize("name", ["fracture2d", "fracture3d"])
+def test_std_fracture_files_check_clean(name: str) -> None:
+    with importlib.resources.as_file(std_folder() / f"{name}.rules") as path:
+        assert check_files([path]) == []
+
+
+# ----------------------------------------------------------------- the vertex stress
+
+
+def _uniaxial(rest: np.ndarray, q: np.ndarray, dim: int) -> np.ndarray:
+    """Positions (V, 3) of the rest points stretched by EPS along x, contracted by -ν EPS
+    across (y, and z in 3D), then rotated by q (3, 3)."""
+    lateral = [1 - NU * EPS] * 2 if dim == 3 else [1 - NU * EPS, 1.0]
+    return (rest * np.array([1 + EPS, *lateral])) @ q.T
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(("dim", "rule", "turned"), [
+    (3, "tet_stress", False), (3, "tet_stress_corotational", True),
+    (2, "tri_stress", False), (2, "tri_stress_corotational", True)])
+def test_vertex_stress_of_a_uniaxial_stretch(tmp_path: Path, backend: str, dim: int,
+                                             rule: str, turned: bool) -> None:
+    """σ_v = E ε a aᵀ at every vertex, its largest eigenvalue E ε, its eigenvector ±a (a the
+    stretch axis, turned by a rotation for the co-rotational rules)."""
+    if dim == 3:
+        s = setup(tmp_path, ["fracture3d"], 'box(3, 2, 2, size=(0.3, 0.2, 0.25), kind="tet")',
+                  3, f"young = {E}, poisson = {NU}")
+        rest_rules = ("rest_state", "tet_rest")
+    else:
+        s = setup(tmp_path, ["fracture2d"], 'grid(3, 2, size=(0.3, 0.2), tri="alternate")', 2,
+                  f"young = {E}, poisson = {NU}")
+        rest_rules = ("rest_state", "tri_rest")
+    for name in rest_rules:
+        run_rule(s, name, "numpy")
+    q = rotation(np.array([1.0, 2.0, -0.5]), 0.7) if turned else np.eye(3)
+    g = s.gmap
+    g.set_values("pos", _uniaxial(np.asarray(g.values("rest")), q, dim))
+    run_rule(s, rule, backend)
+    run_rule(s, "vertex_stress", backend)
+    a = q[:, 0]
+    sig = E * EPS
+    vs = np.asarray(g.values("vsigma"))
+    assert np.max(np.abs(vs - sig * np.outer(a, a))) <= 1e-9 * sig
+    assert np.max(np.abs(np.asarray(g.values("frac_stress")) - sig)) <= 1e-9 * sig
+    n = np.asarray(g.values("frac_normal"))
+    assert np.max(np.abs(np.abs(n @ a) - 1)) <= 1e-9
+
+
+# ------------------------------------------------------- the split, against a reference
+
+
+def _faces_of(cells: np.ndarray) -> list[tuple[tuple[int, ...], int]]:
+    """(sorted facet, cell) for every facet of every cell (triangles: edges; tets: faces)."""
+    k = cells.shape[1]
+    return [(tuple(sorted(np.delete(c, i))), ci) for ci, c in enumerate(cells)
+            for i in range(k)]
+
+
+def _reference_split(points: np.ndarray, cells: np.ndarray, stress: np.ndarray,
+                     normal: np.ndarray, toughness: float) -> tuple[int, int]:
+    """Vertices and connected components after one batch of vertex splits (the method as
+    stated in std/fracture3d's header, on a cell list).
+
+    A facet shared by two cells is on the crown of its vertex p when p fails (stress >
+    toughness) and the cells' centroids lie on opposite sides (side ≥ 0 or < 0) of the plane
+    through p with p's normal; p can split if it has a crown facet; p splits if, moreover,
+    its stress is the largest of the vertices that can split among those of its cells.
+    Every crown facet of a splitting vertex is cut.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    centroid = points[cells].mean(axis=1)
+    shared: dict[tuple[int, ...], list[int]] = {}
+    for f, c in _faces_of(cells):
+        shared.setdefault(f, []).append(c)
+    pairs = {f: cs for f, cs in shared.items() if len(cs) == 2}
+
+    def side(c: int, p: int) -> bool:
+        return float(np.dot(centroid[c] - points[p], normal[p])) >= 0
+
+    crown = {p: [f for f, (a, b) in pairs.items() if p in f and side(a, p) != side(b, p)]
+             if stress[p] > toughness else [] for p in range(len(points))}
+    can = np.array([bool(crown[p]) for p in range(len(points))])
+    open_ = np.where(can, stress, 0.0)
+    ring = np.zeros(len(points))
+    for c in cells:
+        ring[c] = np.maximum(ring[c], open_[c].max())
+    cut = {f for p in range(len(points)) if can[p] and open_[p] >= ring[p] for f in crown[p]}
+    kept = [cs for f, cs in pairs.items() if f not in cut]
+    rows = np.array([a for a, _ in kept] + [b for _, b in kept], dtype=np.int64)
+    cols = np.array([b for _, b in kept] + [a for a, _ in kept], dtype=np.int64)
+    n = len(cells)
+    graph = coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    components = connected_components(graph, directed=False)[0]
+    vertices = 0
+    for p in range(len(points)):
+        star = [ci for ci, c in enumerate(cells) if p in c]
+        local = {ci: i for i, ci in enumerate(star)}
+        links = [(local[a], local[b]) for f, (a, b) in pairs.items()
+                 if p in f and f not in cut]
+        r = np.array([i for i, _ in links] + [j for _, j in links], dtype=np.int64)
+        q = np.array([j for _, j in links] + [i for i, _ in links], dtype=np.int64)
+        sub = coo_matrix((np.ones(r.size), (r, q)), shape=(len(star), len(star)))
+        vertices += connected_components(sub, directed=False)[0]
+    return vertices, components
+
+
+def _split_once(s, backend: str, vid: np.ndarray, stress: np.ndarray, normal: np.ndarray
+                ) -> GMap:
+    """Set the vertices' fracture stress and normal (generator point order), run the crown
+    and ring rules on ``backend`` and apply fracture_split once."""
+    g = s.gmap
+    fs = np.zeros(g.count_cells("vertex"))
+    fn = np.zeros((fs.size, 3))
+    fs[vid], fn[vid] = stress, normal
+    g.set_values("frac_stress", fs)
+    g.set_values("frac_normal", fn)
+    g.set_values("frac_open", np.zeros_like(fs))
+    run_rule(s, "fracture_crown", backend)
+    run_rule(s, "fracture_ring", backend)
+    apply_rule(g, "fracture_split", s.symbols, params=s.params)
+    assert_valid(g)
+    return g
+
+
+CASES_3D = [(2, 1, 1), (2, 2, 1), (2, 2, 2)]
+CASES_2D = [(3, 3, "alternate"), (4, 3, "right"), (3, 2, "cross")]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("n", CASES_3D)
+@pytest.mark.parametrize("seed", range(3))
+def test_split_of_tets_matches_the_reference(tmp_path: Path, backend: str, n, seed: int
+                                             ) -> None:
+    """Random fracture stresses and planes on a small box of tets (every vertex on the
+    boundary in (2, 1, 1); an interior vertex in (2, 2, 2)): the vertex and component
+    counts after one batch are the reference's."""
+    size = (0.2 * n[0], 0.2 * n[1], 0.2 * n[2])
+    spec = f'box({n[0]}, {n[1]}, {n[2]}, size=({size[0]}, {size[1]}, {size[2]}), kind="tet")'
+    s = setup(tmp_path, ["fracture3d"], spec, 3, f"toughness = {TOUGH}")
+    points, cells = box_cells(*n, size, "tet")
+    tets = cells["tetra"]
+    rng = np.random.default_rng(seed)
+    stress = rng.uniform(0.0, 3.0, len(points))
+    normal = rng.normal(size=(len(points), 3))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    g = _split_once(s, backend, vertex_of_point(s.gmap, points), stress, normal)
+    expected = _reference_split(points, tets, stress, normal, TOUGH)
+    assert (g.count_cells("vertex"), g.n_components()) == expected
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("n", CASES_2D)
+@pytest.mark.parametrize("seed", range(3))
+def test_split_of_triangles_matches_the_reference(tmp_path: Path, backend: str, n,
+                                                  seed: int) -> None:
+    """The same on triangle grids (vertices of valence 4, 6 and 8, interior and boundary)."""
+    w, h, tri = n
+    size = (0.1 * w, 0.1 * h)
+    s = setup(tmp_path, ["fracture2d"], f'grid({w}, {h}, size=({size[0]}, {size[1]}), '
+              f'tri="{tri}")', 2, f"toughness = {TOUGH}")
+    points, cells = grid_cells(w, h, size, tri)
+    rng = np.random.default_rng(seed)
+    stress = rng.uniform(0.0, 3.0, len(points))
+    angle = rng.uniform(0.0, 2 * np.pi, len(points))
+    normal = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1)
+    g = _split_once(s, backend, vertex_of_point(s.gmap, points), stress, normal)
+    expected = _reference_split(points, cells["triangle"], stress, normal, TOUGH)
+    assert (g.count_cells("vertex"), g.n_components()) == expected
+
+
+def _two_triangles(tmp_path: Path) -> tuple:
+    points = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=np.float64)
+    path = tmp_path / "two.vtu"
+    meshio.write(path, meshio.Mesh(points, [("triangle", np.array([[0, 1, 2], [0, 2, 3]]))]))
+    s = setup(tmp_path, ["fracture2d"], f'"{path}"', 2, f"toughness = {TOUGH}")
+    return s, points
+
+
+@pytest.mark.parametrize(("normal", "vertices", "components"), [
+    ((1, -1, 0), 6, 2),     # across the shared edge AC: the two triangles come apart
+    ((1, 1, 0), 4, 1),      # along it: both centroids on one side, nothing is cut
+])
+def test_two_triangles_split_at_a_boundary_vertex(tmp_path: Path, normal, vertices: int,
+                                                  components: int) -> None:
+    """Triangles ABC and ACD sharing the diagonal AC; A (a boundary vertex) fails.  Its
+    plane across AC puts the centroids (2/3, 1/3) and (1/3, 2/3) on opposite sides: AC is
+    unsewn, and since the cut reaches the boundary at both ends, A and C both split."""
+    s, points = _two_triangles(tmp_path)
+    stress = np.array([2.0, 0.0, 0.0, 0.0])
+    n = np.zeros((4, 3))
+    n[0] = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
+    g = _split_once(s, "numpy", vertex_of_point(s.gmap, points), stress, n)
+    assert (g.count_cells("vertex"), g.n_components()) == (vertices, components)
+    assert g.count_cells("edge") == (6 if components == 2 else 5)
+
+
+def test_only_the_largest_stress_of_a_ring_splits(tmp_path: Path) -> None:
+    """Two failing vertices of one tetrahedron: only the more stressed one splits in the
+    step (its plane x = 0.2 through the middle layer of box(2, 1, 1)), the other waits."""
+    s = setup(tmp_path, ["fracture3d"], 'box(2, 1, 1, size=(0.4, 0.2, 0.2), kind="tet")', 3,
+              f"toughness = {TOUGH}")
+    points, cells = box_cells(2, 1, 1, (0.4, 0.2, 0.2), "tet")
+    mid = np.flatnonzero(np.isclose(points[:, 0], 0.2))
+    tets = cells["tetra"]
+    share = [(a, b) for a in mid for b in mid
+             if a < b and any(a in t and b in t for t in tets)]
+    a, b = share[0]
+    stress = np.zeros(len(points))
+    stress[a], stress[b] = 3.0, 2.0
+    normal = np.tile([1.0, 0.0, 0.0], (len(points), 1))
+    g = _split_once(s, "numpy", vertex_of_point(s.gmap, points), stress, normal)
+    alone = stress.copy()
+    alone[b] = 0.0
+    assert (g.count_cells("vertex"), g.n_components()) == _reference_split(
+        points, tets, alone, normal, TOUGH)
+    assert g.count_cells("vertex") > len(points)
+
+
+# ---------------------------------------------------------- batch = sequential, validity
+
+
+def _random_fracture_data(g: GMap) -> None:
+    """Random crown flags, fracture stresses and rings, so that the guard holds somewhere."""
+    rng = np.random.default_rng(g.size)
+    crown = (1, 3) if g.dim == 3 else (2,)
+    top = "volume" if g.dim == 3 else "face"
+    g.add_embedding("crown", "float", crown,
+                    values=rng.integers(0, 2, g.count_cells(crown)).astype(np.float64))
+    g.add_embedding("frac_open", "float", "vertex",
+                    values=rng.uniform(0, 1, g.count_cells("vertex")))
+    g.add_embedding("frac_ring", "float", top, values=rng.uniform(0, 1, g.count_cells(top)))
+
+
+@pytest.mark.parametrize(("name", "dim"), [("std/fracture2d", 2), ("std/fracture3d", 3)])
+def test_fracture_split_on_random_gmaps(name: str, dim: int) -> None:
+    check_rule("fracture_split", load_rules(name), dim=dim, max_examples=12, max_cells=10,
+               prepare=_random_fracture_data)
+
+
+# ------------------------------------------------------------------------- the examples
+
+
+def _orientation(g: GMap) -> np.ndarray:
+    """Per top cell, det [x1-x0, x2-x0, (x3-x0 | n)] at ``pos`` times the same at ``rest``
+    (from each cell's representative dart): > 0 where the element is not inverted."""
+    top = "volume" if g.dim == 3 else "face"
+    d = g.one_dart_per_cell(top)
+    corners = [d, g.alpha(d, 0), g.alpha(d, 1, 0)] + ([g.alpha(d, 2, 1, 0)] if g.dim == 3
+                                                     else [])
+    vid = g.cell_index("vertex").labels
+    out = np.ones(d.size)
+    for name in ("pos", "rest"):
+        x = np.asarray(g.values(name))[[vid[c] for c in corners]]
+        e1, e2 = x[1] - x[0], x[2] - x[0]
+        if g.dim == 3:
+            out *= np.einsum("ij,ij->i", np.cross(e1, e2), x[3] - x[0])
+        else:
+            out *= np.cross(e1, e2)[:, 2]
+    return out
+
+
+def _check_example(name: str, steps: int) -> None:
+    """Run the example (its own parameters, ``steps`` steps) and check after every step:
+    valid, finite (run_checked), mass to 1e-12, no inverted element; components grow."""
+    state: dict[str, float] = {}
+
+    def check(g: GMap, step: int) -> None:
+        mass = float(np.asarray(g.values("mass")).sum())
+        state.setdefault("mass", mass)
+        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
+        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
+        state["components"] = g.n_components()
+
+    run = run_checked(EXAMPLES / f"{name}.rules", "fracture_split", check, steps=steps,
+                      backend="numba")
+    assert run.steps == steps
+    assert state["components"] >= 2
+
+
+def test_fracturing_beam_breaks(tmp_path: Path) -> None:
+    """The shipped beam breaks below its clamp by step 560 (t = 0.112 s, 1.1 g)."""
+    _check_example("fracturing_beam", 560)
+
+
+def test_tearing_sheet_tears_in_two() -> None:
+    """The shipped sheet tears across from its notch by step 420 (t = 0.084 s)."""
+    _check_example("tearing_sheet", 420)
+
+
+FREE_BLOCK = """gmap 3
+use "std/fracture3d"
+use "std/mass3d"
+param young = 1e5, poisson = 0.3, density = 1000, toughness = 2e3, rate = 2.0
+param dt = 0.0002
+attribute stretching(v: vertex) {
+    v.vel = vec3(rate * (v.pos.x - 0.15), 0.1, -0.05)
+}
+scene free_block {
+    mesh box(3, 1, 1, size=(0.3, 0.1, 0.1), kind="tet")
+    init { rest_state; tet_rest; corner_mass; lump_mass; stretching }
+    step {
+        force = vec3(0, 0, 0)
+        tet_corotational
+        integrate symplectic_euler
+        tet_stress_corotational
+        vertex_stress
+        fracture_crown
+        fracture_ring
+        apply fracture_split
+    }
+    run 150 steps
+}
+"""
+
+
+def test_fracture_conserves_momentum_and_mass(tmp_path: Path) -> None:
+    """A free block stretched along x by its initial velocity (plus a drift) fractures; no
+    fixed vertex and no external force: momentum and mass stay the initial ones."""
+    path = tmp_path / "free_block.rules"
+    path.write_text(FREE_BLOCK)
+    assert_conserves(path, "fracture_split", "momentum", steps=150)
+    assert_conserves(path, "fracture_split", "mass", steps=150)
