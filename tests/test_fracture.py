@@ -14,9 +14,11 @@ plane, and the two examples that use them.
 - The examples: after every step the G-map is valid, no float holds NaN/Inf (the helper
   checks), the total mass is the initial one to 1e-12 relative, no element is inverted, and
   the body ends in more connected components than it started with.
-- Momentum: a free, stretched block (no fixed vertex, no external force) that fractures
-  keeps its momentum to the helper's 1e-12 relative (internal forces sum to zero, a split
-  vertex's halves keep its velocity).
+- O'Brien & Hodgins' separation tensor against an independent numpy implementation of its
+  formula (1e-9 of its largest entry), and its rotation with a co-rotational body.
+- Momentum: a free, stretched block (no fixed vertex, no external force) that fractures by
+  either criterion keeps its momentum to the helper's 1e-12 relative (internal forces sum
+  to zero, a split vertex's halves keep its velocity).
 """
 
 from __future__ import annotations
@@ -88,6 +90,121 @@ def test_vertex_stress_of_a_uniaxial_stretch(tmp_path: Path, backend: str, dim: 
     assert np.max(np.abs(np.asarray(g.values("frac_stress")) - sig)) <= 1e-9 * sig
     n = np.asarray(g.values("frac_normal"))
     assert np.max(np.abs(np.abs(n @ a) - 1)) <= 1e-9
+
+
+# ----------------------------------------------------- the separation tensor (O'Brien)
+
+
+def _m(f: np.ndarray) -> np.ndarray:
+    """m(f) = f fᵀ / |f| (0 for f = 0), for f (..., d)."""
+    n = np.linalg.norm(f, axis=-1)[..., None, None]
+    return np.where(n > 0, f[..., :, None] * f[..., None, :] / np.where(n > 0, n, 1), 0.0)
+
+
+def _separation_reference(rest: np.ndarray, x: np.ndarray, cells: np.ndarray,
+                          c: float) -> np.ndarray:
+    """O'Brien & Hodgins' separation tensor (V, d, d) of linear P1 simplices (tets in 3D,
+    triangles in the plane, of thickness c; c = 1 in 3D), from the formulas: σ = 2 μ ε +
+    λ tr(ε) I (λ* of plane stress in 2D), σ⁺ from its positive eigenvalues, the nodal forces
+    -V σ± D⁻ᵀ (corner 0: minus their sum), ς = ½ (-m(F⁺) + Σ m(f⁺) + m(F⁻) - Σ m(f⁻))."""
+    d = cells.shape[1] - 1
+    mu = E / (2 * (1 + NU))
+    lam = E * NU / ((1 + NU) * (1 - 2 * NU))
+    if d == 2:
+        lam = 2 * lam * mu / (lam + 2 * mu)
+        rest, x = rest[:, :2], x[:, :2]
+    dm = np.stack([rest[cells[:, i]] - rest[cells[:, 0]] for i in range(1, d + 1)], axis=2)
+    ds = np.stack([x[cells[:, i]] - x[cells[:, 0]] for i in range(1, d + 1)], axis=2)
+    dmi = np.linalg.inv(dm)
+    vol = np.abs(np.linalg.det(dm)) / (6 if d == 3 else 2) * c
+    grad = ds @ dmi
+    eps = (grad + np.swapaxes(grad, 1, 2)) / 2 - np.eye(d)
+    sig = 2 * mu * eps + lam * np.trace(eps, axis1=1, axis2=2)[:, None, None] * np.eye(d)
+    w, v = np.linalg.eigh(sig)
+    plus = np.einsum("eij,ej,ekj->eik", v, np.maximum(w, 0), v)
+    out = np.zeros((len(rest), d, d))
+    for part, sign in ((plus, 1.0), (sig - plus, -1.0)):
+        h = -vol[:, None, None] * part @ np.swapaxes(dmi, 1, 2)
+        f = np.concatenate([-h.sum(axis=2)[:, None, :], np.swapaxes(h, 1, 2)], axis=1)
+        total = np.zeros((len(rest), d))
+        summed = np.zeros((len(rest), d, d))
+        np.add.at(total, cells, f)
+        np.add.at(summed, cells, _m(f))
+        out += sign * (summed - _m(total)) / 2
+    return out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_separation_tensor_against_the_formula(tmp_path: Path, backend: str, dim: int
+                                               ) -> None:
+    """A random small displacement (tension and compression mixed): vertex_separation's ς
+    is the reference's to 1e-9 of its largest entry, and frac_stress its largest eigenvalue."""
+    rng = np.random.default_rng(7)
+    if dim == 3:
+        n, size = (3, 2, 2), (0.3, 0.2, 0.25)
+        s = setup(tmp_path, ["fracture3d"], f'box(3, 2, 2, size={size}, kind="tet")', 3,
+                  f"young = {E}, poisson = {NU}")
+        points, cells = box_cells(*n, size, "tet")
+        cells, rules, c = cells["tetra"], ("rest_state", "tet_rest", "tet_separation"), 1.0
+    else:
+        s = setup(tmp_path, ["fracture2d"], 'grid(3, 2, size=(0.3, 0.2), tri="alternate")', 2,
+                  f"young = {E}, poisson = {NU}, thickness = 0.002")
+        points, cells = grid_cells(3, 2, (0.3, 0.2), "alternate")
+        cells, rules, c = cells["triangle"], ("rest_state", "tri_rest", "tri_separation"), 0.002
+    vid = vertex_of_point(s.gmap, points)
+    g = s.gmap
+    x = points + 1e-3 * rng.normal(size=points.shape) * ([1, 1, 1] if dim == 3 else [1, 1, 0])
+    for name in rules[:2]:
+        run_rule(s, name, "numpy")
+    pos = np.empty_like(x)
+    pos[vid] = x
+    g.set_values("pos", pos)
+    for name in (rules[2], "corner_separation", "vertex_separation"):
+        run_rule(s, name, backend)
+    ref = np.zeros((len(points), 3, 3))
+    ref[:, :dim, :dim] = _separation_reference(points, x, cells, c)
+    got = np.asarray(g.values("vsigma"))[vid]
+    scale = np.abs(ref).max()
+    assert scale > 0
+    assert np.max(np.abs(got - ref)) <= 1e-9 * scale
+    lmax = np.linalg.eigvalsh(ref)[:, -1]
+    assert np.max(np.abs(np.asarray(g.values("frac_stress"))[vid] - lmax)) <= 1e-9 * scale
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_corotational_separation_turns_with_the_body(tmp_path: Path, dim: int) -> None:
+    """An affine stretch with tension along x and compression along y (F diagonal: R = I),
+    then turned by Q: the co-rotational ς is Q ς_ref Qᵀ (the linear reference unturned)."""
+    q = rotation(np.array([0.3, -1.0, 0.8]), 1.1)
+    strain = np.array([2e-3, -3e-3, 1e-3]) if dim == 3 else np.array([2e-3, -3e-3, 0.0])
+    if dim == 3:
+        s = setup(tmp_path, ["fracture3d"], 'box(2, 2, 2, size=(0.2, 0.2, 0.2), kind="tet")',
+                  3, f"young = {E}, poisson = {NU}")
+        points, cells = box_cells(2, 2, 2, (0.2, 0.2, 0.2), "tet")
+        cells, rules, c = cells["tetra"], ("rest_state", "tet_rest",
+                                           "tet_separation_corotational"), 1.0
+    else:
+        s = setup(tmp_path, ["fracture2d"], 'grid(2, 2, size=(0.2, 0.2), tri="right")', 2,
+                  f"young = {E}, poisson = {NU}, thickness = 0.002")
+        points, cells = grid_cells(2, 2, (0.2, 0.2), "right")
+        cells, rules, c = cells["triangle"], ("rest_state", "tri_rest",
+                                              "tri_separation_corotational"), 0.002
+    vid = vertex_of_point(s.gmap, points)
+    g = s.gmap
+    for name in rules[:2]:
+        run_rule(s, name, "numpy")
+    stretched = points * (1 + strain)
+    pos = np.empty_like(points)
+    pos[vid] = stretched @ q.T
+    g.set_values("pos", pos)
+    for name in (rules[2], "corner_separation", "vertex_separation"):
+        run_rule(s, name, "numpy")
+    ref = np.zeros((len(points), 3, 3))
+    ref[:, :dim, :dim] = _separation_reference(points, stretched, cells, c)
+    ref = q @ ref @ q.T
+    got = np.asarray(g.values("vsigma"))[vid]
+    assert np.max(np.abs(got - ref)) <= 1e-9 * np.abs(ref).max()
 
 
 # ------------------------------------------------------- the split, against a reference
@@ -359,10 +476,22 @@ scene free_block {
 """
 
 
-def test_fracture_conserves_momentum_and_mass(tmp_path: Path) -> None:
-    """A free block stretched along x by its initial velocity (plus a drift) fractures; no
-    fixed vertex and no external force: momentum and mass stay the initial ones."""
+CRITERIA = {  # the step's criterion rules, the toughness (Pa for stress, N for separation)
+    "stress": ("tet_stress_corotational\n        vertex_stress", 2e3),
+    "separation": ("tet_separation_corotational\n        corner_separation\n"
+                   "        vertex_separation", 3.0),
+}
+
+
+@pytest.mark.parametrize("criterion", sorted(CRITERIA))
+def test_fracture_conserves_momentum_and_mass(tmp_path: Path, criterion: str) -> None:
+    """A free block stretched along x by its initial velocity (plus a drift) fractures by
+    either criterion; no fixed vertex and no external force: momentum and mass stay the
+    initial ones."""
+    rules, toughness = CRITERIA[criterion]
     path = tmp_path / "free_block.rules"
-    path.write_text(FREE_BLOCK)
-    assert_conserves(path, "fracture_split", "momentum", steps=150)
+    path.write_text(FREE_BLOCK.replace("tet_stress_corotational\n        vertex_stress", rules)
+                    .replace("toughness = 2e3", f"toughness = {toughness}"))
+    run = assert_conserves(path, "fracture_split", "momentum", steps=150)
+    assert run.runner.gmap.n_components() > 1
     assert_conserves(path, "fracture_split", "mass", steps=150)
