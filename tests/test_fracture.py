@@ -36,7 +36,7 @@ from gmrules.engine.rewrite.apply import apply_rule, load_rules
 from gmrules.rules.check import check_files
 from gmrules.rules.loader import std_folder
 from gmrules.testing import assert_conserves, check_rule
-from gmrules.testing.scenes import run_checked
+from gmrules.testing.scenes import SceneRun, run_checked
 from gmrules.testing.strategies import assert_valid
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -422,7 +422,7 @@ def _orientation(g: GMap) -> np.ndarray:
     return out
 
 
-def _check_example(name: str, steps: int) -> None:
+def _check_example(name: str, steps: int) -> SceneRun:
     """Run the example (its own parameters, ``steps`` steps) and check after every step:
     valid, finite (run_checked), mass to 1e-12, no inverted element; components grow."""
     state: dict[str, float] = {}
@@ -438,11 +438,20 @@ def _check_example(name: str, steps: int) -> None:
                       backend="numba")
     assert run.steps == steps
     assert state["components"] >= 2
+    return run
 
 
 def test_fracturing_beam_breaks(tmp_path: Path) -> None:
-    """The shipped beam breaks below its clamp by step 560 (t = 0.112 s, 1.1 g)."""
-    _check_example("fracturing_beam", 560)
+    """The shipped beam breaks below its clamp by step 560 (t = 0.112 s, 1.1 g); after each
+    split the init items re-ran on the touched cells only, and the stable time step was
+    estimated again."""
+    run = _check_example("fracturing_beam", 560)
+    report = run.runner.report
+    events = len(report.stability) - 1
+    assert events >= 1
+    for item, total in (("init:tet_rest", 240), ("init:lump_mass", 99)):
+        assert report.rules[item].calls == 1 + events
+        assert 0 < report.rules[item].rows < total
 
 
 def test_tearing_sheet_tears_in_two() -> None:
