@@ -422,9 +422,10 @@ def _orientation(g: GMap) -> np.ndarray:
     return out
 
 
-def _check_example(name: str, steps: int) -> SceneRun:
-    """Run the example (its own parameters, ``steps`` steps) and check after every step:
-    valid, finite (run_checked), mass to 1e-12, no inverted element; components grow."""
+def _check_example(name: str, steps: int, **overrides: float) -> SceneRun:
+    """Run the example (its own parameters but ``overrides``, ``steps`` steps) and check
+    after every step: valid, finite (run_checked), mass to 1e-12, no inverted element;
+    components grow."""
     state: dict[str, float] = {}
 
     def check(g: GMap, step: int) -> None:
@@ -435,23 +436,29 @@ def _check_example(name: str, steps: int) -> SceneRun:
         state["components"] = g.n_components()
 
     run = run_checked(EXAMPLES / f"{name}.rules", "fracture_split", check, steps=steps,
-                      backend="numba")
+                      backend="numba", overrides=overrides)
     assert run.steps == steps
     assert state["components"] >= 2
     return run
 
 
 def test_fracturing_beam_breaks(tmp_path: Path) -> None:
-    """The shipped beam breaks below its clamp by step 560 (t = 0.112 s, 1.1 g); after each
-    split the init items re-ran on the touched cells only, and the stable time step was
-    estimated again."""
-    run = _check_example("fracturing_beam", 560)
+    """The shipped cantilever, loaded 2.5 times faster (ramp = 0.2 s), breaks at its clamp
+    by step 1000 (t = 0.2 s, 1 g); after each split the init items re-ran on the touched
+    cells only, and the stable time step was estimated again."""
+    run = _check_example("fracturing_beam", 1000, ramp=0.2)
     report = run.runner.report
     events = len(report.stability) - 1
     assert events >= 1
     for item, total in (("init:tet_rest", 240), ("init:lump_mass", 99)):
         assert report.rules[item].calls == 1 + events
         assert 0 < report.rules[item].rows < total
+
+
+@pytest.mark.slow
+def test_fracturing_beam_breaks_by_its_defaults(tmp_path: Path) -> None:
+    """The shipped cantilever as it is breaks by step 1950 (t = 0.39 s, 0.78 g)."""
+    _check_example("fracturing_beam", 1950)
 
 
 def test_tearing_sheet_tears_in_two() -> None:
