@@ -442,7 +442,7 @@ def _check_example(name: str, steps: int, **overrides: float) -> SceneRun:
     return run
 
 
-def test_fracturing_beam_breaks(tmp_path: Path) -> None:
+def test_fracturing_beam_breaks() -> None:
     """The shipped cantilever, loaded 2.5 times faster (ramp = 0.2 s), breaks at its clamp
     by step 1000 (t = 0.2 s, 1 g); after each split the init items re-ran on the touched
     cells only, and the stable time step was estimated again."""
@@ -456,7 +456,7 @@ def test_fracturing_beam_breaks(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_fracturing_beam_breaks_by_its_defaults(tmp_path: Path) -> None:
+def test_fracturing_beam_breaks_by_its_defaults() -> None:
     """The shipped cantilever as it is breaks by step 1950 (t = 0.39 s, 0.78 g)."""
     _check_example("fracturing_beam", 1950)
 
