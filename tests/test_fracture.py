@@ -462,8 +462,30 @@ def test_fracturing_beam_breaks_by_its_defaults() -> None:
 
 
 def test_tearing_sheet_tears_in_two() -> None:
-    """The shipped sheet tears across from its notch by step 420 (t = 0.084 s)."""
-    _check_example("tearing_sheet", 420)
+    """The shipped sheet tears across from its notch by step 380 (t = 0.076 s): two halves of
+    400 triangles."""
+    run = _check_example("tearing_sheet", 380)
+    assert run.runner.gmap.n_components() == 2
+
+
+def test_tearing_sheet_tears_by_the_averaged_stress(tmp_path: Path) -> None:
+    """The same sheet with the averaged-stress criterion (vertex_stress, toughness 5e3 Pa)
+    tears across too by step 420 (t = 0.084 s)."""
+    text = (EXAMPLES / "tearing_sheet.rules").read_text()
+    old = "        tri_separation_corotational\n        corner_separation\n" \
+          "        vertex_separation\n"
+    assert old in text
+    path = tmp_path / "tearing_sheet.rules"
+    path.write_text(text.replace(old, "        tri_stress_corotational\n        vertex_stress\n"))
+    state: dict[str, int] = {}
+
+    def check(g: GMap, step: int) -> None:
+        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
+        state["components"] = g.n_components()
+
+    run_checked(path, "fracture_split", check, steps=420, backend="numba",
+                overrides={"toughness": 5e3})
+    assert state["components"] >= 2
 
 
 FREE_BLOCK = """gmap 3
