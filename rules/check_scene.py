@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gmrules.rules import ast, types
-from gmrules.rules.check_common import did_you_mean, expression_type, orbit_text
+from gmrules.rules.check_common import did_you_mean, expression_type
 from gmrules.rules.check_jacobian import check_jacobian
 from gmrules.rules.check_new_cells import check_new_cells
 from gmrules.rules.symbols import Symbols
@@ -350,21 +350,11 @@ class _SceneChecker:
         if item.every is not None and item.every <= 0:
             self.error(item.span, "E-run-every", "'every' must be a positive number of steps",
                        "write, e.g.: every 10")
-        dim = self.symbols.dim
-        top = {1: "edge", 2: "face", 3: "volume"}.get(dim, "face")
-        writable = (ast.cell_orbit("vertex", dim), ast.cell_orbit(top, dim))
-        for name in item.write:
-            emb = self.symbols.embeddings.get(name)
-            if emb is None:
+        for name in item.write:  # every orbit can be written (rules/outputs.py)
+            if name not in self.symbols.embeddings:
                 self.error(item.span, "E-unknown-embedding",
                            f"'write {name}': unknown embedding '{name}'",
                            did_you_mean(name, self.symbols.embeddings, what="embeddings"))
-            elif tuple(sorted(emb.orbit)) not in {tuple(sorted(o)) for o in writable}:
-                self.error(item.span, "E-write-orbit",
-                           f"'write {name}': an output holds vertex and {top} values, and "
-                           f"'{name}' is on {orbit_text(tuple(emb.orbit), dim)}",
-                           f"write a {top} or vertex embedding computed from it, e.g. with "
-                           f"mean(...) in an attribute rule over {top}s")
         if item.write and item.path is None:
             self.warning(item.span, "W-write-without-output",
                          "'write' names embeddings but the run has no output file",

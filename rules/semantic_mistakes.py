@@ -293,11 +293,6 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "scene s { mesh grid(2, 2); init { integrate symplectic_euler } }\n",
         "an integrator in init"),
     SemanticMistake(
-        "E-write-orbit", "'write k': an output holds vertex and face values, and 'k' is on "
-        "<a0>",
-        'scene s { mesh grid(2, 2); run 10 steps every 1 -> "out.pvd" write pos, k }\n',
-        "writing an embedding on an orbit the output cannot hold"),
-    SemanticMistake(
         "W-no-integrate", "the step computes 'force' but has no 'integrate': nothing will move",
         "scene s { mesh grid(2, 2); step { force = vec3(0, -9.81, 0) } }\n",
         "forces that nothing integrates"),

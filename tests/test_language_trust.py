@@ -131,8 +131,10 @@ def test_init_cannot_apply_or_integrate(item: str) -> None:
     assert _codes(cloth(init=f"rest_state; {item}")) == [(9, "E-init-item")]
 
 
-def test_write_of_an_embedding_no_output_holds() -> None:
-    assert _codes(cloth(write="pos, strain")) == [(11, "E-write-orbit")]
+def test_write_of_an_embedding_on_any_orbit_checks() -> None:
+    """``strain`` is on <a0>: written as the cell data of a line block (rules/outputs.py)."""
+    assert _codes(cloth(write="pos, strain")) == []
+    assert _codes(cloth(write="pos, nope"))[0][1] == "E-unknown-embedding"
 
 
 def test_forces_without_integrate_warn() -> None:

@@ -35,6 +35,7 @@ import numpy as np
 from gmrules.engine.errors import MeshError
 from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.gmap.budget import mesh_bytes_per_dart
+from gmrules.engine.mesh.fields import CELL_ID, POINT_ID, TOP_CELL
 from gmrules.engine.mesh.notices import warn_dropped, warn_split_vertices
 from meshio._mesh import topological_dimension as meshio_dims
 
@@ -497,7 +498,9 @@ def build_gmap(points: np.ndarray, cells: CellsLike, budget: MemoryBudget | None
         what: the mesh's name in a refusal.
 
     Returns:
-        the G-map (with ``pos : vec3 on vertex``) and the maps back to the mesh.
+        the G-map (with ``pos : vec3 on vertex``, ``point_id : int on vertex`` and
+        ``cell_id : int`` on the top cell: the input point of each vertex and the input
+        cell of each top cell) and the maps back to the mesh.
 
     Raises:
         MeshError: ``"empty"`` (no line, face or volume), ``"unsupported"`` (e.g.
@@ -533,7 +536,19 @@ def build_gmap(points: np.ndarray, cells: CellsLike, budget: MemoryBudget | None
                                 * b.tpl.n_darts for b in blocks if b.tpl is not None])
     cell_ids = np.concatenate([b.offset + np.arange(b.cells.shape[0], dtype=np.int64)
                                for b in blocks])
+    _add_ids(g, vertex_point, cell_dart, cell_ids)
     return MeshBuild(g, dart_point, vertex_point, cell_dart, cell_ids, np.concatenate(inverted))
+
+
+def _add_ids(g: GMap, vertex_point: np.ndarray, cell_dart: np.ndarray,
+             cell_ids: np.ndarray) -> None:
+    """The ``point_id`` and ``cell_id`` embeddings: each vertex's input point and each top
+    cell's input cell (int, default -1; see :mod:`~gmrules.engine.mesh.fields`)."""
+    g.add_embedding(POINT_ID, "int", "vertex", -1, values=vertex_point)
+    top = TOP_CELL[g.dim]
+    ids = np.full(g.count_cells(top), -1, dtype=np.int64)
+    ids[g.cell_index(top).labels[cell_dart]] = cell_ids
+    g.add_embedding(CELL_ID, "int", top, -1, values=ids)
 
 
 def _gmap_from_alphas(alpha: np.ndarray) -> GMap:

@@ -39,6 +39,7 @@ import numpy as np
 from gmrules.engine.errors import MeshError, OutputError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.build import signed_volume
+from gmrules.engine.mesh.fields import CELL_ID, POINT_ID, TOP_CELL, id_order, placed, settle_ids
 from gmrules.engine.mesh.files import MARK, atomic_write, describe_os_error
 from gmrules.engine.mesh.vtu import write_vtu
 
@@ -50,7 +51,6 @@ _VOLUME_TYPES = {(24, 0): ("tetra", 3), (24, 8): ("pyramid", 4), (12, 24): ("wed
 #: column order that flips a volume's orientation and keeps its vertex roles
 _FLIP = {"tetra": [0, 2, 1, 3], "pyramid": [0, 3, 2, 1, 4], "wedge": [0, 2, 1, 3, 5, 4],
          "hexahedron": [0, 3, 2, 1, 4, 7, 6, 5]}
-_TOP_CELL = {1: "edge", 2: "face", 3: "volume"}
 
 
 def _closed(g: GMap, alphas: Sequence[int], what: str) -> None:
@@ -146,7 +146,7 @@ def _walk_volume(name: str, d: np.ndarray, a0: np.ndarray, a1: np.ndarray, a2: n
 def _as_data(values: np.ndarray, type_: str) -> np.ndarray:
     if type_ == "mat3":
         return values.reshape(values.shape[0], 9)
-    if type_ == "bool":
+    if values.dtype == np.bool_:
         return values.astype(np.uint8)
     return values
 
@@ -166,7 +166,8 @@ def _select(g: GMap, names: Sequence[str] | None, orbit: str, kind: str) -> list
 
 
 def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
-              cell_data: Sequence[str] | None = None) -> meshio.Mesh:
+              cell_data: Sequence[str] | None = None,
+              data: Sequence[str] = ()) -> meshio.Mesh:
     """A meshio mesh of a G-map.
 
     Args:
@@ -174,35 +175,109 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
             tetrahedra, pyramids, wedges, hexahedra).
         point_data: vertex embeddings to write (default: all but ``pos``).
         cell_data: embeddings on the top cell (edge / face / volume) to write (default: all).
+        data: embeddings of any orbit, each where :func:`~gmrules.rules.outputs.output_place`
+            puts it (:mod:`~gmrules.engine.mesh.fields`): point data, cell data, or the cell
+            data of an extra ``line`` block of the edges (NaN on the other blocks, and face
+            or volume data NaN on it; their ints and bools become float64 then).
 
     Returns:
-        the mesh; points are the vertex cells in cell-id order, cells are grouped in blocks
-        by type.  ``mat3`` values are written as 9 components, ``bool`` as 0/1.
+        the mesh; points in ``point_id`` order and cells in ``cell_id`` order inside each
+        block of one type (:func:`~gmrules.engine.mesh.fields.settle_ids` first gives new
+        cells their ids), each array written as ``point_id`` / ``cell_id`` (-1 on a line
+        block of edges); without these embeddings, in cell-id order.  ``mat3`` values are
+        written as 9 components, ``bool`` as 0/1.
 
     Raises:
-        MeshError: ``"unsupported"`` (no ``pos``, open cells, other polyhedra, embedding on
-            another orbit), ``"spec"`` (unknown embedding name).
+        MeshError: ``"unsupported"`` (no ``pos``, open cells, other polyhedra, an embedding
+            of ``point_data`` / ``cell_data`` on another orbit), ``"spec"`` (unknown
+            embedding name).
     """
     g = gmap
     if "pos" not in g.embeddings or g.embeddings["pos"].orbit != g.orbit_type("vertex"):
         raise MeshError("cannot write a G-map without a 'pos' embedding on vertices",
                         reason="unsupported")
-    pos = g.values("pos")
-    vlab = g.embedding("pos").labels.astype(np.int64)
+    settle_ids(g)
+    porder = id_order(g, POINT_ID)
+    if porder is None:
+        porder = np.arange(g.count_cells("vertex"))
+    rank = np.empty_like(porder)
+    rank[porder] = np.arange(porder.size)
+    vlab = rank[g.embedding("pos").labels.astype(np.int64)]
+    pos = g.values("pos")[porder]
     if g.dim == 1:
         blocks, order = _line_cells(g, vlab)
     elif g.dim == 2:
         blocks, order = _face_cells(g, vlab)
     else:
         blocks, order = _volume_cells(g, vlab, pos)
-    pd = {n: _as_data(g.values(n), g.embeddings[n].type)
+    blocks, order = _in_id_order(g, blocks, order)
+    pd = {n: _as_data(g.values(n), g.embeddings[n].type)[porder]
           for n in _select(g, point_data, "vertex", "point data")}
-    splits = np.cumsum([len(c) for _, c in blocks])[:-1]
-    cd = {}
-    for n in _select(g, cell_data, _TOP_CELL[g.dim], "cell data"):
-        vals = _as_data(g.values(n), g.embeddings[n].type)[order]
-        cd[n] = np.split(vals, splits)
-    return meshio.Mesh(pos.copy(), blocks, point_data=pd, cell_data=cd)
+    cd = {n: _as_data(g.values(n), g.embeddings[n].type)[order]
+          for n in _select(g, cell_data, TOP_CELL[g.dim], "cell data")}
+    edges: dict[str, np.ndarray] = {}
+    for n in [POINT_ID, *data] if POINT_ID in g.embeddings else data:
+        place, values = placed(g, n)
+        values = _as_data(values, g.embeddings[n].type)
+        {"point": pd, "cell": cd, "edge": edges}[place][n] = \
+            values[porder] if place == "point" else values[order] if place == "cell" else values
+    if CELL_ID in g.embeddings:
+        cd[CELL_ID] = g.values(CELL_ID)[order]
+    sizes = [len(c) for _, c in blocks]
+    lines = _edge_lines(g, vlab) if edges else np.zeros((0, 2), np.int64)
+    if edges:
+        blocks.append(("line", lines))
+    return meshio.Mesh(pos.copy(), blocks, point_data=pd,
+                       cell_data=_per_block(cd, edges, sizes, len(lines)))
+
+
+def _in_id_order(g: GMap, blocks: list[tuple[str, np.ndarray]], order: np.ndarray
+                 ) -> tuple[list[tuple[str, np.ndarray]], np.ndarray]:
+    """Each block's cells sorted by ``cell_id`` (unchanged without it); ``order`` with them."""
+    if CELL_ID not in g.embeddings:
+        return blocks, order
+    ids = g.values(CELL_ID)
+    out, orders, start = [], [], 0
+    for name, cells in blocks:
+        mine = order[start:start + len(cells)]
+        sort = np.argsort(ids[mine], kind="stable")
+        out.append((name, cells[sort]))
+        orders.append(mine[sort])
+        start += len(cells)
+    return out, np.concatenate(orders) if orders else order
+
+
+def _edge_lines(g: GMap, vlab: np.ndarray) -> np.ndarray:
+    """The edges as lines (E, 2) of output points, in edge cell-id order."""
+    reps = g.cell_index("edge").reps.astype(np.int64)
+    return np.stack([vlab[reps], vlab[g.alphas[0, reps]]], axis=1)
+
+
+def _per_block(cd: dict[str, np.ndarray], edges: dict[str, np.ndarray], sizes: list[int],
+               n_edges: int) -> dict[str, list[np.ndarray]]:
+    """meshio's cell data (one array per block) of the top blocks of ``sizes`` and, when
+    ``edges`` holds data, of a last line block of ``n_edges`` lines; each array is filled
+    where it does not live with NaN (-1 for ``cell_id``)."""
+    splits = np.cumsum(sizes)[:-1]
+    out = {}
+    for n, vals in cd.items():
+        parts = np.split(vals, splits) if sizes else []
+        if edges:
+            parts.append(_blank(vals, n_edges, n == CELL_ID))
+            if n != CELL_ID:
+                parts = [p.astype(np.float64) for p in parts]
+        out[n] = parts
+    for n, vals in edges.items():
+        vals = vals.astype(np.float64)
+        out[n] = [_blank(vals, k, False) for k in sizes] + [vals]
+    return out
+
+
+def _blank(like: np.ndarray, n: int, is_id: bool) -> np.ndarray:
+    """``n`` rows of ``like``'s item shape: -1 (an id), else NaN."""
+    if is_id:
+        return np.full((n, *like.shape[1:]), -1, dtype=like.dtype)
+    return np.full((n, *like.shape[1:]), np.nan)
 
 
 # ------------------------------------------------------------------------ files
@@ -213,7 +288,8 @@ def _is_xdmf(path: str) -> bool:
 
 
 def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | None = None,
-               cell_data: Sequence[str] | None = None, overwrite: bool = False) -> str:
+               cell_data: Sequence[str] | None = None, overwrite: bool = False,
+               data: Sequence[str] = ()) -> str:
     """Write a G-map to one mesh file (format from the extension), atomically.
 
     XDMF files are written with inline XML data, but meshio's single-file XDMF writer imports
@@ -221,7 +297,8 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
     (``pip install 'gmrules[xdmf]'``); :class:`TimeSeriesWriter` does not.
 
     An existing file at ``path`` is replaced only if gmrules wrote it, or with
-    ``overwrite`` (:func:`~gmrules.engine.mesh.files.check_target`).
+    ``overwrite`` (:func:`~gmrules.engine.mesh.files.check_target`).  ``point_data``,
+    ``cell_data`` and ``data`` are those of :func:`to_meshio`.
 
     Returns:
         the path written.
@@ -236,7 +313,7 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
         raise MeshError(f"cannot write {path!r}: a single XDMF file needs h5py "
                         "(pip install 'gmrules[xdmf]'); write .vtu, or a .pvd/.xdmf time "
                         "series, without it", reason="unsupported")
-    mesh = to_meshio(gmap, point_data, cell_data)
+    mesh = to_meshio(gmap, point_data, cell_data, data)
     kwargs = {"data_format": "XML"} if _is_xdmf(path) else {}
 
     def write(tmp: str) -> None:
@@ -308,8 +385,9 @@ class TimeSeriesWriter:
             self.paths.append(path)
 
     def write(self, t: float, gmap: GMap, point_data: Sequence[str] | None = None,
-              cell_data: Sequence[str] | None = None) -> str:
-        """Write one frame at time ``t``; returns the file it went to.
+              cell_data: Sequence[str] | None = None, data: Sequence[str] = ()) -> str:
+        """Write one frame at time ``t``; returns the file it went to (the data are those
+        of :func:`to_meshio`).
 
         Raises:
             MeshError: ``"io"`` if writing fails (earlier frames stay intact).
@@ -317,19 +395,19 @@ class TimeSeriesWriter:
         if self.closed:
             raise MeshError(f"time series {self.path!r} is closed", reason="io")
         if self.format == "pvd":
-            out = self._write_vtu_frame(t, gmap, point_data, cell_data)
+            out = self._write_vtu_frame(t, gmap, point_data, cell_data, data)
         else:
-            out = self._write_xdmf_frame(t, to_meshio(gmap, point_data, cell_data))
+            out = self._write_xdmf_frame(t, to_meshio(gmap, point_data, cell_data, data))
         self.times.append(float(t))
         return out
 
     # -------------------------------------------------------------------- PVD
 
     def _write_vtu_frame(self, t: float, g: GMap, pd: Sequence[str] | None,
-                         cd: Sequence[str] | None) -> str:
+                         cd: Sequence[str] | None, data: Sequence[str]) -> str:
         stem = os.path.splitext(self.path)[0]
         frame = f"{stem}_{len(self._frames):06d}.vtu"
-        write_mesh(g, frame, pd, cd, self.overwrite)
+        write_mesh(g, frame, pd, cd, self.overwrite, data)
         self._note(frame)
         entries = [*self._frames, _pvd_entry(t, os.path.basename(frame))]
         self._write_index(entries)

@@ -31,23 +31,11 @@ class FrameOutput:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self.overwrite = overwrite
-        top = {1: "edge", 2: "face", 3: "volume"}[gmap.dim]
-        vertex, cell = gmap.orbit_type("vertex"), gmap.orbit_type(top)
-        self.point_data: list[str] = []
-        self.cell_data: list[str] = []
         for name in write:
-            if name == "pos":
-                continue
             if name not in gmap.embeddings:
                 raise SceneError(f"run ... write {name}: no embedding of that name")
-            orbit = gmap.embeddings[name].orbit
-            if orbit == vertex:
-                self.point_data.append(name)
-            elif orbit == cell:
-                self.cell_data.append(name)
-            else:
-                raise SceneError(f"run ... write {name}: outputs take vertex or {top} "
-                                 f"embeddings, and {name} is on {orbit}")
+        #: every orbit is written (gmrules.rules.outputs); points and cells in id order
+        self.data = [n for n in write if n != "pos"]
         self.series = TimeSeriesWriter(path, overwrite) \
             if path.suffix.lower() in SERIES_SUFFIXES else None
         self.files: list[str] = []
@@ -57,13 +45,12 @@ class FrameOutput:
     def write(self, t: float, gmap: GMap) -> str:
         """Write one frame atomically; returns the file that holds it."""
         if self.series is not None:
-            out = self.series.write(t, gmap, point_data=self.point_data,
-                                    cell_data=self.cell_data)
+            out = self.series.write(t, gmap, point_data=[], cell_data=[], data=self.data)
             files = list(self.series.paths)
         else:
             frame = self.path.with_name(f"{self.path.stem}_{self.frames:06d}{self.path.suffix}")
-            out = write_mesh(gmap, frame, point_data=self.point_data, cell_data=self.cell_data,
-                             overwrite=self.overwrite)
+            out = write_mesh(gmap, frame, point_data=[], cell_data=[],
+                             overwrite=self.overwrite, data=self.data)
             files = [*self.files, str(out)]
         self.files = list(dict.fromkeys(files))
         self.frames += 1

@@ -156,10 +156,10 @@ class Outputs:
 
                 folder = Path(os.path.abspath(self.folder))
                 folder.mkdir(parents=True, exist_ok=True)
-                point_data = sorted(set(kept) - {"pos"})
                 path = str(write_mesh(good, folder / f"{self.setup.name}_last_good.vtu",
-                                      point_data=point_data, cell_data=[],
-                                      overwrite=self.opt.overwrite))
+                                      point_data=[], cell_data=[],
+                                      overwrite=self.opt.overwrite,
+                                      data=sorted(set(kept) - {"pos"})))
                 self.report.outputs.append(path)
         except Exception as err:  # the divergence is the error to report; note the failure
             exc.args = (f"{exc.args[0]} (writing the last good state failed: {err})",)
