@@ -102,6 +102,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="total number of steps (default: the scene's run N steps)")
     parser.add_argument("--out", metavar="DIR",
                         help="write outputs under DIR instead of beside the scene file")
+    parser.add_argument("--format", choices=("xdmf", "pvd"),  # run.options.FORMATS
+                        help="write the output series as .xdmf or .pvd, whatever the suffix "
+                             "of the scene's run ... -> path")
     parser.add_argument("--checkpoint", metavar="PATH",
                         help="save the complete state to PATH (.npz) periodically and at "
                              "the end")
@@ -185,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
                          checkpoint_every=args.checkpoint_every, resume=args.resume,
                          progress=progress, on_warning=_warn, fuse=fuse_option(args),
                          overwrite=args.overwrite, overrides=parse_overrides(args.params),
-                         threads=args.threads)
+                         threads=args.threads, format=args.format)
     runner = Runner(setup, options)
     try:
         report = runner.run()

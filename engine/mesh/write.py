@@ -314,6 +314,10 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
                         "(pip install 'gmrules[xdmf]'); write .vtu, or a .pvd/.xdmf time "
                         "series, without it", reason="unsupported")
     mesh = to_meshio(gmap, point_data, cell_data, data)
+    if _is_xdmf(path) and len(mesh.cells) > 1 and any(b.type == "line" for b in mesh.cells):
+        raise MeshError(f"cannot write {path!r}: meshio's single-file XDMF writer fails on "
+                        "the line block of edge data; write .vtu, or a .pvd/.xdmf time series "
+                        "(gmrules run), or leave the edge embeddings out", reason="unsupported")
     kwargs = {"data_format": "XML"} if _is_xdmf(path) else {}
 
     def write(tmp: str) -> None:
@@ -433,7 +437,7 @@ class TimeSeriesWriter:
         grid = ET.Element("Grid", Name=f"frame_{len(self.times):06d}", GridType="Uniform")
         ET.SubElement(grid, "Time", Value=repr(float(t)))
         helper.points(grid, mesh.points)
-        helper.cells(mesh.cells, grid)
+        _xdmf_cells(helper, mesh.cells, grid)
         if mesh.point_data:
             helper.point_data(mesh.point_data, grid)
         if mesh.cell_data:
@@ -502,6 +506,31 @@ class TimeSeriesWriter:
         self._write_index(self._frames)
         self.paths = list(dict.fromkeys([*files, self.path]))
         return self.paths
+
+
+def _xdmf_cells(helper: Any, blocks: Sequence[meshio.CellBlock], grid: ET.Element) -> None:
+    """The ``Topology`` of ``blocks`` in ``grid``: meshio's, except for a mixed topology with
+    lines, which meshio 5 fails to write (it widens the line block in place); written here
+    as meshio's reader reads it: each cell its XDMF type, a line its node count 2, then its
+    nodes."""
+    if len(blocks) < 2 or all(b.type != "line" for b in blocks):
+        helper.cells(blocks, grid)
+        return
+    from meshio.xdmf.common import meshio_type_to_xdmf_index, numpy_to_xdmf_dtype
+
+    parts = []
+    for b in blocks:
+        d = np.asarray(b.data, dtype=np.int64)
+        if b.type == "line":
+            d = np.insert(d, 0, 2, axis=1)
+        parts.append(np.insert(d, 0, meshio_type_to_xdmf_index[b.type], axis=1).ravel())
+    flat = np.concatenate(parts)
+    topo = ET.SubElement(grid, "Topology", TopologyType="Mixed",
+                         NumberOfElements=str(sum(len(b.data) for b in blocks)))
+    dt, prec = numpy_to_xdmf_dtype[flat.dtype.name]
+    item = ET.SubElement(topo, "DataItem", DataType=dt, Dimensions=str(flat.size),
+                         Format="XML", Precision=prec)
+    item.text = helper.numpy_to_xml_string(flat)
 
 
 def _need(path: str) -> None:

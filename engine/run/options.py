@@ -9,7 +9,10 @@ from dataclasses import dataclass, field
 from gmrules.engine.run.guard import ENERGY_FACTOR, ENERGY_WINDOW
 from gmrules.engine.run.stability import AUTO_DT_FRACTION
 
-__all__ = ["AUTO_DT_FRACTION", "FUSE_MIN_STEPS", "TIMED_EVERY", "RunOptions"]
+__all__ = ["AUTO_DT_FRACTION", "FORMATS", "FUSE_MIN_STEPS", "TIMED_EVERY", "RunOptions"]
+
+FORMATS = ("xdmf", "pvd")
+"""The formats ``RunOptions.format`` (``--format``) may name."""
 
 FUSE_MIN_STEPS = 100
 """With ``fuse=None``, a run of this many steps or more runs its step fused."""
@@ -47,6 +50,8 @@ class RunOptions:
         threads: numba's thread count for the run (1 ≤ threads ≤ the available cores);
             None: one thread on a G-map below
             :data:`~gmrules.engine.compile.threads.PARALLEL_MIN_DARTS` darts, else all.
+        format: ``"xdmf"`` or ``"pvd"``: the output series' format, replacing the suffix
+            of the scene's ``run ... -> "path"`` (``--format``); None: the path's own.
     """
 
     steps: int | None = None
@@ -64,3 +69,4 @@ class RunOptions:
     overwrite: bool = False
     overrides: dict[str, float] = field(default_factory=dict)
     threads: int | None = None
+    format: str | None = None

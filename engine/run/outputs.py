@@ -20,7 +20,7 @@ from gmrules.engine.mesh.formats import check_output_path
 from gmrules.engine.mesh.lock import SeriesLock
 from gmrules.engine.run.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from gmrules.engine.run.frames import FrameOutput
-from gmrules.engine.run.options import RunOptions
+from gmrules.engine.run.options import FORMATS, RunOptions
 from gmrules.engine.run.report import RunReport
 from gmrules.engine.run.scene import SceneSetup, format_param
 
@@ -71,6 +71,8 @@ class Outputs:
             return None
         what = "run ... ->"
         rel = Path(check_output_path(run.path, what, series=True))
+        if self.opt.format is not None:
+            rel = _with_format(rel, self.opt.format)
         path = Path(os.path.normpath(os.path.abspath(rel if rel.is_absolute()
                                                      else self.folder / rel)))
         if self.opt.out_dir is not None:
@@ -180,6 +182,18 @@ class Outputs:
         path = save_checkpoint(self.checkpoint_path, ckpt, self.opt.overwrite)
         if path not in self.report.checkpoints:
             self.report.checkpoints.append(path)
+
+
+def _with_format(path: Path, fmt: object) -> Path:
+    """``path`` with the suffix of ``--format`` ``fmt``.
+
+    Raises:
+        OutputError: ``fmt`` is not one of :data:`~gmrules.engine.run.options.FORMATS`.
+    """
+    if fmt not in FORMATS:
+        raise OutputError(f"--format {fmt!r}: the output formats are {' and '.join(FORMATS)} "
+                          "(time series ParaView opens)", str(path))
+    return path.with_suffix(f".{fmt}")
 
 
 def resume(path: Any, setup: SceneSetup, options: RunOptions, total: int,
