@@ -494,6 +494,13 @@ class GMap:
 
     # -------------------------------------------------------------------------- misc
 
+    def _repr_html_(self) -> str:
+        """A notebook's view: darts, cells and embeddings, and a preview of the edges when
+        matplotlib is installed (:mod:`~gmrules.engine.gmap.html`)."""
+        from gmrules.engine.gmap.html import gmap_html
+
+        return gmap_html(self)
+
     def __repr__(self) -> str:
         cells = ", ".join(f"#{i}-cells={c}" for i, c in self.n_cells().items())
         return f"GMap(dim={self.dim}, #Darts={self.n_darts}, {cells}, #ccs={self.n_components()})"

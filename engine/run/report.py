@@ -6,6 +6,7 @@ prints :meth:`RunReport.format` and ``--json`` prints :meth:`RunReport.as_json`.
 
 from __future__ import annotations
 
+import html
 import math
 import statistics
 from dataclasses import dataclass, field
@@ -197,6 +198,26 @@ class RunReport:
         lines.extend(f"  output {p}" for p in self.outputs)
         lines.extend(f"  checkpoint {p}" for p in self.checkpoints)
         return "\n".join(lines)
+
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: the summary of :meth:`format`, the per-rule table, outputs
+        and warnings."""
+        e = html.escape
+        s = self.step_ms_summary()
+        head = (f"<p>scene {e(self.scene)}: {self.steps - self.start_step} steps (to step "
+                f"{self.steps}), dt = {self.dt:.4g} s, t = {self.t:.4g} s; wall "
+                f"{self.wall_s:.3f} s, compile {self.compile_s:.3f} s, step ms median "
+                f"{s['median']:.3f}</p>")
+        rows = ["<tr><th>rule</th><th>rows</th><th>calls</th><th>ms</th><th>applied</th></tr>"]
+        for name, st in self.rules.items():
+            ms = f"{'~' if st.est_calls else ''}{st.total_ms:.3f}"
+            rows.append(f"<tr><td>{e(name)}</td><td>{st.rows}</td><td>{st.calls}</td>"
+                        f"<td>{ms}</td><td>{st.applied}</td></tr>")
+        items = [f"<li>output {e(p)}</li>" for p in self.outputs]
+        items += [f"<li>warning: {e(w)}</li>" for w in self.warnings]
+        return (f"<div>{head}<table>{''.join(rows)}</table>"
+                + (f"<ul>{''.join(items)}</ul>" if items else "") + "</div>")
 
 
 def _finite(x: Any) -> Any:
