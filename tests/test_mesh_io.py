@@ -232,7 +232,8 @@ def test_data_round_trip(tmp_path) -> None:
     g.add_embedding("stress", "mat3", "volume", default=np.eye(3))
     path = write_mesh(g, tmp_path / "d.vtu", cell_data=["k"])
     m = meshio.read(path)
-    assert set(m.point_data) == {"temp", "vel"} and set(m.cell_data) == {"k"}
+    assert set(m.point_data) == {"temp", "vel", "point_id"}  # the ids are always written
+    assert set(m.cell_data) == {"k", "cell_id"}
     g2 = from_meshio(m)
     pos2 = g2.values("pos")
     order = np.lexsort(pos.T[::-1])
@@ -264,7 +265,7 @@ def test_lower_dimension_cells_and_unused_points_are_dropped() -> None:
     assert build.cell_ids.tolist() == list(range(2, 8))
     with pytest.warns(MeshWarning, match="lower-dimensional cells are dropped"):
         g = from_meshio(mesh)
-    assert set(g.embeddings) == {"pos", "t"}
+    assert set(g.embeddings) == {"pos", "point_id", "cell_id", "t"}
     assert np.allclose(g.values("t"), build.vertex_point)
 
 

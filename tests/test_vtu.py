@@ -53,7 +53,8 @@ def test_meshio_reads_what_meshio_writes(cells, tmp_path: Path) -> None:
     meshio.vtu.write(str(tmp_path / "theirs.vtu"), to_meshio(g))
     ours, theirs = meshio.read(tmp_path / "ours.vtu"), meshio.read(tmp_path / "theirs.vtu")
     _same(ours, theirs)
-    np.testing.assert_array_equal(ours.point_data["vel"], g.values("vel"))
+    in_order = np.argsort(g.values("point_id"))  # points are written in id order
+    np.testing.assert_array_equal(ours.point_data["vel"], g.values("vel")[in_order])
 
 
 def test_arrays_over_one_block_and_the_mark(tmp_path: Path) -> None:
