@@ -21,7 +21,7 @@ import numpy as np
 from gmrules.engine.gmap import GMap
 from gmrules.rules.outputs import output_place
 
-__all__ = ["CELL_ID", "POINT_ID", "TOP_CELL", "placed", "settle_ids"]
+__all__ = ["CELL_ID", "POINT_ID", "TOP_CELL", "id_order", "place_orbit", "placed", "settle_ids"]
 
 POINT_ID = "point_id"
 """The int vertex embedding of the input point of each vertex (:func:`settle_ids`)."""
