@@ -134,6 +134,41 @@ def test_a_single_xdmf_file_with_edge_data_is_a_clear_error(tmp_path: Path) -> N
     write_mesh(g, tmp_path / "one.xdmf")  # without edge data it is written
 
 
+def _cell_values(g, orbit: str, fn) -> np.ndarray:
+    """``fn(points (k, 3))`` of each cell of ``orbit``, from the positions of its darts."""
+    out = []
+    for rep in g.one_dart_per_cell(orbit):
+        ds = g.darts_of_orbit(int(rep), orbit)
+        out.append(fn(np.unique(g.dart_values("pos", ds), axis=0)))
+    return np.array(out)
+
+
+def _area(p: np.ndarray) -> float:
+    return 0.5 * float(np.linalg.norm(np.cross(p[1] - p[0], p[2] - p[0])))
+
+
+def test_tetrahedra_edges_and_faces_read_back(tmp_path: Path) -> None:
+    """3D: an edge field on lines, a face field as the mean of each tetrahedron's faces."""
+    from gmrules.engine import box
+
+    g = box(2, 1, 1, kind="tet")
+    g.add_embedding("len", "float", "edge",
+                    values=_cell_values(g, "edge", lambda p: np.linalg.norm(p[1] - p[0])))
+    g.add_embedding("area", "float", "face", values=_cell_values(g, "face", _area))
+    write_mesh(g, tmp_path / "t.vtu", point_data=[], cell_data=[], data=["len", "area"])
+    m = meshio.read(tmp_path / "t.vtu")
+    p = m.points
+    tets, lines = m.cells_dict["tetra"], m.cells_dict["line"]
+    assert len(lines) == g.count_cells("edge")
+    np.testing.assert_allclose(m.cell_data_dict["len"]["line"],
+                               np.linalg.norm(p[lines[:, 0]] - p[lines[:, 1]], axis=1),
+                               rtol=1e-13)
+    want = [np.mean([_area(p[t[list(f)]]) for f in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3))])
+            for t in tets]
+    np.testing.assert_allclose(m.cell_data_dict["area"]["tetra"], want, rtol=1e-13)
+    assert np.isnan(m.cell_data_dict["area"]["line"]).all()
+
+
 # ------------------------------------------------------------------------ stable ids
 
 
@@ -183,6 +218,25 @@ def test_a_cut_keeps_old_ids_and_numbers_new_points_after_them() -> None:
     again = to_meshio(g)  # settled ids stay
     np.testing.assert_array_equal(again.point_data["point_id"], ids)
     np.testing.assert_array_equal(again.points, m.points)
+
+
+def test_a_torn_cloth_keeps_the_ids_of_its_points() -> None:
+    """Tears by the batch rewriter (std/topology2d's unsew_faces): the point of id i < N is
+    the input point i (its rest position, which a split copies, is that point's), and the
+    points a split made are numbered from N, each at the rest position of an input point."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "tearing_cloth.rules"
+    res = gmrules.run_scene(example, steps=200, write=False,
+                            params={"n": 6, "tear_strain": 0.01},
+                            options=RunOptions(backend="numpy"))
+    assert res.report.rules["unsew_faces"].applied > 0
+    x0, st = res.initial["points"], res.state
+    n = len(x0)
+    assert len(st["points"]) > n
+    np.testing.assert_array_equal(st["point_id"], np.arange(len(st["points"])))
+    np.testing.assert_array_equal(st["rest"][:n], x0)
+    dist = np.linalg.norm(st["rest"][n:, None, :] - x0[None, :, :], axis=2)
+    assert (dist.min(axis=1) == 0).all()
+    np.testing.assert_array_equal(st["cell_id"], np.arange(len(st["cell_id"])))
 
 
 def test_settle_ids_numbers_fresh_and_shared_ids_after_the_largest() -> None:
