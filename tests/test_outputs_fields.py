@@ -101,6 +101,9 @@ def test_edge_corner_and_face_fields_read_back_with_meshio(fields_scene: Path) -
     assert (tags[0] == 7).all() and np.isnan(tags[1]).all()
     np.testing.assert_array_equal(m.cell_data["cell_id"][0], np.arange(12))
     assert (m.cell_data["cell_id"][1] == -1).all()
+    points, cells = grid_cells(3, 2, tri="alternate")  # the scene's mesh, in its order
+    np.testing.assert_array_equal(p[:, :2], np.asarray(points)[:, :2])
+    np.testing.assert_array_equal(m.cells[0].data, cells["triangle"])
 
 
 def test_the_xdmf_series_holds_the_line_block(fields_scene: Path) -> None:
