@@ -285,6 +285,20 @@ def test_notebook_views_hold_the_numbers(fields_scene: Path) -> None:
     assert "scene fields: 1 steps" in html
 
 
+def test_a_small_gmap_shows_a_preview_with_matplotlib(monkeypatch: pytest.MonkeyPatch) -> None:
+    pytest.importorskip("matplotlib")
+    import base64
+    import re
+
+    from gmrules.engine.gmap import html
+
+    text = grid(3, 2)._repr_html_()
+    png = base64.b64decode(re.search(r'base64,([^"]+)"', text).group(1))
+    assert png.startswith(b"\x89PNG")
+    monkeypatch.setattr(html, "PREVIEW_MAX_DARTS", 10)
+    assert "<img" not in grid(3, 2)._repr_html_()
+
+
 def test_the_run_path_imports_no_matplotlib_or_scipy() -> None:
     """``import gmrules`` imports neither; the modules added here import nothing of them
     beyond what the runner already does."""

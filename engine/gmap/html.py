@@ -57,16 +57,13 @@ def _preview(g: GMap) -> str:
             or g.embeddings["pos"].orbit != g.orbit_type("vertex") \
             or importlib.util.find_spec("matplotlib") is None:
         return ""
-    import matplotlib
-
-    matplotlib.use("Agg")
     from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
 
     reps = g.cell_index("edge").reps
     ends = np.stack([g.dart_values("pos", reps), g.dart_values("pos", g.alphas[0, reps])],
                     axis=1)[:, :, :2]
-    fig = Figure(figsize=(3, 3), dpi=80)
+    fig = Figure(figsize=(3, 3), dpi=80)  # no pyplot: the notebook's backend is left alone
     ax = fig.add_subplot()
     ax.add_collection(LineCollection(ends, linewidths=0.5, colors="k"))
     ax.autoscale()
