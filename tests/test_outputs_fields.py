@@ -242,6 +242,26 @@ def test_a_torn_cloth_keeps_the_ids_of_its_points() -> None:
     np.testing.assert_array_equal(st["cell_id"], np.arange(len(st["cell_id"])))
 
 
+def test_a_created_vertex_and_a_split_face_get_ids_after_the_input() -> None:
+    """std/topology2d's split_edge_tri on one edge: its midpoint is a new point (id N),
+    the triangle split in two keeps its id on one part and the other part is numbered N_f."""
+    from gmrules.engine import apply_named
+
+    points, cells = grid_cells(3, 2, tri="alternate")
+    points = np.asarray(points)
+    g = build_gmap(points, cells).gmap
+    assert apply_named(g, "std/topology2d", "split_edge_tri", mode="once").applied == 1
+    m = to_meshio(g)
+    n, nf = len(points), len(cells["triangle"])
+    np.testing.assert_array_equal(m.points[:n, :2], points[:, :2])
+    np.testing.assert_array_equal(m.point_data["point_id"], np.arange(n + 1))
+    ends = [set(t) - {n} for t in m.cells[0].data if n in t]  # triangles at the new point
+    assert len(ends) == 2
+    a, b = (ends[0] | ends[1]) - (ends[0] & ends[1])  # the split edge's ends (not the far one)
+    np.testing.assert_allclose(m.points[n], (m.points[a] + m.points[b]) / 2, rtol=1e-15)
+    np.testing.assert_array_equal(m.cell_data["cell_id"][0], np.arange(nf + 1))
+
+
 def test_settle_ids_numbers_fresh_and_shared_ids_after_the_largest() -> None:
     g = grid(2, 1)
     g.set_values("point_id", np.array([0, 5, 5, -1, 2, 3]))
