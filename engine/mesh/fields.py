@@ -72,16 +72,29 @@ def settle_ids(g: GMap) -> None:
         if name not in g.embeddings:
             continue
         ids = g.values(name)
+        if _distinct(ids):
+            continue
         fresh = ids < 0
         _, first = np.unique(ids, return_index=True)
         shared = np.ones(ids.size, dtype=bool)
         shared[first] = False
         bad = fresh | shared
-        if bad.any():
-            ids = ids.copy()
-            start = int(ids.max(initial=-1)) + 1
-            ids[bad] = start + np.arange(int(bad.sum()), dtype=ids.dtype)
-            g.set_values(name, ids)
+        ids = ids.copy()
+        start = int(ids.max(initial=-1)) + 1
+        ids[bad] = start + np.arange(int(bad.sum()), dtype=ids.dtype)
+        g.set_values(name, ids)
+
+
+def _distinct(ids: np.ndarray) -> bool:
+    """Whether the ids are >= 0 and distinct: O(cells) by counting while they are dense
+    (every frame but those after a rewrite), else by sorting."""
+    if ids.size == 0:
+        return True
+    if ids.min() < 0:
+        return False
+    if ids.max() < 4 * ids.size:
+        return int(np.bincount(ids).max()) == 1
+    return np.unique(ids).size == ids.size
 
 
 def id_order(g: GMap, name: str) -> np.ndarray | None:

@@ -183,8 +183,8 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
     Returns:
         the mesh; points in ``point_id`` order and cells in ``cell_id`` order inside each
         block of one type (:func:`~gmrules.engine.mesh.fields.settle_ids` first gives new
-        cells their ids), each array written as ``point_id`` / ``cell_id`` (-1 on a line
-        block of edges); without these embeddings, in cell-id order.  ``mat3`` values are
+        cells their ids), each array written as ``point_id`` / ``cell_id`` (int32 below
+        2**31; -1 on a line block of edges); without these embeddings, in cell-id order.  ``mat3`` values are
         written as 9 components, ``bool`` as 0/1.
 
     Raises:
@@ -223,6 +223,11 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
             values[porder] if place == "point" else values[order] if place == "cell" else values
     if CELL_ID in g.embeddings:
         cd[CELL_ID] = g.values(CELL_ID)[order]
+    for arrays, key in ((pd, POINT_ID), (cd, CELL_ID)):  # int32: half the bytes to compress
+        ids = arrays.get(key)
+        if ids is not None and ids.dtype == np.int64 and ids.size \
+                and int(np.abs(ids).max()) < 2 ** 31:
+            arrays[key] = ids.astype(np.int32)
     sizes = [len(c) for _, c in blocks]
     lines = _edge_lines(g, vlab) if edges else np.zeros((0, 2), np.int64)
     if edges:
