@@ -184,8 +184,8 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
         the mesh; points in ``point_id`` order and cells in ``cell_id`` order inside each
         block of one type (:func:`~gmrules.engine.mesh.fields.settle_ids` first gives new
         cells their ids), each array written as ``point_id`` / ``cell_id`` (int32 below
-        2**31; -1 on a line block of edges); without these embeddings, in cell-id order.  ``mat3`` values are
-        written as 9 components, ``bool`` as 0/1.
+        2**31; -1 on a line block of edges); without these embeddings, in cell-id order.
+        ``mat3`` values are written as 9 components, ``bool`` as 0/1.
 
     Raises:
         MeshError: ``"unsupported"`` (no ``pos``, open cells, other polyhedra, an embedding
@@ -197,12 +197,7 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
         raise MeshError("cannot write a G-map without a 'pos' embedding on vertices",
                         reason="unsupported")
     settle_ids(g)
-    porder = id_order(g, POINT_ID)
-    if porder is None:
-        porder = np.arange(g.count_cells("vertex"))
-    rank = np.empty_like(porder)
-    rank[porder] = np.arange(porder.size)
-    vlab = rank[g.embedding("pos").labels.astype(np.int64)]
+    porder, vlab = _point_order(g)
     pos = g.values("pos")[porder]
     if g.dim == 1:
         blocks, order = _line_cells(g, vlab)
@@ -219,21 +214,42 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
     for n in [POINT_ID, *data] if POINT_ID in g.embeddings else data:
         place, values = placed(g, n)
         values = _as_data(values, g.embeddings[n].type)
-        {"point": pd, "cell": cd, "edge": edges}[place][n] = \
-            values[porder] if place == "point" else values[order] if place == "cell" else values
+        if place == "point":
+            pd[n] = values[porder]
+        elif place == "cell":
+            cd[n] = values[order]
+        else:
+            edges[n] = values
     if CELL_ID in g.embeddings:
         cd[CELL_ID] = g.values(CELL_ID)[order]
-    for arrays, key in ((pd, POINT_ID), (cd, CELL_ID)):  # int32: half the bytes to compress
-        ids = arrays.get(key)
-        if ids is not None and ids.dtype == np.int64 and ids.size \
-                and int(np.abs(ids).max()) < 2 ** 31:
-            arrays[key] = ids.astype(np.int32)
+    _ids_as_int32(pd, POINT_ID)
+    _ids_as_int32(cd, CELL_ID)
     sizes = [len(c) for _, c in blocks]
     lines = _edge_lines(g, vlab) if edges else np.zeros((0, 2), np.int64)
     if edges:
         blocks.append(("line", lines))
-    return meshio.Mesh(pos.copy(), blocks, point_data=pd,
+    return meshio.Mesh(pos, blocks, point_data=pd,
                        cell_data=_per_block(cd, edges, sizes, len(lines)))
+
+
+def _point_order(g: GMap) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices in output order (by ``point_id``, else by cell id) and the output point
+    of each dart (int64 arrays (vertices,) and (capacity,))."""
+    porder = id_order(g, POINT_ID)
+    if porder is None:
+        porder = np.arange(g.count_cells("vertex"))
+    rank = np.empty_like(porder)
+    rank[porder] = np.arange(porder.size)
+    labels = g.embedding("pos").labels.astype(np.int64)
+    return porder, np.where(labels >= 0, rank[labels], -1)  # dead darts stay -1
+
+
+def _ids_as_int32(arrays: dict[str, np.ndarray], key: str) -> None:
+    """The ids ``arrays[key]`` as int32 when they fit: half the bytes to compress."""
+    ids = arrays.get(key)
+    if ids is not None and ids.dtype == np.int64 and ids.size \
+            and int(np.abs(ids).max()) < 2 ** 31:
+        arrays[key] = ids.astype(np.int32)
 
 
 def _in_id_order(g: GMap, blocks: list[tuple[str, np.ndarray]], order: np.ndarray
