@@ -39,6 +39,7 @@ import numpy as np
 from gmrules.engine.errors import MeshError, OutputError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.build import signed_volume
+from gmrules.engine.mesh.fields import CELL_ID, POINT_ID, TOP_CELL, id_order, placed, settle_ids
 from gmrules.engine.mesh.files import MARK, atomic_write, describe_os_error
 from gmrules.engine.mesh.jba import is_jba, write_jba
 from gmrules.engine.mesh.vtu import write_vtu
@@ -51,7 +52,6 @@ _VOLUME_TYPES = {(24, 0): ("tetra", 3), (24, 8): ("pyramid", 4), (12, 24): ("wed
 #: column order that flips a volume's orientation and keeps its vertex roles
 _FLIP = {"tetra": [0, 2, 1, 3], "pyramid": [0, 3, 2, 1, 4], "wedge": [0, 2, 1, 3, 5, 4],
          "hexahedron": [0, 3, 2, 1, 4, 7, 6, 5]}
-_TOP_CELL = {1: "edge", 2: "face", 3: "volume"}
 
 
 def _closed(g: GMap, alphas: Sequence[int], what: str) -> None:
@@ -147,7 +147,7 @@ def _walk_volume(name: str, d: np.ndarray, a0: np.ndarray, a1: np.ndarray, a2: n
 def _as_data(values: np.ndarray, type_: str) -> np.ndarray:
     if type_ == "mat3":
         return values.reshape(values.shape[0], 9)
-    if type_ == "bool":
+    if values.dtype == np.bool_:
         return values.astype(np.uint8)
     return values
 
@@ -167,7 +167,8 @@ def _select(g: GMap, names: Sequence[str] | None, orbit: str, kind: str) -> list
 
 
 def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
-              cell_data: Sequence[str] | None = None) -> meshio.Mesh:
+              cell_data: Sequence[str] | None = None,
+              data: Sequence[str] = ()) -> meshio.Mesh:
     """A meshio mesh of a G-map.
 
     Args:
@@ -175,35 +176,130 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
             tetrahedra, pyramids, wedges, hexahedra).
         point_data: vertex embeddings to write (default: all but ``pos``).
         cell_data: embeddings on the top cell (edge / face / volume) to write (default: all).
+        data: embeddings of any orbit, each where :func:`~gmrules.rules.outputs.output_place`
+            puts it (:mod:`~gmrules.engine.mesh.fields`): point data, cell data, or the cell
+            data of an extra ``line`` block of the edges (NaN on the other blocks, and face
+            or volume data NaN on it; their ints and bools become float64 then).
 
     Returns:
-        the mesh; points are the vertex cells in cell-id order, cells are grouped in blocks
-        by type.  ``mat3`` values are written as 9 components, ``bool`` as 0/1.
+        the mesh; points in ``point_id`` order and cells in ``cell_id`` order inside each
+        block of one type (:func:`~gmrules.engine.mesh.fields.settle_ids` first gives new
+        cells their ids), each array written as ``point_id`` / ``cell_id`` (int32 below
+        2**31; -1 on a line block of edges); without these embeddings, in cell-id order.
+        ``mat3`` values are written as 9 components, ``bool`` as 0/1.
 
     Raises:
-        MeshError: ``"unsupported"`` (no ``pos``, open cells, other polyhedra, embedding on
-            another orbit), ``"spec"`` (unknown embedding name).
+        MeshError: ``"unsupported"`` (no ``pos``, open cells, other polyhedra, an embedding
+            of ``point_data`` / ``cell_data`` on another orbit), ``"spec"`` (unknown
+            embedding name).
     """
     g = gmap
     if "pos" not in g.embeddings or g.embeddings["pos"].orbit != g.orbit_type("vertex"):
         raise MeshError("cannot write a G-map without a 'pos' embedding on vertices",
                         reason="unsupported")
-    pos = g.values("pos")
-    vlab = g.embedding("pos").labels.astype(np.int64)
+    settle_ids(g)
+    porder, vlab = _point_order(g)
+    pos = g.values("pos")[porder]
     if g.dim == 1:
         blocks, order = _line_cells(g, vlab)
     elif g.dim == 2:
         blocks, order = _face_cells(g, vlab)
     else:
         blocks, order = _volume_cells(g, vlab, pos)
-    pd = {n: _as_data(g.values(n), g.embeddings[n].type)
+    blocks, order = _in_id_order(g, blocks, order)
+    pd = {n: _as_data(g.values(n), g.embeddings[n].type)[porder]
           for n in _select(g, point_data, "vertex", "point data")}
-    splits = np.cumsum([len(c) for _, c in blocks])[:-1]
-    cd = {}
-    for n in _select(g, cell_data, _TOP_CELL[g.dim], "cell data"):
-        vals = _as_data(g.values(n), g.embeddings[n].type)[order]
-        cd[n] = np.split(vals, splits)
-    return meshio.Mesh(pos.copy(), blocks, point_data=pd, cell_data=cd)
+    cd = {n: _as_data(g.values(n), g.embeddings[n].type)[order]
+          for n in _select(g, cell_data, TOP_CELL[g.dim], "cell data")}
+    edges: dict[str, np.ndarray] = {}
+    for n in [POINT_ID, *data] if POINT_ID in g.embeddings else data:
+        place, values = placed(g, n)
+        values = _as_data(values, g.embeddings[n].type)
+        if place == "point":
+            pd[n] = values[porder]
+        elif place == "cell":
+            cd[n] = values[order]
+        else:
+            edges[n] = values
+    if CELL_ID in g.embeddings:
+        cd[CELL_ID] = g.values(CELL_ID)[order]
+    _ids_as_int32(pd, POINT_ID)
+    _ids_as_int32(cd, CELL_ID)
+    sizes = [len(c) for _, c in blocks]
+    lines = _edge_lines(g, vlab) if edges else np.zeros((0, 2), np.int64)
+    if edges:
+        blocks.append(("line", lines))
+    return meshio.Mesh(pos, blocks, point_data=pd,
+                       cell_data=_per_block(cd, edges, sizes, len(lines)))
+
+
+def _point_order(g: GMap) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices in output order (by ``point_id``, else by cell id) and the output point
+    of each dart (int64 arrays (vertices,) and (capacity,))."""
+    porder = id_order(g, POINT_ID)
+    if porder is None:
+        porder = np.arange(g.count_cells("vertex"))
+    rank = np.empty_like(porder)
+    rank[porder] = np.arange(porder.size)
+    labels = g.embedding("pos").labels.astype(np.int64)
+    return porder, np.where(labels >= 0, rank[labels], -1)  # dead darts stay -1
+
+
+def _ids_as_int32(arrays: dict[str, np.ndarray], key: str) -> None:
+    """The ids ``arrays[key]`` as int32 when they fit: half the bytes to compress."""
+    ids = arrays.get(key)
+    if ids is not None and ids.dtype == np.int64 and ids.size \
+            and int(np.abs(ids).max()) < 2 ** 31:
+        arrays[key] = ids.astype(np.int32)
+
+
+def _in_id_order(g: GMap, blocks: list[tuple[str, np.ndarray]], order: np.ndarray
+                 ) -> tuple[list[tuple[str, np.ndarray]], np.ndarray]:
+    """Each block's cells sorted by ``cell_id`` (unchanged without it); ``order`` with them."""
+    if CELL_ID not in g.embeddings:
+        return blocks, order
+    ids = g.values(CELL_ID)
+    out, orders, start = [], [], 0
+    for name, cells in blocks:
+        mine = order[start:start + len(cells)]
+        sort = np.argsort(ids[mine], kind="stable")
+        out.append((name, cells[sort]))
+        orders.append(mine[sort])
+        start += len(cells)
+    return out, np.concatenate(orders) if orders else order
+
+
+def _edge_lines(g: GMap, vlab: np.ndarray) -> np.ndarray:
+    """The edges as lines (E, 2) of output points, in edge cell-id order."""
+    reps = g.cell_index("edge").reps.astype(np.int64)
+    return np.stack([vlab[reps], vlab[g.alphas[0, reps]]], axis=1)
+
+
+def _per_block(cd: dict[str, np.ndarray], edges: dict[str, np.ndarray], sizes: list[int],
+               n_edges: int) -> dict[str, list[np.ndarray]]:
+    """meshio's cell data (one array per block) of the top blocks of ``sizes`` and, when
+    ``edges`` holds data, of a last line block of ``n_edges`` lines; each array is filled
+    where it does not live with NaN (-1 for ``cell_id``)."""
+    splits = np.cumsum(sizes)[:-1]
+    out = {}
+    for n, vals in cd.items():
+        parts = np.split(vals, splits) if sizes else []
+        if edges:
+            parts.append(_blank(vals, n_edges, n == CELL_ID))
+            if n != CELL_ID:
+                parts = [p.astype(np.float64) for p in parts]
+        out[n] = parts
+    for n, vals in edges.items():
+        vals = vals.astype(np.float64)
+        out[n] = [_blank(vals, k, False) for k in sizes] + [vals]
+    return out
+
+
+def _blank(like: np.ndarray, n: int, is_id: bool) -> np.ndarray:
+    """``n`` rows of ``like``'s item shape: -1 (an id), else NaN."""
+    if is_id:
+        return np.full((n, *like.shape[1:]), -1, dtype=like.dtype)
+    return np.full((n, *like.shape[1:]), np.nan)
 
 
 # ------------------------------------------------------------------------ files
@@ -214,7 +310,8 @@ def _is_xdmf(path: str) -> bool:
 
 
 def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | None = None,
-               cell_data: Sequence[str] | None = None, overwrite: bool = False) -> str:
+               cell_data: Sequence[str] | None = None, overwrite: bool = False,
+               data: Sequence[str] = ()) -> str:
     """Write a G-map to one mesh file (format from the extension), atomically: a ``.jba``
     file is Jerboa's G-map (:func:`~gmrules.engine.mesh.jba.write_jba`, every embedding),
     any other suffix a meshio format (:func:`to_meshio`).
@@ -224,7 +321,8 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
     (``pip install 'gmrules[xdmf]'``); :class:`TimeSeriesWriter` does not.
 
     An existing file at ``path`` is replaced only if gmrules wrote it, or with
-    ``overwrite`` (:func:`~gmrules.engine.mesh.files.check_target`).
+    ``overwrite`` (:func:`~gmrules.engine.mesh.files.check_target`).  ``point_data``,
+    ``cell_data`` and ``data`` are those of :func:`to_meshio`.
 
     Returns:
         the path written.
@@ -241,7 +339,11 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
         raise MeshError(f"cannot write {path!r}: a single XDMF file needs h5py "
                         "(pip install 'gmrules[xdmf]'); write .vtu, or a .pvd/.xdmf time "
                         "series, without it", reason="unsupported")
-    mesh = to_meshio(gmap, point_data, cell_data)
+    mesh = to_meshio(gmap, point_data, cell_data, data)
+    if _is_xdmf(path) and len(mesh.cells) > 1 and any(b.type == "line" for b in mesh.cells):
+        raise MeshError(f"cannot write {path!r}: meshio's single-file XDMF writer fails on "
+                        "the line block of edge data; write .vtu, or a .pvd/.xdmf time series "
+                        "(gmrules run), or leave the edge embeddings out", reason="unsupported")
     kwargs = {"data_format": "XML"} if _is_xdmf(path) else {}
 
     def write(tmp: str) -> None:
@@ -313,8 +415,9 @@ class TimeSeriesWriter:
             self.paths.append(path)
 
     def write(self, t: float, gmap: GMap, point_data: Sequence[str] | None = None,
-              cell_data: Sequence[str] | None = None) -> str:
-        """Write one frame at time ``t``; returns the file it went to.
+              cell_data: Sequence[str] | None = None, data: Sequence[str] = ()) -> str:
+        """Write one frame at time ``t``; returns the file it went to (the data are those
+        of :func:`to_meshio`).
 
         Raises:
             MeshError: ``"io"`` if writing fails (earlier frames stay intact).
@@ -322,19 +425,19 @@ class TimeSeriesWriter:
         if self.closed:
             raise MeshError(f"time series {self.path!r} is closed", reason="io")
         if self.format == "pvd":
-            out = self._write_vtu_frame(t, gmap, point_data, cell_data)
+            out = self._write_vtu_frame(t, gmap, point_data, cell_data, data)
         else:
-            out = self._write_xdmf_frame(t, to_meshio(gmap, point_data, cell_data))
+            out = self._write_xdmf_frame(t, to_meshio(gmap, point_data, cell_data, data))
         self.times.append(float(t))
         return out
 
     # -------------------------------------------------------------------- PVD
 
     def _write_vtu_frame(self, t: float, g: GMap, pd: Sequence[str] | None,
-                         cd: Sequence[str] | None) -> str:
+                         cd: Sequence[str] | None, data: Sequence[str]) -> str:
         stem = os.path.splitext(self.path)[0]
         frame = f"{stem}_{len(self._frames):06d}.vtu"
-        write_mesh(g, frame, pd, cd, self.overwrite)
+        write_mesh(g, frame, pd, cd, self.overwrite, data)
         self._note(frame)
         entries = [*self._frames, _pvd_entry(t, os.path.basename(frame))]
         self._write_index(entries)
@@ -360,7 +463,7 @@ class TimeSeriesWriter:
         grid = ET.Element("Grid", Name=f"frame_{len(self.times):06d}", GridType="Uniform")
         ET.SubElement(grid, "Time", Value=repr(float(t)))
         helper.points(grid, mesh.points)
-        helper.cells(mesh.cells, grid)
+        _xdmf_cells(helper, mesh.cells, grid)
         if mesh.point_data:
             helper.point_data(mesh.point_data, grid)
         if mesh.cell_data:
@@ -429,6 +532,31 @@ class TimeSeriesWriter:
         self._write_index(self._frames)
         self.paths = list(dict.fromkeys([*files, self.path]))
         return self.paths
+
+
+def _xdmf_cells(helper: Any, blocks: Sequence[meshio.CellBlock], grid: ET.Element) -> None:
+    """The ``Topology`` of ``blocks`` in ``grid``: meshio's, except for a mixed topology with
+    lines, which meshio 5 fails to write (it widens the line block in place); written here
+    as meshio's reader reads it: each cell its XDMF type, a line its node count 2, then its
+    nodes."""
+    if len(blocks) < 2 or all(b.type != "line" for b in blocks):
+        helper.cells(blocks, grid)
+        return
+    from meshio.xdmf.common import meshio_type_to_xdmf_index, numpy_to_xdmf_dtype
+
+    parts = []
+    for b in blocks:
+        d = np.asarray(b.data, dtype=np.int64)
+        if b.type == "line":
+            d = np.insert(d, 0, 2, axis=1)
+        parts.append(np.insert(d, 0, meshio_type_to_xdmf_index[b.type], axis=1).ravel())
+    flat = np.concatenate(parts)
+    topo = ET.SubElement(grid, "Topology", TopologyType="Mixed",
+                         NumberOfElements=str(sum(len(b.data) for b in blocks)))
+    dt, prec = numpy_to_xdmf_dtype[flat.dtype.name]
+    item = ET.SubElement(topo, "DataItem", DataType=dt, Dimensions=str(flat.size),
+                         Format="XML", Precision=prec)
+    item.text = helper.numpy_to_xml_string(flat)
 
 
 def _need(path: str) -> None:
