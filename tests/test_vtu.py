@@ -79,3 +79,33 @@ def test_a_cell_type_it_does_not_write_is_an_error(tmp_path: Path) -> None:
                        point_data={"c": np.zeros(3, dtype=np.complex128)})
     with pytest.raises(ValueError, match="'c' of type complex128"):
         write_vtu(str(tmp_path / "c.vtu"), mesh)
+
+
+def test_frames_between_rewrites_reuse_the_topology_and_stay_exact(tmp_path: Path) -> None:
+    """The cells of a surface and the encoded topology arrays are kept from one frame to the
+    next while the topology and the ids stay the same: frames with moved points, then after
+    an unsew, read back exactly as meshio reads what it writes itself."""
+    from gmrules.engine.mesh import vtu
+    from gmrules.engine.mesh import write as write_mod
+
+    g = from_cells(*grid_cells(3, 2, tri="alternate"))
+    vertex = g.orbit_type("vertex")
+    g.add_embedding("vel", "vec3", vertex)
+    frames = []
+    for k in range(3):
+        if k == 2:  # a rewrite between two frames: unsew one inner edge
+            inner = np.flatnonzero(g.alphas[2] != np.arange(g.alphas.shape[1]))[0]
+            g.unsew(int(inner), 2)
+        pos = g.values("pos").copy()
+        pos[:, 2] = 0.1 * k
+        g.set_values("pos", pos)
+        g.set_values("vel", np.full((g.count_cells("vertex"), 3), float(k)))
+        mine = tmp_path / f"mine{k}.vtu"
+        write_vtu(str(mine), to_meshio(g))
+        frames.append((mine, tmp_path / f"ref{k}.vtu"))
+        write_mod._CELLS.clear()
+        vtu._KEPT.clear()
+        meshio.write(frames[-1][1], to_meshio(g), binary=True)
+    assert len(meshio.read(frames[2][0]).points) > len(meshio.read(frames[1][0]).points)
+    for mine, ref in frames:
+        _same(meshio.read(mine), meshio.read(ref))

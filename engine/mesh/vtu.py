@@ -54,6 +54,30 @@ def _encode(data: np.ndarray, level: int) -> str:
         base64.b64encode(b"".join(blocks)).decode()
 
 
+_TOPOLOGY = frozenset({"connectivity", "offsets", "types", "point_id", "cell_id"})
+"""Arrays that change only with the topology: their encoding is kept for the next frame."""
+
+_KEPT: dict[tuple[str, str, int, tuple[int, ...]], tuple[bytes, str]] = {}
+_KEPT_MAX = 1 << 26  # bytes of raw data kept at most (64 MiB)
+
+
+def _encoded(name: str, data: np.ndarray, level: int) -> str:
+    """:func:`_encode` of ``data``; for :data:`_TOPOLOGY` arrays, the last frame's text when
+    the bytes are the same (a frame between two rewrites compresses only what moved)."""
+    if name not in _TOPOLOGY or data.nbytes > _KEPT_MAX // 8:
+        return _encode(data, level)
+    key = (name, data.dtype.str, level, data.shape)
+    raw = np.ascontiguousarray(data).tobytes()
+    hit = _KEPT.get(key)
+    if hit is not None and hit[0] == raw:
+        return hit[1]
+    text = _encode(data, level)
+    if sum(len(v[0]) for v in _KEPT.values()) + len(raw) > _KEPT_MAX:
+        _KEPT.clear()
+    _KEPT[key] = (raw, text)
+    return text
+
+
 def _array(name: str, data: np.ndarray, level: int) -> str:
     data = np.asarray(data)
     if data.dtype == np.bool_:
@@ -66,7 +90,7 @@ def _array(name: str, data: np.ndarray, level: int) -> str:
         f' NumberOfComponents="{int(np.prod(data.shape[1:]))}"'
     flat = data.reshape(data.shape[0], -1) if data.ndim > 2 else data
     return (f'<DataArray type="{kind}" Name={quoteattr(name)}{comps} format="binary">'
-            f"{_encode(flat, level)}</DataArray>\n")
+            f"{_encoded(name, flat, level)}</DataArray>\n")
 
 
 def _data(tag: str, arrays: Iterable[tuple[str, np.ndarray]], level: int) -> str:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import shutil
+import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -198,15 +199,8 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
         raise MeshError("cannot write a G-map without a 'pos' embedding on vertices",
                         reason="unsupported")
     settle_ids(g)
-    porder, vlab = _point_order(g)
+    porder, vlab, blocks, order = _cells(g)
     pos = g.values("pos")[porder]
-    if g.dim == 1:
-        blocks, order = _line_cells(g, vlab)
-    elif g.dim == 2:
-        blocks, order = _face_cells(g, vlab)
-    else:
-        blocks, order = _volume_cells(g, vlab, pos)
-    blocks, order = _in_id_order(g, blocks, order)
     pd = {n: _as_data(g.values(n), g.embeddings[n].type)[porder]
           for n in _select(g, point_data, "vertex", "point data")}
     cd = {n: _as_data(g.values(n), g.embeddings[n].type)[order]
@@ -227,10 +221,41 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
     _ids_as_int32(cd, CELL_ID)
     sizes = [len(c) for _, c in blocks]
     lines = _edge_lines(g, vlab) if edges else np.zeros((0, 2), np.int64)
+    blocks = [(t, c.copy()) for t, c in blocks]  # the cached arrays stay as they are
     if edges:
         blocks.append(("line", lines))
     return meshio.Mesh(pos, blocks, point_data=pd,
                        cell_data=_per_block(cd, edges, sizes, len(lines)))
+
+
+_CELLS: weakref.WeakKeyDictionary[GMap, tuple[Any, tuple[Any, ...]]] = \
+    weakref.WeakKeyDictionary()
+
+
+def _cells(g: GMap) -> tuple[np.ndarray, np.ndarray, list[tuple[str, np.ndarray]],
+                             np.ndarray]:
+    """(point order (vertices,), output point of each dart (capacity,), the cell blocks in
+    ``cell_id`` order, the top cell of each output cell): what :func:`to_meshio` needs of
+    the topology.  For curves and surfaces it is kept per G-map until the topology or the
+    ids change, so the frames between two rewrites compute it once; volumes are oriented by
+    the positions, so computed every time."""
+    ids = tuple(g.values(n).tobytes() for n in (POINT_ID, CELL_ID) if n in g.embeddings)
+    key = (g.version, g.dim, ids)
+    hit = _CELLS.get(g) if g.dim < 3 else None
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    porder, vlab = _point_order(g)
+    if g.dim == 1:
+        blocks, order = _line_cells(g, vlab)
+    elif g.dim == 2:
+        blocks, order = _face_cells(g, vlab)
+    else:
+        blocks, order = _volume_cells(g, vlab, g.values("pos")[porder])
+    blocks, order = _in_id_order(g, blocks, order)
+    out = (porder, vlab, blocks, order)
+    if g.dim < 3:
+        _CELLS[g] = (key, out)
+    return out
 
 
 def _point_order(g: GMap) -> tuple[np.ndarray, np.ndarray]:

@@ -27,8 +27,9 @@ re-estimates at once when the last estimate is at least this many steps old; oth
 estimate is owed, and made when it is (the rewrites in between share it), or at the end of
 the run.  An estimate costs tens to hundreds of steps (finite-difference Lanczos products of
 the force items), and tears come in bursts: the tearing cloth tears in 41 of its 2000 steps
-(steps 185 to 637), which share 6 estimates instead of making 41.  The estimate only informs (a warning when dt is above the
-limit); the energy guard stops a run that diverges, whenever it does."""
+(steps 185 to 637), which share 6 estimates instead of making 41.  The estimate only
+informs (a warning when dt is above the limit); the energy guard stops a run that diverges,
+whenever it does."""
 
 
 @dataclass
