@@ -25,13 +25,15 @@ Warnings of gmrules (:class:`~gmrules.engine.errors.GmrulesWarning`, e.g. a mesh
 non-manifold vertex was split) are printed as ``gmrules: warning: <message>`` on stderr.
 
 Exit codes: 0 success, 1 user error (bad file, bad mesh, bad spec: any ``GmrulesError``, or
-an ``OSError`` on a path the user gave), 2 usage error (argparse), 130 interrupted.  Any other
+an ``OSError`` on a path the user gave), 2 usage error (argparse), 130 interrupted, 141
+when the reader of the output went away (``gmrules explain S | head``), silently.  Any other
 exception is a bug in gmrules and is allowed to show its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from importlib import metadata
@@ -135,6 +137,10 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("always", GmrulesWarning)
             warnings.showwarning = _show_warning
             return int(args.run(args))
+    except BrokenPipeError:  # the reader went away (gmrules ... | head): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's last flush cannot fail
+        return 141
     except (GmrulesError, OSError) as exc:
         print(f"{PROG}: error: {_describe(exc)}", file=sys.stderr)
         return 1
