@@ -99,8 +99,27 @@ def _escape(text: str) -> str:
 
 
 def _comment_text(lines: list[str]) -> str:
-    """`# ...` lines as Markdown prose; a blank comment line is a paragraph break."""
-    return _escape("\n".join(line.lstrip()[1:].removeprefix(" ") for line in lines).strip())
+    """`# ...` lines as Markdown: prose, a blank comment line a paragraph break, and lines
+    indented further (formulas, tables of darts) as a text block shown as written."""
+    out: list[str] = []
+    code: list[str] = []
+    for line in lines:
+        text = line.lstrip()[1:].removeprefix(" ")
+        if text.startswith("  ") and text.strip():
+            code.append(text)
+            continue
+        if code:
+            out += ["", "```text", *_dedent(code), "```", ""]
+            code = []
+        out.append(_escape(text))
+    if code:
+        out += ["", "```text", *_dedent(code), "```"]
+    return "\n".join(out).strip()
+
+
+def _dedent(lines: list[str]) -> list[str]:
+    cut = min(len(line) - len(line.lstrip()) for line in lines)
+    return [line[cut:] for line in lines]
 
 
 def _first_sentence(lines: list[str]) -> str:
