@@ -45,6 +45,40 @@ def _signature(name: str, args: tuple[str, ...], result: str) -> str:
     return f"`{name}({', '.join(args)}) -> {result}`"
 
 
+_KINDS = {"tol": "a number in (0, 1)", "count": "an integer ≥ 1", "size": "an integer ≥ 0",
+          "number": "a number", "int": "an integer"}
+
+
+def _kind(kind: str) -> str:
+    """An option's kind in words: `tuple3` three numbers, `str:a|b` one of the strings."""
+    if kind.startswith("tuple"):
+        return f"{kind[5:]} numbers"
+    if kind.startswith("str:"):
+        return "one of " + ", ".join(f'`"{v}"`' for v in kind[4:].split("|"))
+    return _KINDS.get(kind, kind)
+
+
+def _scene_tables() -> list[str]:
+    """The integrators of `integrate` and their options, the generators of `mesh`."""
+    from gmrules.rules.check_scene import GENERATORS, INTEGRATOR_OPTIONS, INTEGRATORS
+
+    out = ["\n## Integrators\n\n",
+           "`integrate NAME` in a step, or `integrate NAME(key=value, ...)` with options "
+           "(numbers or parameter names). An attribute rule of the file may be named too.\n\n",
+           "| name | options |\n|---|---|\n"]
+    for name in INTEGRATORS:
+        opts = "; ".join(f"`{k}`: {_kind(kind)}"
+                         for k, kind in INTEGRATOR_OPTIONS.get(name, {}).items())
+        out.append(f"| `{name}` | {opts or '—'} |\n")
+    out += ["\n## Mesh generators\n\n",
+            "`mesh NAME(counts..., options...)` in a scene; the counts are cells.\n\n",
+            "| generator | G-map | options |\n|---|---|---|\n"]
+    for gen in GENERATORS.values():
+        opts = "; ".join(f"`{k}`: {_kind(kind)}" for k, kind in gen.options)
+        out.append(f"| `{gen.signature()}` | {gen.dim} | {opts} |\n")
+    return out
+
+
 def language_page() -> str:
     """The language reference: the grammar, the keywords, the built-ins, reductions, constants."""
     from gmrules.rules.builtins import BUILTINS, CONSTANTS, REDUCTIONS
@@ -78,6 +112,7 @@ def language_page() -> str:
         typ, value = CONSTANTS[name]
         shown = value[0] if len(value) == 1 else value
         out.append(f"| `{name}` | `{typ}` | `{shown}` |\n")
+    out += _scene_tables()
     out.append("\n## Grammar\n\n"
                "From `rules/grammar.lark`. Whitespace and `#` comments only separate tokens.\n\n")
     for title, body in _grammar_sections(grammar):

@@ -23,6 +23,7 @@ from types import ModuleType
 import pytest
 from gmrules.engine.cli.main import build_parser, main
 from gmrules.rules.builtins import BUILTINS, CONSTANTS, REDUCTIONS
+from gmrules.rules.check_scene import GENERATORS, INTEGRATOR_OPTIONS, INTEGRATORS
 from gmrules.rules.parser import KEYWORDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,7 +50,7 @@ def pages(gen: ModuleType) -> dict[str, str]:
     return gen.pages()
 
 
-def test_language_page_names_every_builtin_keyword_and_grammar_rule(pages):
+def test_language_page_names_every_builtin_keyword_integrator_and_grammar_rule(pages):
     page = pages["reference/language.md"]
     for name in [*BUILTINS, *REDUCTIONS, *CONSTANTS, *KEYWORDS]:
         assert f"`{name}`" in page, name
@@ -57,6 +58,13 @@ def test_language_page_names_every_builtin_keyword_and_grammar_rule(pages):
         for args, result in b.sigs:
             assert f"`{name}({', '.join(args)}) -> {result}`" in page
         assert b.doc.replace("|", "\\|") in page
+    for name in INTEGRATORS:
+        assert f"| `{name}` |" in page, name
+    for name, options in INTEGRATOR_OPTIONS.items():
+        for key in options:
+            assert f"`{key}`" in page, (name, key)
+    for gen in GENERATORS.values():
+        assert f"`{gen.signature()}`" in page, gen.name
     grammar = (ROOT / "rules" / "grammar.lark").read_text(encoding="utf-8")
     rules = re.findall(r"^[?!]?([a-z_]+)(?:\.\d+)?:", grammar, flags=re.M)
     assert len(rules) > 40
