@@ -1,18 +1,19 @@
 """A fracture event inside a running simulation, against one explicit step.
 
 The scene is ``examples/fracturing_beam.rules`` on a 30,000-tet beam (``box(25, 10, 20,
-kind="tet")``, 0.5 × 0.2 × 0.4 m, 6,006 vertices), clamped at x = 0, under its full
-weight from the start (the bench's copy of the scene drops the ``t / ramp`` factor), with
-std/fracture3d's separation tensor at every vertex each step.  It is run ``--settle``
-steps with a toughness nothing reaches, and its state S0 is kept (the helpers of ``bench_rewrite_in_sim.py``).  For each repetition: S0 is restored, one plain
-step is run (S0 → S1), the toughness is set so that ``--fraction`` of the vertices exceed it
-in the next step (the largest eigenvalue of the separation tensor the step computes, read
-from ``frac_stress`` after a dry step from S1), and that step is timed: the **fracture step**
+kind="tet")``, 0.5 × 0.2 × 0.4 m, 6,006 vertices), clamped at x = 0, under its full weight
+from the start (the bench's copy of the scene drops the ``t / ramp`` factor), with
+std/fracture3d's separation tensor at every vertex each step. It is run ``--settle`` steps
+with a toughness nothing reaches, and its state S0 is kept (the helpers of
+``bench_rewrite_in_sim.py``). For each repetition: S0 is restored, one plain step is run (S0
+→ S1), the toughness is set so that ``--fraction`` of the vertices exceed it in the next
+step (the largest eigenvalue of the separation tensor the step computes, read from
+``frac_stress`` after a dry step from S1), and that step is timed: the **fracture step**
 (forces, integration, the separation tensors, the crown classification, ``apply
-fracture_split at n0.crown > 0``, the init re-runs on the touched cells, the stable time step
-estimated again — the runner's ``STABILITY_GAP`` is set to 0, so the step pays its own
-estimate).  The toughness is then set back and the next step and ``--plain`` plain steps
-are timed.  Reported: fracture step / plain step, (fracture step + the next step's excess) /
+fracture_split at n0.crown > 0``, the init re-runs on the touched cells, the stable time
+step estimated again — the runner's ``STABILITY_GAP`` is set to 0, so the step pays its own
+estimate). The toughness is then set back and the next step and ``--plain`` plain steps are
+timed. Reported: fracture step / plain step, (fracture step + the next step's excess) /
 plain step (the event's whole cost; the issue's bound is 3 steps), the same less the
 stability estimate, and a breakdown of the fracture step.
 
