@@ -89,13 +89,14 @@ def test_importing_the_engine_is_cheap() -> None:
 def test_the_run_command_imports_only_what_it_needs(tmp_path: Path) -> None:
     """``gmrules run`` of the README's scene (3 steps) imports neither ``explain`` nor the
     printer, nor scipy.sparse (static and implicit solves only), scipy.linalg (numba's BLAS
-    probe is skipped, :mod:`gmrules.engine.gmap.numba_start`), networkx or hypothesis, nor
+    probe is skipped, :mod:`gmrules.engine.gmap.numba_start`), meshio (frames are written by
+    gmrules' own VTU writer), networkx or hypothesis, nor
     the editors' lexer and Pygments, nor matplotlib, Pillow, tqdm or the renderer
     (``--preview``, a bar on a terminal only)."""
     scene = ROOT / "examples" / "tearing_cloth.rules"
     code = ("import sys; from gmrules.engine.cli.main import main; "
             f"code = main(['run', {str(scene)!r}, '--steps', '3', '--out', {str(tmp_path)!r}]); "
-            "print(code, sorted(m for m in ('scipy.sparse', 'scipy.linalg', 'networkx', "
+            "print(code, sorted(m for m in ('scipy.sparse', 'scipy.linalg', 'meshio', 'networkx', "
             "'hypothesis', 'gmrules.engine.run.plan_text', 'gmrules.rules.printer', "
             "'gmrules.editors', 'pygments', "
             "'matplotlib', 'PIL', 'tqdm', 'gmrules.engine.study.render', "

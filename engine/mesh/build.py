@@ -29,15 +29,17 @@ import pathlib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from functools import cache
+from typing import TYPE_CHECKING, Any
 
-import meshio
 import numpy as np
 from gmrules.engine.errors import MeshError
 from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.gmap.budget import mesh_bytes_per_dart
 from gmrules.engine.mesh.fields import CELL_ID, POINT_ID, TOP_CELL
 from gmrules.engine.mesh.notices import warn_dropped, warn_split_vertices
-from meshio._mesh import topological_dimension as meshio_dims
+
+if TYPE_CHECKING:
+    import meshio
 
 __all__ = [
     "FACE_TEMPLATES",
@@ -68,8 +70,9 @@ CELL_DIM = {"line": 1, "triangle": 2, "quad": 2, "polygon": 2, "tetra": 3, "pyra
 #: relative tolerance under which a cell's length, area or volume counts as zero
 _ZERO_TOL = 1e-10
 
-CellsLike = Mapping[str, np.ndarray] | Iterable[tuple[str, np.ndarray]] | Iterable[
-    meshio.CellBlock]
+CellsLike = Mapping[str, np.ndarray] | Iterable[tuple[str, np.ndarray]] | Iterable[Any]
+"""Cells: ``{type: array}``, ``(type, array)`` pairs, or blocks with ``.type`` and ``.data``
+(meshio's ``CellBlock``, :class:`gmrules.engine.mesh.write.Block`)."""
 
 
 @dataclass(frozen=True)
@@ -198,7 +201,7 @@ def _normalize_blocks(cells: CellsLike) -> list[tuple[str, np.ndarray]]:
     if isinstance(cells, Mapping):
         items = list(cells.items())
     else:
-        items = [(c.type, c.data) if isinstance(c, meshio.CellBlock) else tuple(c)
+        items = [(c.type, c.data) if hasattr(c, "type") and hasattr(c, "data") else tuple(c)
                  for c in cells]
     return [(str(t), np.asarray(d)) for t, d in items]
 
@@ -212,7 +215,7 @@ def _select_blocks(items: list[tuple[str, np.ndarray]]
     annotated = []
     for t, data in items:
         n = data.shape[0] if data.ndim else 0
-        dim = CELL_DIM.get(t, meshio_dims.get(t, -1))
+        dim = CELL_DIM[t] if t in CELL_DIM else _meshio_dim(t)
         if n and dim < 0:
             raise MeshError(f"unknown cell type {t!r}", reason="unsupported",
                             cells=np.arange(offset, offset + n))
@@ -641,9 +644,17 @@ def read_mesh(path: str | os.PathLike, budget: MemoryBudget | None = None) -> GM
     return from_meshio(_meshio_read(path), budget, f"mesh file {path!r}")
 
 
+def _meshio_dim(cell_type: str) -> int:
+    """meshio's topological dimension of a cell type gmrules does not build (-1: unknown)."""
+    from meshio._mesh import topological_dimension
+
+    return int(topological_dimension.get(cell_type, -1))
+
+
 def _meshio_read(path: str) -> meshio.Mesh:
     """``meshio.read`` without its print and ``sys.exit`` on a file it cannot parse: each
     reader the extension allows is tried in turn (meshio 5's reader registry)."""
+    import meshio
     from meshio._helpers import _filetypes_from_path, reader_map
 
     try:

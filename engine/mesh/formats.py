@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib.util
 import os
 
-import meshio
 from gmrules.engine.errors import OutputError
 from gmrules.engine.mesh.files import no_nul
 
@@ -20,6 +19,7 @@ SERIES_SUFFIXES = (".pvd", ".xdmf", ".xmf")
 
 def mesh_suffixes() -> list[str]:
     """The file suffixes meshio writes (sorted), e.g. ``.vtu``, ``.obj``, ``.vol.gz``."""
+    import meshio
     from meshio._helpers import _writer_map
 
     return sorted(ext for ext, types in meshio.extension_to_filetypes.items()
@@ -46,6 +46,9 @@ def check_output_path(path: str | os.PathLike, what: str, series: bool) -> str:
     """
     text = no_nul(path, what)
     name = os.path.basename(text)
+    named = not (text == "" or name in ("", ".", "..") or text.endswith(("/", os.sep)))
+    if series and named and name.lower().endswith(tuple(SERIES_SUFFIXES)):
+        return text  # a time series: no need for meshio's list of formats (50 ms to import)
     writable = mesh_suffixes()
     formats = (f"use {'.pvd or .xdmf (time series) or ' if series else '.jba (Jerboa) or '}"
                f"one of the formats meshio writes: {', '.join(writable)}")

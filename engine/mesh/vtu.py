@@ -20,11 +20,14 @@ import base64
 import sys
 import zlib
 from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
-import meshio
 import numpy as np
 from gmrules.engine.mesh.files import MARK
+
+if TYPE_CHECKING:
+    import meshio
 
 __all__ = ["VTK_TYPES", "write_vtu"]
 
@@ -98,7 +101,7 @@ def _data(tag: str, arrays: Iterable[tuple[str, np.ndarray]], level: int) -> str
     return f"<{tag}>\n{body}</{tag}>\n" if body else ""
 
 
-def write_vtu(path: str, mesh: meshio.Mesh, level: int = 1) -> None:
+def write_vtu(path: str, mesh: meshio.Mesh | Any, level: int = 1) -> None:
     """Write ``mesh`` to ``path`` as a compressed binary VTU file (zlib ``level``).
 
     Raises:

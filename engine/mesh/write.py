@@ -31,11 +31,10 @@ import shutil
 import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
-import meshio
-import meshio.xdmf
 import numpy as np
 from gmrules.engine.errors import MeshError, OutputError
 from gmrules.engine.gmap import GMap
@@ -45,7 +44,11 @@ from gmrules.engine.mesh.files import MARK, atomic_write, describe_os_error
 from gmrules.engine.mesh.jba import is_jba, write_jba
 from gmrules.engine.mesh.vtu import write_vtu
 
-__all__ = ["TimeSeriesWriter", "link_or_copy", "to_meshio", "write_mesh"]
+if TYPE_CHECKING:
+    import meshio
+
+__all__ = ["Block", "Frame", "TimeSeriesWriter", "frame_mesh", "link_or_copy", "to_meshio",
+           "write_mesh"]
 
 #: volume type by (darts in triangles, darts in quads), and the face size its walk starts on
 _VOLUME_TYPES = {(24, 0): ("tetra", 3), (24, 8): ("pyramid", 4), (12, 24): ("wedge", 3),
@@ -167,10 +170,40 @@ def _select(g: GMap, names: Sequence[str] | None, orbit: str, kind: str) -> list
     return list(names)
 
 
+@dataclass
+class Block:
+    """A block of cells of one type (what :class:`meshio.CellBlock` holds)."""
+
+    type: str
+    data: np.ndarray
+
+
+@dataclass
+class Frame:
+    """A mesh as :func:`to_meshio` makes it, without meshio (which costs 50 ms to import):
+    ``points`` (N, 3), ``cells`` (blocks), ``point_data`` and ``cell_data`` (name -> one
+    array per block), what :func:`~gmrules.engine.mesh.vtu.write_vtu` writes."""
+
+    points: np.ndarray
+    cells: list[Block]
+    point_data: dict[str, np.ndarray]
+    cell_data: dict[str, list[np.ndarray]]
+
+
 def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
               cell_data: Sequence[str] | None = None,
               data: Sequence[str] = ()) -> meshio.Mesh:
-    """A meshio mesh of a G-map.
+    """A meshio mesh of a G-map: :func:`frame_mesh` as a :class:`meshio.Mesh`."""
+    import meshio
+
+    f = frame_mesh(gmap, point_data, cell_data, data)
+    return meshio.Mesh(f.points, [(b.type, b.data) for b in f.cells],
+                       point_data=f.point_data, cell_data=f.cell_data)
+
+
+def frame_mesh(gmap: GMap, point_data: Sequence[str] | None = None,
+          cell_data: Sequence[str] | None = None, data: Sequence[str] = ()) -> Frame:
+    """The mesh of a G-map, as written to a file.
 
     Args:
         gmap: a G-map with ``pos : vec3 on vertex`` and closed top cells (supported volumes:
@@ -224,8 +257,8 @@ def to_meshio(gmap: GMap, point_data: Sequence[str] | None = None,
     blocks = [(t, c.copy()) for t, c in blocks]  # the cached arrays stay as they are
     if edges:
         blocks.append(("line", lines))
-    return meshio.Mesh(pos, blocks, point_data=pd,
-                       cell_data=_per_block(cd, edges, sizes, len(lines)))
+    return Frame(pos, [Block(t, c) for t, c in blocks], pd,
+                 _per_block(cd, edges, sizes, len(lines)))
 
 
 _CELLS: weakref.WeakKeyDictionary[GMap, tuple[Any, tuple[Any, ...]]] = \
@@ -364,7 +397,7 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
         raise MeshError(f"cannot write {path!r}: a single XDMF file needs h5py "
                         "(pip install 'gmrules[xdmf]'); write .vtu, or a .pvd/.xdmf time "
                         "series, without it", reason="unsupported")
-    mesh = to_meshio(gmap, point_data, cell_data, data)
+    mesh = frame_mesh(gmap, point_data, cell_data, data)
     if _is_xdmf(path) and len(mesh.cells) > 1 and any(b.type == "line" for b in mesh.cells):
         raise MeshError(f"cannot write {path!r}: meshio's single-file XDMF writer fails on "
                         "the line block of edge data; write .vtu, or a .pvd/.xdmf time series "
@@ -375,8 +408,12 @@ def write_mesh(gmap: GMap, path: str | os.PathLike, point_data: Sequence[str] | 
         if path.lower().endswith(".vtu"):
             write_vtu(tmp, mesh)  # the frames' format: meshio's file, three times faster
             return
+        import meshio
+
         file_format = "xdmf" if _is_xdmf(path) else None
-        meshio.write(tmp, mesh, file_format=file_format, **kwargs)
+        meshio.write(tmp, meshio.Mesh(mesh.points, [(b.type, b.data) for b in mesh.cells],
+                                      point_data=mesh.point_data, cell_data=mesh.cell_data),
+                     file_format=file_format, **kwargs)
 
     _guarded(path, write, overwrite)
     return path
@@ -390,7 +427,9 @@ def _guarded(path: str, write: Callable[[str], None], overwrite: bool) -> None:
             e.filename = path
         raise MeshError(f"cannot write {describe_os_error(e, 'check that folder')}",
                         reason="io") from e
-    except meshio.WriteError as e:
+    except Exception as e:
+        if type(e).__name__ != "WriteError" or type(e).__module__.split(".")[0] != "meshio":
+            raise
         raise MeshError(f"cannot write {path!r}: {e}", reason="unsupported") from e
 
 
@@ -484,6 +523,8 @@ class TimeSeriesWriter:
     # ------------------------------------------------------------------- XDMF
 
     def _write_xdmf_frame(self, t: float, mesh: meshio.Mesh) -> str:
+        import meshio.xdmf
+
         helper = meshio.xdmf.TimeSeriesWriter(self.path, data_format="XML")
         grid = ET.Element("Grid", Name=f"frame_{len(self.times):06d}", GridType="Uniform")
         ET.SubElement(grid, "Time", Value=repr(float(t)))
