@@ -105,3 +105,47 @@ def test_a_version_1_energy_state_gets_a_new_floor() -> None:
                "floor": 3.0}
     guard.restore(current, k_now=5.0)
     assert guard.state == current and not guard.needs_floor
+
+
+RAMPED = """gmap 3
+use "std/fem_tet"
+use "std/mass3d"
+
+param young = 1e6, poisson = 0.3, density = 1000, cv = 0.5
+param ramp = 0.001
+param dt = 0.0002
+
+scene ramped {
+    mesh box(4, 2, 2, size=(0.5, 0.2, 0.2), kind="tet")
+    init { rest_state; tet_rest; corner_mass; lump_mass }
+    fix v.pos.x < 0.001
+    step {
+        force = vec3(gx, gy, gz) * mass * (t / ramp)
+        tet_corotational
+        viscosity
+        integrate symplectic_euler
+    }
+    run 30 steps
+}
+"""
+
+
+def test_a_load_ramped_from_zero_is_not_a_blow_up(tmp_path: Path) -> None:
+    """The weight grows from 0 at t = 0: the first step's forces are 0, so a floor taken
+    from them alone was ~1e-10 J and the beam's first motion (1e-4 J at step 3) a "blow-up".
+    The floor is the largest of the first ENERGY_WINDOW steps' (the load at step 10 here),
+    and the run goes on; its kinetic energy stays far below that floor."""
+    path = tmp_path / "ramped.rules"
+    path.write_text(RAMPED)
+    report = run_scene(path, options=RunOptions(steps=30))
+    assert report.steps == 30 and report.diverged is None
+
+
+def test_the_floor_is_the_largest_of_the_first_window_steps() -> None:
+    guard = EnergyGuard(window=3)
+    guard.start(0.0)
+    for floor in (1e-10, 5.0, 2.0):
+        assert guard.needs_floor
+        guard.raise_floor(floor)
+    assert not guard.needs_floor and guard.state["floor"] == 5.0
+    assert guard.check(4e6) is None and guard.check(6e6) == 5.0

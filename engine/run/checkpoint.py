@@ -148,7 +148,8 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
     except CheckpointDataError as exc:
         raise CheckpointError(path, str(exc)) from None
     except (OSError, EOFError, ValueError, TypeError, KeyError, zipfile.BadZipFile,
-            zlib.error) as exc:
+            zlib.error, NotImplementedError) as exc:  # NotImplementedError: a member's
+        # compression method damaged into one zipfile does not know
         raise CheckpointError(path, f"not a gmrules checkpoint, or a damaged one "
                                     f"({type(exc).__name__}: {exc}); write it again with "
                                     "--checkpoint") from None

@@ -4,10 +4,13 @@ After every item, the float embeddings it wrote are checked for NaN/Inf (a numba
 checks the values it writes as it writes them, so only a failed check costs a scan with
 :func:`nonfinite`).  After every step the kinetic energy ``K = ½ Σ m |v|²`` (free vertices)
 is compared with its running scale ``S = max(max of K up to ENERGY_WINDOW steps ago,
-K_floor)``: the growth of K over a window of steps.  ``K_floor = K0 + L Σ |F|`` is the
+K_floor)``: the growth of K over a window of steps.  ``K_floor = K0 + L max Σ |F|`` is the
 energy the start of the run can supply whatever its length: the initial kinetic energy K0
-(initial velocities) plus the work the forces of the first step (springs, gravity, any
-``force``) can do over L, the diagonal of the initial bounding box (free vertices).
+(initial velocities) plus the work the forces of the first ENERGY_WINDOW steps (springs,
+gravity, any ``force``; the largest of them) can do over L, the diagonal of the bounding
+box (free vertices).  Not the first step's alone: a load ramped from zero (``force = m g t /
+ramp``) or a body pulled by moving fixed vertices has no force at step 0, and its first
+motion would be a thousandfold "blow-up" of a zero floor.
 ``K > ENERGY_FACTOR · S`` (10⁶) is an energy blow-up: a stable scheme's energy stays
 bounded or grows polynomially, while an unstable one multiplies it by a constant factor per
 step, so a lag of 10 steps separates them.  Neither the window nor the floor depends on the
@@ -115,7 +118,8 @@ ENERGY_STATE_VERSION = 2
 class EnergyGuard:
     """The running scale of the kinetic energy (its :attr:`state` goes into checkpoints:
     ``version``, ``window`` (J, the last energies), ``lagged_max`` (J), ``k0`` (J, the
-    kinetic energy at the start) and ``floor`` (J, None until the first step sets it)).
+    kinetic energy at the start), ``floor`` (J, None until the first step sets it) and
+    ``floor_steps`` (how many steps' forces raised it)).
 
     Args:
         factor: see :data:`ENERGY_FACTOR`.
@@ -126,7 +130,8 @@ class EnergyGuard:
         self.factor = factor
         self.window = window
         self.state: dict[str, Any] = {"version": ENERGY_STATE_VERSION, "window": [],
-                                      "lagged_max": 0.0, "k0": 0.0, "floor": None}
+                                      "lagged_max": 0.0, "k0": 0.0, "floor": None,
+                                      "floor_steps": 0}
 
     def start(self, k0: float | None) -> None:
         """Record the kinetic energy ``k0`` (J) at the start of the run."""
@@ -137,12 +142,21 @@ class EnergyGuard:
         the run's length) gets its floor again from the energy ``k_now`` (J) at resume."""
         self.state = dict(state)
         if self.state.get("version") != ENERGY_STATE_VERSION:
-            self.state.update(version=ENERGY_STATE_VERSION, floor=None, k0=float(k_now or 0.0))
+            self.state.update(version=ENERGY_STATE_VERSION, floor=None, floor_steps=0,
+                              k0=float(k_now or 0.0))
 
     @property
     def needs_floor(self) -> bool:
-        """Whether the floor is still to be set (:func:`energy_floor` after the first step)."""
-        return self.state.get("floor") is None
+        """Whether this step's forces still raise the floor (the first :attr:`window` steps;
+        a checkpoint from before ``floor_steps`` existed has its floor)."""
+        e = self.state
+        return e.get("floor") is None or e.get("floor_steps", self.window) < self.window
+
+    def raise_floor(self, floor: float) -> None:
+        """Take ``floor`` (J, :func:`energy_floor` of this step) if it is higher."""
+        e = self.state
+        e["floor"] = max(e.get("floor") or 0.0, floor)
+        e["floor_steps"] = e.get("floor_steps", 0) + 1
 
     def check(self, k: float) -> float | None:
         """Record this step's energy ``k`` (J); the running scale (J) if ``k`` is a blow-up."""

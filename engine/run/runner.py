@@ -54,7 +54,7 @@ class Runner(StepItems):
             if k is None:
                 return
         if self.guard.needs_floor:
-            self.guard.state["floor"] = energy_floor(self.gmap, self.guard.state["k0"])
+            self.guard.raise_floor(energy_floor(self.gmap, self.guard.state["k0"]))
         scale = self.guard.check(k)
         if scale is None:
             return

@@ -165,3 +165,19 @@ def test_a_zip_that_is_not_a_checkpoint(tmp_path: Path) -> None:
         z.writestr("meta.npy", b"garbage")
     with pytest.raises(CheckpointError, match="not a gmrules checkpoint"):
         load_checkpoint(bad)
+
+
+def test_an_unknown_compression_method_is_a_damaged_checkpoint(good: Path, tmp_path: Path
+                                                               ) -> None:
+    """zipfile raises NotImplementedError for a compression method it does not know (a
+    damaged header field): a clear error, not a traceback."""
+    data = bytearray(good.read_bytes())
+    for sig, field in ((b"PK\x03\x04", 8), (b"PK\x01\x02", 10)):
+        at = data.find(sig)
+        while at >= 0:
+            data[at + field:at + field + 2] = (99).to_bytes(2, "little")
+            at = data.find(sig, at + 4)
+    bad = tmp_path / "method.npz"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="damaged"):
+        load_checkpoint(bad)
