@@ -121,6 +121,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numba
@@ -265,6 +266,62 @@ class Phases:
         r._last_good.__dict__.pop("take", None)
 
 
+@dataclass
+class Events:
+    """What :func:`time_events` measured, one entry per repetition: the event step, the
+    step after it and the median plain step (s), the matches its rule applied, the vertices
+    it split off, and the event step's phases (s, by :data:`Phases.NAMES`)."""
+
+    event: list[float] = field(default_factory=list)
+    after: list[float] = field(default_factory=list)
+    plain: list[float] = field(default_factory=list)
+    applied: list[int] = field(default_factory=list)
+    split: list[int] = field(default_factory=list)
+    phases: dict[str, list[float]] = field(
+        default_factory=lambda: {k: [] for k in Phases.NAMES})
+
+
+def time_events(r: Runner, s: dict, param: str, on: float, off: float, rule: str,
+                repeat: int, plain: int, lead: int = 0) -> Events:
+    """Time a topological event ``repeat`` times, each from the state ``s``: ``lead`` plain
+    steps, then the step with ``param = on`` (the event, its phases timed), then with
+    ``param = off`` the step after it and ``plain`` plain steps.  A first repetition, not
+    counted, fills the caches of the new topology."""
+    phases = Phases(r)
+    out = Events()
+    for k in range(repeat + 1):
+        restore(r, s)
+        for _ in range(lead):
+            r._one_step()  # kernels re-gathered on the restored copy
+        applied0 = r.report.rules[rule].applied
+        v0 = r.gmap.count_cells("vertex")
+        r.params[param] = on
+        phases.install()
+        t0 = time.perf_counter()
+        r._one_step()
+        t1 = time.perf_counter()
+        phases.remove()
+        r.params[param] = off
+        t2 = time.perf_counter()
+        r._one_step()
+        t3 = time.perf_counter()
+        steps = []
+        for _ in range(plain):
+            q = time.perf_counter()
+            r._one_step()
+            steps.append(time.perf_counter() - q)
+        if k == 0:
+            continue
+        out.event.append(t1 - t0)
+        out.after.append(t3 - t2)
+        out.plain.append(statistics.median(steps))
+        out.applied.append(r.report.rules[rule].applied - applied0)
+        out.split.append(r.gmap.count_cells("vertex") - v0)
+        for name, v in phases.t.items():
+            out.phases[name].append(v)
+    return out
+
+
 # --------------------------------------------------------------------------- main
 
 def idle(shipped: Path, bare: Path, n: int, warm: int, pairs: int, block: int) -> None:
@@ -322,39 +379,10 @@ def tear(shipped: Path, n: int, fraction: float, settle: int, repeat: int, plain
     thr = threshold(r, s0, count)
     print(f"\n2. a batch that tears {100 * fraction:g} % of the edges ({count} of {edges}) "
           f"after {settle} steps ({s0['t']:.3f} s of sagging): tear_strain = {thr:.5f}")
-    phases = Phases(r)
-    tear_s, next_s, plain_s, torn = [], [], [], []
-    rows: dict[str, list[float]] = {k: [] for k in Phases.NAMES}
-    split = []
-    for k in range(repeat + 1):
-        restore(r, s0)
-        r._one_step()  # S0 -> S1, kernels re-gathered on the restored copy
-        applied0 = r.report.rules["unsew_faces"].applied
-        v0 = r.gmap.count_cells("vertex")
-        r.params["tear_strain"] = thr
-        phases.install()
-        t0 = time.perf_counter()
-        r._one_step()
-        t1 = time.perf_counter()
-        phases.remove()
-        r.params["tear_strain"] = NEVER
-        t2 = time.perf_counter()
-        r._one_step()
-        t3 = time.perf_counter()
-        p = []
-        for _ in range(plain):
-            q = time.perf_counter()
-            r._one_step()
-            p.append(time.perf_counter() - q)
-        if k == 0:
-            continue  # the first one fills caches of the new topology
-        tear_s.append(t1 - t0)
-        next_s.append(t3 - t2)
-        plain_s.append(statistics.median(p))
-        torn.append(r.report.rules["unsew_faces"].applied - applied0)
-        split.append(r.gmap.count_cells("vertex") - v0)
-        for name, v in phases.t.items():
-            rows[name].append(v)
+    ev = time_events(r, s0, "tear_strain", thr, NEVER, "unsew_faces", repeat, plain,
+                     lead=1)
+    tear_s, next_s, plain_s, torn, split, rows = (ev.event, ev.after, ev.plain, ev.applied,
+                                                  ev.split, ev.phases)
     ratio = [a / b for a, b in zip(tear_s, plain_s, strict=True)]
     whole = [(a + c - b) / b for a, b, c in zip(tear_s, plain_s, next_s, strict=True)]
     print(f"   edges torn per batch: {sorted(set(torn))}, vertices split off: "

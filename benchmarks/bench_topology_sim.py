@@ -31,7 +31,6 @@ import os
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +40,7 @@ from gmrules.engine.run.scene import setup_scene
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_rewrite_in_sim import Phases, med, restore, snapshot  # noqa: E402
+from bench_rewrite_in_sim import Phases, med, restore, snapshot, time_events  # noqa: E402
 
 SCENE = HERE.parent / "examples" / "fracturing_beam.rules"
 NEVER = 1e30  # a toughness no vertex reaches
@@ -98,37 +97,10 @@ def main(argv: list[str] | None = None) -> int:
     tough = toughness_for(r, s1, count)
     print(f"a fracture event: {count} vertices ({100 * args.fraction:g} %) past toughness = "
           f"{tough:.4g} N")
-    phases = Phases(r)
-    event, after, plain, split, unsewn = [], [], [], [], []
-    rows: dict[str, list[float]] = {k: [] for k in Phases.NAMES}
-    for k in range(args.repeat + 1):
-        restore(r, s1)
-        before = r.report.rules["fracture_split"].applied
-        v0 = r.gmap.count_cells("vertex")
-        r.params["toughness"] = tough
-        phases.install()
-        t0 = time.perf_counter()
-        r._one_step()
-        t1 = time.perf_counter()
-        phases.remove()
-        r.params["toughness"] = NEVER
-        t2 = time.perf_counter()
-        r._one_step()
-        t3 = time.perf_counter()
-        ps = []
-        for _ in range(args.plain):
-            q = time.perf_counter()
-            r._one_step()
-            ps.append(time.perf_counter() - q)
-        if k == 0:
-            continue  # the first fills the caches of the new topology
-        event.append(t1 - t0)
-        after.append(t3 - t2)
-        plain.append(statistics.median(ps))
-        unsewn.append(r.report.rules["fracture_split"].applied - before)
-        split.append(r.gmap.count_cells("vertex") - v0)
-        for name, v in phases.t.items():
-            rows[name].append(v)
+    ev = time_events(r, s1, "toughness", tough, NEVER, "fracture_split", args.repeat,
+                     args.plain)
+    event, after, plain, split, unsewn, rows = (ev.event, ev.after, ev.plain, ev.split,
+                                                ev.applied, ev.phases)
     ratio = [a / b for a, b in zip(event, plain, strict=True)]
     whole = [(a + c - b) / b for a, b, c in zip(event, plain, after, strict=True)]
     stab = rows["stability re-estimate"]
