@@ -7,7 +7,9 @@ and the fixed mask (N,).  Only the free degrees of freedom are solved for; fixed
 keep their position and velocity.
 
 - :func:`static_solve`: Newton's method on f(x) = 0 over the free dofs: K Δx = f with
-  K = −∂f/∂x, a sparse direct solve (SuperLU), a backtracking line search on ‖f‖₂.
+  K = −∂f/∂x, a sparse direct solve (SuperLU), a backtracking line search that takes a
+  damped step when ‖f‖₂ decreases or, failing that, when Deuflhard's natural monotonicity
+  test holds (:func:`_accepts`; both integrators).
 - :func:`backward_euler`: M (v₁ − v₀) / dt = f(x₀ + dt v₁, v₁), solved for v₁ by Newton's
   method on g(v) = M (v − v₀) − dt f(x₀ + dt v, v), whose matrix is
   G = M − dt ∂f/∂v − dt² ∂f/∂x (Baraff & Witkin 1998, eq. 15, iterated to convergence);
@@ -33,7 +35,8 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["DIRECT_MAX", "MAXITER", "TOL", "Linearisation", "SolveError", "SolveStats",
-           "System", "backward_euler", "free_dofs", "linear_solve", "static_solve"]
+           "Solver", "System", "backward_euler", "free_dofs", "linear_solve", "linear_solver",
+           "static_solve"]
 
 ArrayF = npt.NDArray[np.float64]
 
@@ -130,26 +133,32 @@ def _restrict(matrix: Any, dofs: npt.NDArray[np.int64]) -> Any:
     return matrix.tocsr()[dofs][:, dofs].tocsr()
 
 
-def _direct(a: Any, b: ArrayF, stats: SolveStats) -> ArrayF:
+def _factor(a: Any, stats: SolveStats) -> Callable[[ArrayF], ArrayF]:
+    """SuperLU's factorisation of ``a`` (n × n sparse), as a solver ``b (n,) -> x (n,)``
+    that checks each solution; every call counts as a linear solve."""
     import scipy.sparse.linalg as spla  # lazily: scipy costs ~0.2 s at start-up
 
-    stats.linear_solves += 1
     try:
         lu = spla.splu(a.tocsc())
     except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
         raise SolveError(f"the matrix is singular ({exc})", "singular", stats) from None
-    x = lu.solve(b)
-    if not np.all(np.isfinite(x)):
-        raise SolveError("the matrix is singular (its solution is not finite)", "singular",
-                         stats)
-    # the backward error of the solve (Higham 2002, eq. 7.23, in ∞-norms): large only when
+    # the backward error of a solve (Higham 2002, eq. 7.23, in ∞-norms) is large only when
     # the factorisation broke down, however ill-conditioned the matrix
     norm_a = float(abs(a).sum(axis=1).max()) if a.nnz else 0.0
-    scale = norm_a * float(np.max(np.abs(x))) + float(np.max(np.abs(b)))
-    if float(np.max(np.abs(a @ x - b))) > 1e-8 * scale:
-        raise SolveError("the matrix is singular (the direct solve does not satisfy the "
-                         "system)", "singular", stats)
-    return x
+
+    def solve(b: ArrayF) -> ArrayF:
+        stats.linear_solves += 1
+        x = lu.solve(b)
+        if not np.all(np.isfinite(x)):
+            raise SolveError("the matrix is singular (its solution is not finite)",
+                             "singular", stats)
+        scale = norm_a * float(np.max(np.abs(x))) + float(np.max(np.abs(b)))
+        if float(np.max(np.abs(a @ x - b))) > 1e-8 * scale:
+            raise SolveError("the matrix is singular (the direct solve does not satisfy "
+                             "the system)", "singular", stats)
+        return x
+
+    return solve
 
 
 def _cg(a: Any, b: ArrayF, atol: float, stats: SolveStats) -> ArrayF | None:
@@ -164,24 +173,42 @@ def _cg(a: Any, b: ArrayF, atol: float, stats: SolveStats) -> ArrayF | None:
     return x if info == 0 and np.all(np.isfinite(x)) else None
 
 
-def linear_solve(a: Any, b: ArrayF, stats: SolveStats, direct_max: int = DIRECT_MAX,
-                 atol: float = 0.0) -> ArrayF:
-    """Solve ``a x = b`` (``a`` sparse, n × n): directly when n ≤ ``direct_max``, else by
-    Jacobi-preconditioned CG to ‖a x − b‖ ≤ max(atol, 1e-12 ‖b‖), falling back to the
-    direct solve.  Records the solves and the method in ``stats``.
+Solver = Callable[[ArrayF, float], ArrayF]
+"""``(b (n,), atol) -> x (n,)``: solves one matrix's system for any right-hand side."""
 
-    Raises:
+
+def linear_solver(a: Any, stats: SolveStats, direct_max: int = DIRECT_MAX) -> Solver:
+    """A solver for ``a x = b`` (``a`` sparse, n × n): SuperLU's factorisation, made once,
+    when n ≤ ``direct_max``; else Jacobi-preconditioned CG to ‖a x − b‖ ≤ max(atol,
+    1e-12 ‖b‖), falling back to the (then made) factorisation.  Records the solves and the
+    method in ``stats``.
+
+    Raises (when called):
         SolveError: ``"singular"`` when the direct solve fails.
     """
-    if b.size <= direct_max:
+    if a.shape[0] <= direct_max:
         stats.method = stats.method or "direct"
-        return _direct(a, b, stats)
-    x = _cg(a, b, atol, stats)
-    if x is not None:
-        stats.method = stats.method or "cg"
-        return x
-    stats.method = "cg+direct"
-    return _direct(a, b, stats)
+        factor = _factor(a, stats)
+        return lambda b, atol: factor(b)
+    fallback: list[Callable[[ArrayF], ArrayF]] = []
+
+    def solve(b: ArrayF, atol: float) -> ArrayF:
+        if not fallback:
+            x = _cg(a, b, atol, stats)
+            if x is not None:
+                stats.method = stats.method or "cg"
+                return x
+            stats.method = "cg+direct"
+            fallback.append(_factor(a, stats))
+        return fallback[0](b)
+
+    return solve
+
+
+def linear_solve(a: Any, b: ArrayF, stats: SolveStats, direct_max: int = DIRECT_MAX,
+                 atol: float = 0.0) -> ArrayF:
+    """Solve ``a x = b`` once with :func:`linear_solver`."""
+    return linear_solver(a, stats, direct_max)(b, atol)
 
 
 def _size(x: ArrayF) -> float:
@@ -205,13 +232,33 @@ class _Problem:
 
     residual: Callable[[ArrayF], ArrayF]            # u (n,) -> r (n,)
     matrix: Callable[[ArrayF], tuple[ArrayF, Any]]  # u -> (r, A) with A du = -r
-    solve: Callable[[Any, ArrayF, float], ArrayF]   # (A, rhs, atol) -> du
+    solver: Callable[[Any], Solver]                 # A -> its solver
     scale: float                                    # |du|∞ ≤ tol·scale: converged
+
+
+def _accepts(p: _Problem, solve: Solver, trial: ArrayF, alpha: float, norm: float,
+             du_norm: float, atol: float) -> tuple[bool, ArrayF, float]:
+    """Whether the damped step to ``trial`` is taken: the residual decreases (Armijo on
+    ‖r‖₂), or, failing that, Deuflhard's natural monotonicity test holds: the simplified
+    Newton correction d̄ = −A⁻¹ r(trial), with the step's own matrix, is shorter than
+    (1 − α/4) ‖Δu‖₂ (Deuflhard, *Newton Methods for Nonlinear Problems*, 2004, §3.3.3,
+    the restricted test of NLEQ-ERR).  The second test is affine invariant: it does not
+    stall where ‖r‖ is dominated by stiff modes that a large rotation excites on the way
+    (a co-rotational beam under its full load from rest).  Returns (taken, r(trial),
+    ‖r(trial)‖₂)."""
+    r_new = p.residual(trial)
+    n_new = float(np.linalg.norm(r_new))
+    if not math.isfinite(n_new):
+        return False, r_new, n_new
+    if n_new <= (1.0 - 1e-4 * alpha) * norm:
+        return True, r_new, n_new
+    d_bar = solve(-r_new, atol)
+    return float(np.linalg.norm(d_bar)) <= (1.0 - alpha / 4.0) * du_norm, r_new, n_new
 
 
 def _newton(p: _Problem, u: ArrayF, tol: float, maxiter: int, stats: SolveStats
             ) -> ArrayF:
-    """Newton's method with a backtracking line search (Armijo on ‖r‖₂)."""
+    """Newton's method with a backtracking line search (:func:`_accepts`)."""
     r = p.residual(u)
     _finite(stats, r)
     norm = r0 = float(np.linalg.norm(r))
@@ -222,17 +269,18 @@ def _newton(p: _Problem, u: ArrayF, tol: float, maxiter: int, stats: SolveStats
         stats.iterations += 1
         r, a = p.matrix(u)
         _finite(stats, r, a)
-        du = p.solve(a, -r, 0.1 * tol * r0)
+        solve = p.solver(a)
+        atol = 0.1 * tol * r0
+        du = solve(-r, atol)
         if float(np.max(np.abs(du))) <= tol * p.scale:  # a negligible update: done
             u = u + du
             stats.residuals.append(float(np.linalg.norm(p.residual(u))))
             return u
-        alpha = 1.0
+        alpha, du_norm = 1.0, float(np.linalg.norm(du))
         for _ in range(LINE_SEARCH_HALVINGS + 1):
             trial = u + alpha * du
-            r_new = p.residual(trial)
-            n_new = float(np.linalg.norm(r_new))
-            if math.isfinite(n_new) and n_new <= (1.0 - 1e-4 * alpha) * norm:
+            taken, _, n_new = _accepts(p, solve, trial, alpha, norm, du_norm, atol)
+            if taken:
                 break
             alpha *= 0.5
         else:
@@ -308,7 +356,8 @@ def static_solve(x: ArrayF, v: ArrayF, t: float, dt: float, system: System,
             _check_translations(k, dofs, stats)
         return -np.asarray(jac.force, dtype=np.float64).reshape(-1)[dofs], k
 
-    problem = _Problem(residual, matrix, lambda a, b, atol: _direct(a, b, stats), _size(x))
+    problem = _Problem(residual, matrix, lambda a: linear_solver(a, stats, a.shape[0]),
+                       _size(x))
     u = _newton(problem, flat[dofs].copy(), tol, maxiter, stats)
     return at(u), v, stats
 
@@ -359,10 +408,8 @@ def backward_euler(x: ArrayF, v: ArrayF, t: float, dt: float, system: System,
         a = m_mat - dt * _restrict(jac.dfdv, dofs) - dt * dt * _restrict(jac.dfdx, dofs)
         return g(w, jac.force), a.tocsr()
 
-    def solve(a: Any, b: ArrayF, atol: float) -> ArrayF:
-        return linear_solve(a, b, stats, direct_max, atol)
-
-    problem = _Problem(residual, matrix, solve, _size(x) / dt)
+    problem = _Problem(residual, matrix, lambda a: linear_solver(a, stats, direct_max),
+                       _size(x) / dt)
     w = _newton(problem, w0.copy(), tol, maxiter, stats)
     x1, v1 = at(w)
     return x1, v1, stats

@@ -341,3 +341,46 @@ def test_a_resumed_implicit_run_is_bit_for_bit(tmp_path: Path):
     assert a.step == b.step == 4
     for name in ("pos", "vel", "force"):
         assert np.array_equal(a.gmap.values(name), b.gmap.values(name)), name
+
+
+COROTATIONAL = """gmap 3
+use "std/fem_tet"
+use "std/mass3d"
+param young = 1e6, poisson = 0.3, density = 1000, ramp = 1
+scene cantilever {{
+    mesh box({n}, {m}, {m}, size=(0.8, 0.2, 0.2), kind="tet")
+    init {{ rest_state; tet_rest; corner_mass; lump_mass }}
+    fix v.pos.x < 0.001
+    step {{
+        force = vec3(0, -9.81, 0) * mass * min(1, (step + 1) / ramp)
+        tet_corotational
+        integrate static(tol=1e-12, maxiter=40)
+    }}
+    run {steps} steps
+}}
+"""
+
+
+@pytest.mark.parametrize("n, m", [(8, 2), (16, 4)])
+def test_a_corotational_cantilever_under_its_full_load_from_rest(tmp_path: Path, n: int,
+                                                                 m: int):
+    """Gravity bends the co-rotational beam by a fifth of its length.  In one load step from
+    rest, the residual's line search alone stalled (0.42 of the first residual after 30
+    iterations on box(16, 4, 4)); the natural monotonicity test takes Newton there in a few
+    iterations, ending quadratically, to the equilibrium that ten load steps reach."""
+    one = tmp_path / "one.rules"
+    one.write_text(COROTATIONAL.format(n=n, m=m, steps=1))
+    runner = run(one)
+    assert runner.report.solver["iterations"] <= 12
+    r = np.array(runner.jacobian_step.totals.last_residuals)
+    r = r / r[0]
+    assert r[-1] <= 1e-11, r
+    pairs = [(a, b) for a, b in itertools.pairwise(r) if 1e-10 < b < 1e-2]
+    assert len(pairs) >= 2 and all(math.log(b) / math.log(a) >= 1.8 for a, b in pairs), r
+    ten = tmp_path / "ten.rules"
+    ten.write_text(COROTATIONAL.format(n=n, m=m, steps=10))
+    stepped = run(ten, ramp=10)
+    rest = runner.gmap.values("rest")
+    u1, u10 = runner.gmap.values("pos") - rest, stepped.gmap.values("pos") - rest
+    assert u1[:, 1].min() < -0.1 * 0.8 / 2  # a large deflection
+    assert np.linalg.norm(u1 - u10) <= 1e-8 * np.linalg.norm(u10)
