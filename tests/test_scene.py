@@ -110,3 +110,39 @@ def test_rewrites_and_scenes_resolve_derived_params_alike() -> None:
     for overrides in ({"a": 10.0}, {"b": 1.0}, {"a": 10.0, "c": 0.0}):
         assert param_values(symbols, overrides) == resolve_params(symbols, overrides)
     assert param_values(symbols, {"a": 10.0}) == {"a": 10, "b": 30, "c": 31}
+
+
+FIX_ON_REST = """gmap 2
+use "std/mass_spring"
+use "std/mass2d"
+param density = 0.1, dt = 1e-4
+embedding seen : int on vertex = 0 new default
+attribute count_fixed(v: vertex) { v.seen = if(v.fixed, 1, 0) }
+scene s {
+    mesh grid(4, 2, size=(1, 1), tri="alternate")
+    init { rest_state; corner_mass; lump_mass; count_fixed }
+    fix v.rest.x < 0.001 or v.pos.y > 0.999
+    step { integrate symplectic_euler }
+    run 1 steps
+}
+"""
+
+
+def test_a_fix_on_what_init_writes_is_evaluated_after_init(tmp_path: Path) -> None:
+    """``fix v.rest.x < 0.001 …`` before ``rest_state`` saw rest = 0 and fixed every vertex;
+    it now applies after init.  An init item that reads ``fixed`` sees only the mesh's own
+    fixed vertices (none here), and the run says so."""
+    from gmrules.engine.run import Runner, RunOptions
+
+    path = tmp_path / "fix.rules"
+    path.write_text(FIX_ON_REST)
+    runner = Runner(setup_scene(path), RunOptions())
+    runner.run()
+    pos = runner.gmap.values("rest")
+    fixed = runner.gmap.values("fixed")
+    assert np.array_equal(fixed, (pos[:, 0] < 0.001) | (pos[:, 1] > 0.999))
+    assert fixed.sum() == 3 + 5 - 1
+    seen = runner.gmap.values("seen").astype(bool)
+    assert not seen.any()
+    text = " ".join(runner.report.warnings)
+    assert "count_fixed read 'fixed'" in text and "reads rest" in text

@@ -27,7 +27,7 @@ from gmrules.engine.run.items import StepItems
 from gmrules.engine.run.options import TIMED_EVERY, RunOptions
 from gmrules.engine.run.outputs import resume
 from gmrules.engine.run.report import RunReport
-from gmrules.engine.run.scene import setup_scene
+from gmrules.engine.run.scene import FIXED, init_then_fix, setup_scene
 from gmrules.engine.run.stability import choose_dt, vertex_arrays
 from gmrules.physics.integrators import INTEGRATORS
 
@@ -115,7 +115,15 @@ class Runner(StepItems):
                       "vertex a positive mass (or fix it)")
 
     def run_init(self) -> None:
-        """Run the init items once, on every row."""
+        """Run the init items once, on every row (a ``fix`` item that reads what they
+        write is evaluated after them: :func:`init_then_fix`)."""
+        readers = [i.name for i in self.plan.init if FIXED in i.reads]
+        writes = set().union(*(i.writes for i in self.plan.init))
+        warning = init_then_fix(self.setup, self.params, writes, readers, self._init_items)
+        if warning:
+            self.warn(warning)
+
+    def _init_items(self) -> None:
         for item in self.plan.init:
             self.run_kernel(item, f"init:{item.name}")
         # kernels check what they write; this covers declared defaults and mesh values

@@ -19,14 +19,16 @@ Conventions:
   ``vel`` (vec3), ``force`` (vec3) and ``mass`` (float), all on vertices.
 - ``fix EXPR`` (over the vertex variable ``v``) sets ``fixed : bool on vertex``, declared
   implicitly when the program does not declare it; several ``fix`` items are or-ed.
-  Integrators neither move nor accelerate fixed vertices.
+  Integrators neither move nor accelerate fixed vertices.  A ``fix`` that reads an
+  embedding the ``init`` items write (``v.rest``) is evaluated after them
+  (:func:`init_then_fix`).
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,12 +39,13 @@ from gmrules.engine.errors import MeshError, SceneError
 from gmrules.engine.gmap import GMap, MemoryBudget
 from gmrules.engine.run import bridge
 from gmrules.rules import ast
+from gmrules.rules.reads import expr_reads
 from gmrules.rules.symbols import Symbols
 from gmrules.rules.types import param_type
 
 __all__ = ["FIXED", "GENERATORS", "ParamValue", "SceneSetup", "build_mesh", "create_embeddings",
-           "format_param", "mark_fixed", "parse_overrides", "resolve_params", "select_scene",
-           "setup_scene"]
+           "format_param", "init_then_fix", "mark_fixed", "parse_overrides", "resolve_params",
+           "select_scene", "setup_scene"]
 
 FIXED = "fixed"
 """Name of the bool vertex embedding ``fix`` sets."""
@@ -72,6 +75,8 @@ class SceneSetup:
         step: the ``step`` items, in order.
         run: the ``run`` item, or None.
         fix: the ``fix`` items.
+        fixed_base: bool (vertices,), the mesh's own ``fixed`` values (all False when the
+            mesh has none), which the ``fix`` items add to.
         source_hash: sha256 of the program's sources (checkpoints compare it).
     """
 
@@ -87,6 +92,7 @@ class SceneSetup:
     step: tuple[ast.StepItem, ...] = ()
     run: ast.Run | None = None
     fix: tuple[ast.Fix, ...] = field(default_factory=tuple)
+    fixed_base: np.ndarray | None = None
     source_hash: str = ""
 
     @property
@@ -297,8 +303,12 @@ def create_embeddings(gmap: GMap, symbols: Symbols, params: Mapping[str, float])
 
 
 def mark_fixed(gmap: GMap, fixes: Sequence[ast.Fix], symbols: Symbols,
-               params: Mapping[str, float]) -> np.ndarray:
+               params: Mapping[str, float], base: np.ndarray | None = None) -> np.ndarray:
     """Set the ``fixed`` vertex embedding from the ``fix`` items (or-ed).
+
+    Args:
+        base: bool (vertices,), the vertices fixed whatever the items say (the mesh's own
+            ``fixed`` values); None: the embedding's current values.
 
     Returns:
         bool array (vertices,): the fixed mask.
@@ -306,13 +316,49 @@ def mark_fixed(gmap: GMap, fixes: Sequence[ast.Fix], symbols: Symbols,
     vertex = gmap.orbit_type("vertex")
     if FIXED not in gmap.embeddings:
         gmap.add_embedding(FIXED, "bool", vertex, False)
-    mask = np.asarray(gmap.values(FIXED), dtype=bool).copy()
+    mask = np.asarray(gmap.values(FIXED) if base is None else base, dtype=bool).copy()
     for fix in fixes:
         value = bridge.evaluate_rows(fix.expr, gmap, symbols, dict(params), var=fix.var,
                                      orbit=vertex)
         mask |= np.broadcast_to(np.asarray(value, dtype=bool), mask.shape)
     gmap.set_values(FIXED, mask)
     return mask
+
+
+def init_then_fix(setup: SceneSetup, params: Mapping[str, ParamValue],
+                  init_writes: Iterable[str], init_readers: Sequence[str],
+                  run_init: Callable[[], None]) -> str | None:
+    """Run the ``init`` items, marking the fixed vertices of a ``fix`` item that reads an
+    embedding they write (``fix v.rest.x < 0.001`` after ``rest_state``) after them; before
+    init such a condition would see the declared default.  During init, ``fixed`` holds the
+    mesh's own values (:attr:`SceneSetup.fixed_base`) and the other ``fix`` items.
+
+    Args:
+        setup: the scene (its G-map as :func:`setup_scene` left it).
+        params: the run's parameter values.
+        init_writes: embeddings the init items write.
+        init_readers: names of the init items that read ``fixed``.
+        run_init: runs the init items.
+
+    Returns:
+        a warning when init items read ``fixed`` and a ``fix`` item waits for init, else
+        None.
+    """
+    writes = set(init_writes)
+    late = [f for f in setup.fix if expr_reads(f.expr, writes)]
+    if not late:
+        run_init()
+        return None
+    early = [f for f in setup.fix if f not in late]
+    mark_fixed(setup.gmap, early, setup.symbols, params, base=setup.fixed_base)
+    run_init()
+    mark_fixed(setup.gmap, setup.fix, setup.symbols, params, base=setup.fixed_base)
+    if not init_readers:
+        return None
+    names = ", ".join(sorted(set().union(*(expr_reads(f.expr, writes) for f in late))))
+    return (f"init items {', '.join(init_readers)} read 'fixed', but a fix item reads "
+            f"{names}, which init writes, so it applies after init: during init, 'fixed' "
+            "holds only the mesh's values and the other fix items")
 
 
 # ---------------------------------------------------------------------------- assembly
@@ -368,7 +414,10 @@ def setup_scene(path: str | Path, scene: str | None = None,
         raise SceneError(f"the mesh {desc} is a {gmap.dim}-G-map, but the program is "
                          f"'gmap {symbols.dim}'")
     create_embeddings(gmap, symbols, params)
-    mark_fixed(gmap, parts["fix"], symbols, params)
+    base = (np.asarray(gmap.values(FIXED), dtype=bool).copy() if FIXED in gmap.embeddings
+            else None)
+    mask = mark_fixed(gmap, parts["fix"], symbols, params)
+    base = np.zeros_like(mask) if base is None else base
     if "pos" not in gmap.embeddings:
         raise MeshError(f"the mesh {desc} has no 'pos' embedding", reason="unsupported")
     init = tuple(i for block in parts["init"] for i in block.items)
@@ -378,4 +427,4 @@ def setup_scene(path: str | Path, scene: str | None = None,
         if not all(math.isfinite(c) for c in np.ravel(value)):
             raise SceneError(f"param {name} = {format_param(value)} is not finite")
     return SceneSetup(path, chosen.name, chosen, files, symbols, gmap, params, desc, init,
-                      step, run, tuple(parts["fix"]), _hash(files))
+                      step, run, tuple(parts["fix"]), base, _hash(files))
