@@ -17,6 +17,13 @@ vec3 (m); every result a float.
   meets the closed triangle pqr (edges and vertices included, up to rounding), or −1.  A
   segment parallel to the triangle's plane (also one lying in it) and a zero-area triangle
   never cross: −1.  An endpoint on the triangle touches it (s = 0 or 1).
+- ``flip_quality(a, b, c, d)``: for two triangles abc and bad sharing the edge ab (c and d
+  the opposite corners), what flipping that edge would leave: the smaller of the two new
+  triangles' areas (acd, bcd, projected on the plane of the summed normal
+  n = (b − a) × (c − a) + (d − a) × (b − a)) over the area of the quadrilateral, |n| / 2.
+  With s_a = n · ((d − c) × (a − c)) and s_b = n · ((d − c) × (b − c)):
+  min(−s_a, s_b) / |n|², at most 1/2 (a square), ≤ 0 when the quadrilateral is not strictly
+  convex (the flip would fold or make a zero-area triangle), −1 for a zero n.
 """
 
 from __future__ import annotations
@@ -105,6 +112,19 @@ def _x_segment_triangle(a: Sequence[V], emit: Emit) -> list[str]:
     return [emit(f"{s} if {s} >= 0.0 and {inside} else -1.0")]
 
 
+def _x_flip_quality(a: Sequence[V], emit: Emit) -> list[str]:
+    pa, pb, pc, pd = a
+    n = [emit(f"{x} + {y}") for x, y in zip(
+        _cross(_sub(pb, pa, emit), _sub(pc, pa, emit), emit),
+        _cross(_sub(pd, pa, emit), _sub(pb, pa, emit), emit), strict=True)]
+    dc = _sub(pd, pc, emit)
+    sa = emit(_dot(n, _cross(dc, _sub(pa, pc, emit), emit)))
+    sb = emit(_dot(n, _cross(dc, _sub(pb, pc, emit), emit)))
+    nn = emit(_dot(n, n))
+    m = emit(f"-{sa} if -{sa} <= {sb} else {sb}")
+    return [emit(f"{m} / {nn} if {nn} > 0.0 else -1.0")]
+
+
 _V3 = "vec3"
 _F = "float"
 
@@ -118,5 +138,8 @@ GEOMETRY: list[tuple[str, tuple[tuple[tuple[str, ...], str], ...],
      "point_triangle_distance(p, a, b, c): distance from p to the triangle abc"),
     ("segment_triangle", (((_V3,) * 5, _F),), (_x_segment_triangle,),
      "segment_triangle(a, b, p, q, r): s in [0, 1] where a→b meets triangle pqr, or -1"),
+    ("flip_quality", (((_V3,) * 4, _F),), (_x_flip_quality,),
+     "flip_quality(a, b, c, d): smaller new triangle over the quad if edge ab of abc, bad "
+     "flipped; <= 0 if not convex"),
 ]
 """(name, signatures, expansions, doc) of each geometric built-in."""

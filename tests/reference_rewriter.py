@@ -38,6 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 from gmrules.rules import ast
 
 __all__ = ["Dicts", "Shape", "apply_reference", "dicts_of", "shape_of"]
@@ -451,6 +452,18 @@ _COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a,
             "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b}
 
 
+def _flip_quality(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> float:
+    """The new triangles acd, bcd of a flipped edge ab: the smaller signed area, in the
+    plane of the quadrilateral's normal, over the quadrilateral's area (−1 when flat)."""
+    n = np.cross(b - a, c - a) + np.cross(d - a, b - a)
+    if not n @ n > 0:
+        return -1.0
+    unit = n / np.linalg.norm(n)
+    new_acd = -(unit @ np.cross(d - c, a - c)) / 2
+    new_bcd = (unit @ np.cross(d - c, b - c)) / 2
+    return float(min(new_acd, new_bcd) / (np.linalg.norm(n) / 2))
+
+
 def evaluate(expr: ast.Expr, g: Dicts, nodes: dict[str, int], params: dict[str, object]
              ) -> object:
     """The value of an expression in one row: ``nodes`` binds node names to darts."""
@@ -484,6 +497,9 @@ def evaluate(expr: ast.Expr, g: Dicts, nodes: dict[str, int], params: dict[str, 
         cells = g.cells[g.orbits[name]]
         distinct = sorted({cells[d] for d in orbit(g, start, alphas)})  # type: ignore[arg-type]
         return _reduce(expr.func, [g.values[name][c] for c in distinct])
+    if isinstance(expr, ast.Call) and expr.func == "flip_quality":
+        return _flip_quality(*(np.asarray(evaluate(a, g, nodes, params), dtype=float)
+                               for a in expr.args))
     if isinstance(expr, ast.BinOp):
         if expr.op in ("and", "or"):
             a = _truth(evaluate(expr.left, g, nodes, params))

@@ -1,7 +1,8 @@
 """The geometric built-ins (``side``, ``segment_plane``, ``point_triangle_distance``,
-``segment_triangle``) on both back ends, against references written here from other formulas
-(Ericson's closest point on a triangle by Voronoi regions, Möller–Trumbore's ray–triangle
-test), with hypothesis, and their touching and degenerate cases by hand."""
+``segment_triangle``, ``flip_quality``) on both back ends, against references written here
+from other formulas (Ericson's closest point on a triangle by Voronoi regions,
+Möller–Trumbore's ray–triangle test, 2D areas for the flip), with hypothesis, and their
+touching and degenerate cases by hand."""
 
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ CALLS = {
     "segment_plane": "segment_plane(v.p, v.a, v.b, v.c)",
     "point_triangle_distance": "point_triangle_distance(v.p, v.a, v.b, v.c)",
     "segment_triangle": "segment_triangle(v.p, v.a, v.b, v.c, v.q)",
+    "flip_quality": "flip_quality(v.p, v.a, v.b, v.c)",
 }
 
 
@@ -250,3 +252,64 @@ def test_segment_triangle_cases(backend: str, a: tuple, b: tuple, tri: tuple, wa
                                 ) -> None:
     got = run("segment_triangle", backend, _rows(a), _rows(b), *(_rows(x) for x in tri))
     assert got[0] == want
+
+
+# ------------------------------------------------------------------------ flip_quality
+
+def _cross2(u: np.ndarray, v: np.ndarray) -> float:
+    return float(u[0] * v[1] - u[1] * v[0])
+
+
+def ref_flip_quality(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
+                     ) -> float | None:
+    """In the plane (2D points): the smaller new triangle's area over the quadrilateral's
+    when the segments ab and cd cross properly (a convex quadrilateral acbd), else None."""
+    o = [np.sign(_cross2(q - p, r - p)) for p, q, r in ((c, d, a), (c, d, b), (a, b, c),
+                                                         (a, b, d))]
+    if not (o[0] * o[1] < 0 and o[2] * o[3] < 0):
+        return None
+    quad = abs(_cross2(b - a, c - a)) / 2 + abs(_cross2(b - a, d - a)) / 2
+    return min(abs(_cross2(c - a, d - a)), abs(_cross2(c - b, d - b))) / 2 / quad
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@settings(max_examples=60, deadline=None)
+@given(pts=arrays(np.float64, (4, 2), elements=st.floats(-1, 1)),
+       angles=arrays(np.float64, 3, elements=st.floats(0, 6.3)),
+       shift=arrays(np.float64, 3, elements=st.floats(-5, 5)))
+def test_flip_quality_is_the_smaller_new_triangle_in_the_plane(backend: str, pts: np.ndarray,
+                                                               angles: np.ndarray,
+                                                               shift: np.ndarray) -> None:
+    """Quadrilaterals drawn in a plane, then turned and moved in space: the built-in equals
+    the 2D reference when the quadrilateral is convex (and abc, abd are proper triangles on
+    both sides of ab), and is ≤ 0 when it is not."""
+    a, b, c, d = pts
+    if min(abs(_cross2(b - a, c - a)), abs(_cross2(b - a, d - a))) < 1e-3 \
+            or np.sign(_cross2(b - a, c - a)) == np.sign(_cross2(b - a, d - a)):
+        return  # not two triangles on both sides of their shared edge
+    x, y, z = angles
+    rx = np.array([[1, 0, 0], [0, np.cos(x), -np.sin(x)], [0, np.sin(x), np.cos(x)]])
+    rz = np.array([[np.cos(z), -np.sin(z), 0], [np.sin(z), np.cos(z), 0], [0, 0, 1]])
+    ry = np.array([[np.cos(y), 0, np.sin(y)], [0, 1, 0], [-np.sin(y), 0, np.cos(y)]])
+    rot = rz @ ry @ rx
+    space = [_rows(*[tuple(rot @ np.array([*q, 0.0]) + shift)]) for q in (a, b, c, d)]
+    got = float(run("flip_quality", backend, *space)[0])
+    want = ref_flip_quality(a, b, c, d)
+    if want is None:
+        assert got <= 1e-12
+    else:
+        assert got == pytest.approx(want, abs=1e-9)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_flip_quality_cases(backend: str) -> None:
+    """A square's diagonal: 1/2; a kite whose flip would fold: < 0; an old vertex on the new
+    diagonal (the √3 degeneracy): 0; all four points on a line (zero normal): −1."""
+    def q(*four: tuple[float, float, float]) -> float:
+        return float(run("flip_quality", backend, *[_rows(p) for p in four])[0])
+
+    assert q((0, 0, 0), (1, 1, 0), (1, 0, 0), (0, 1, 0)) == pytest.approx(0.5)
+    assert q((0, 0, 0), (1, 0, 0), (0.5, 1, 0), (0.5, -1, 0)) == pytest.approx(0.5)
+    assert q((0, 0, 0), (1, 0, 0), (2, 1, 0), (2, -1, 0)) < 0
+    assert q((0, 0, 0), (2, 0, 0), (1, 1, 0), (-1, -1, 0)) == pytest.approx(0.0, abs=1e-15)
+    assert q((0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)) == -1.0

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gmrules.engine.rewrite.apply import apply_rule, load_rules, prepare_embeddings
+from gmrules.engine.rewrite.rule_eval import param_values
 from gmrules.testing import gmaps
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -104,7 +105,8 @@ def test_batch_rewrite_equals_the_reference(stem: str, rule: str, data) -> None:
     g = data.draw(gmaps(dim=symbols.dim, max_cells=10), label="gmap")
     prepare_embeddings(g, rule, symbols)
     _randomize(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
-    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], policies=_policies(symbols))
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], param_values(symbols),
+                                    policies=_policies(symbols))
     report = apply_rule(g, rule, symbols)
     assert report.applied == applied
     _assert_same(dicts_of(g), want)

@@ -117,24 +117,14 @@ def test_a_std_rule_conserves_the_momentum_of_a_translating_cloth(tmp_path, rule
     np.testing.assert_allclose(p, [0.2 * TOTAL, -0.1 * TOTAL, 0.0], rtol=0, atol=1e-14)
 
 
-# A flip keeps every vertex's velocity but re-lumps the masses of the four vertices of its
-# two triangles (A and B lose a share, C and D gain one): momentum moves between vertices
-# of different velocities.  Exact only for a uniform velocity (the translation test above).
-FLIP_MOMENTUM = pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="std/flip2d edge_flip (and std/sqrt3 sqrt3_flip) moves lumped mass between "
-    "vertices without their momentum: Σ m v changes by O(Δm·Δv) on a moving cloth")
-
-
-@pytest.mark.parametrize("rule", [
-    pytest.param(r, marks=FLIP_MOMENTUM) if r in ("edge_flip", "sqrt3_flip") else r
-    for r in CONSERVING])
+@pytest.mark.parametrize("rule", CONSERVING)
 def test_a_std_rule_conserves_the_momentum_of_a_vibrating_cloth(tmp_path, rule):
     """A cloth stretched by 2 % and let go vibrates under its springs alone, its vertices at
     different velocities: the internal forces cancel in pairs, and the rewrite moves no
     momentum (a midpoint or barycentre split gives the new vertex the mean velocity and
-    exactly the mass its corners lose; a tear splits masses and copies velocities):
-    |Σ m v| ≤ 1e-12 Σ m|v| (kg·m/s) after every step."""
+    exactly the mass its corners lose; a tear splits masses and copies velocities; a flip
+    re-lumps the masses of its four vertices, and the run gives the touched vertices back
+    the momentum that moved): |Σ m v| ≤ 1e-12 Σ m|v| (kg·m/s) after every step."""
     uses, apply = CONSERVING[rule]
     path = _scene(tmp_path, uses, apply, steps=6,
                   params="param vx = 0.0, vy = 0.0, stretch = 1.02")

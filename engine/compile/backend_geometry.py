@@ -81,10 +81,21 @@ def _segment_triangle(sig: int, a: Sequence[Comps]) -> Comps:
     return [np.where((s >= 0.0) & _inside(x, p, q, r, n), s, -1.0)]
 
 
+def _flip_quality(sig: int, a: Sequence[Comps]) -> Comps:
+    pa, pb, pc, pd = a
+    n = [x + y for x, y in zip(_cross(_sub(pb, pa), _sub(pc, pa)),
+                               _cross(_sub(pd, pa), _sub(pb, pa)), strict=True)]
+    dc = _sub(pd, pc)
+    sa, sb = _dot(n, _cross(dc, _sub(pa, pc))), _dot(n, _cross(dc, _sub(pb, pc)))
+    nn = _dot(n, n)
+    return [np.where(nn > 0.0, np.minimum(-sa, sb) / np.where(nn > 0.0, nn, 1.0), -1.0)]
+
+
 GEOMETRY_FUNCTIONS: dict[str, Callable[[int, Sequence[Comps]], Comps]] = {
     "side": _side,
     "segment_plane": _segment_plane,
     "point_triangle_distance": _point_triangle_distance,
     "segment_triangle": _segment_triangle,
+    "flip_quality": _flip_quality,
 }
 """The numpy implementation of each geometric built-in, by name."""

@@ -13,8 +13,9 @@ plan's items on it (DESIGN.md §3.3, §4.3):
 - ``integrate static`` and ``integrate implicit_euler`` (integrators that ``needs_jacobian``)
   solve with the Jacobian of the force items (:mod:`~gmrules.engine.run.solve`);
 - ``integrate RULE`` (an attribute rule) simply runs that rule;
-- ``apply RULE`` rewrites the topology, re-runs the ``init`` items on the touched cells and
-  re-estimates the stable time step;
+- ``apply RULE`` rewrites the topology, re-runs the ``init`` items on the touched cells,
+  gives the touched vertices back the momentum the event moved
+  (:mod:`~gmrules.engine.run.momentum`) and re-estimates the stable time step;
 - a fused run (:mod:`~gmrules.engine.run.fusing`) runs several of them as one function.
 
 Every item's float writes are checked for NaN/Inf (:mod:`~gmrules.engine.run.guard`).
@@ -36,6 +37,7 @@ from gmrules.engine.run.fusing import Fusion
 from gmrules.engine.run.guard import EnergyGuard, divergence_error, nonfinite
 from gmrules.engine.run.integrate import fusable, integrate_arrays, integrate_in_place
 from gmrules.engine.run.last_good import LastGood
+from gmrules.engine.run.momentum import give_back, momentum
 from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
@@ -203,6 +205,8 @@ class StepItems:
         before left; then the init items re-run once on the union of the touched cells, and
         the stable time step is estimated again."""
         dirty: np.ndarray | None = None
+        before = momentum(self.gmap) \
+            if "vel" not in item.writes and self._may_rewrite(item) else None
         for part in item.applies:
             touched = self._apply_one(part)
             if touched is None:
@@ -217,8 +221,15 @@ class StepItems:
         for name, rows in self.plan.rerun_init(self.gmap, self.kernel_params(), dirty).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
+        give_back(self.gmap, before, dirty)
         self._check_finite(item.name, self.gmap.embeddings)
         self._stability_after_rewrite()
+
+    def _may_rewrite(self, item: PlanItem) -> bool:
+        """False when every rule of the event has an ``at`` the step tested and it holds
+        nowhere (so nothing will be rewritten)."""
+        return any(p.selected_by is None or bool(self.gmap.values(p.selected_by).any())
+                   for p in item.applies)
 
     def _stability_after_rewrite(self) -> None:
         """Re-estimate the stable time step now, or owe it until the last estimate is

@@ -1,0 +1,100 @@
+"""Linear momentum across a topological event.
+
+A rewrite that keeps the total mass can still move momentum between vertices: an edge flip
+re-lumps the masses of the four vertices of its two triangles (two lose a share, two gain
+one) and keeps each vertex's velocity, so Σ m v changes by O(Δm · Δv) on a moving body.
+Internal events must not create momentum, so after the event (the rules, then the init
+re-run on the touched cells) the momentum it moved is given back to the touched free
+vertices as one uniform velocity change::
+
+    Δv = (P_before − P_after) / Σ_touched m        (m/s; P = Σ_free m v, kg·m/s)
+
+Only touched vertices change; the total momentum is then exact to rounding, and the kinetic
+energy changes by O(|Δv|²).
+
+This is done only for what re-lumping alone moves: an event that creates no vertex, keeps
+the total mass and whose rules write no ``vel``.  An event that creates vertices must give
+them the velocity of the mass they take (std rules interpolate it, and conserve momentum on
+their own; a rule that gets it wrong is then caught by
+:func:`gmrules.testing.assert_conserves`, not hidden); one that removes material takes that
+material's momentum away, which is not known here.  Scenes without a per-vertex ``vel``
+(vec3) and ``mass`` are left alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from gmrules.engine.gmap import GMap
+from gmrules.engine.run.stability import vertex_arrays
+
+__all__ = ["MASS_RTOL", "Momentum", "give_back", "momentum"]
+
+MASS_RTOL = 1e-12
+"""The total mass counts as unchanged by an event within this relative difference."""
+
+
+@dataclass(frozen=True)
+class Momentum:
+    """The free vertices' total momentum (3,) kg·m/s and mass (kg), and the vertex count."""
+
+    p: np.ndarray
+    mass: float
+    vertices: int
+
+
+def _arrays(gmap: GMap) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(vel (N, 3) m/s, mass (N,) kg, free (N,) bool), or None without vec3 vel and mass."""
+    vel = gmap.embeddings.get("vel")
+    if vel is None or vel.type != "vec3" or "mass" not in gmap.embeddings:
+        return None
+    mass, fixed = vertex_arrays(gmap)
+    v = gmap.values("vel")
+    if v.shape[0] != mass.shape[0]:
+        return None
+    return v, mass, ~fixed
+
+
+def momentum(gmap: GMap) -> Momentum | None:
+    """Σ m v and Σ m over the free vertices, or None (see the module docstring)."""
+    arrays = _arrays(gmap)
+    if arrays is None:
+        return None
+    v, mass, free = arrays
+    m = np.where(free, mass, 0.0)
+    return Momentum(m @ v, float(m.sum()), int(mass.shape[0]))
+
+
+def give_back(gmap: GMap, before: Momentum | None, touched: np.ndarray) -> None:
+    """Give the touched free vertices the momentum an event moved (module docstring).
+
+    Args:
+        gmap: the G-map after the event and the init re-run (its ``vel`` is changed).
+        before: :func:`momentum` before the event (None: nothing to give back, as for an
+            event whose rules write ``vel``).
+        touched: bool (gmap.size,), the darts of the touched cells.
+    """
+    arrays = _arrays(gmap)
+    if before is None or arrays is None:
+        return
+    v, mass, free = arrays
+    if mass.shape[0] != before.vertices:
+        return
+    m = np.where(free, mass, 0.0)
+    total = float(m.sum())
+    if abs(total - before.mass) > MASS_RTOL * max(abs(before.mass), 1e-300):
+        return
+    labels = gmap.cell_index("vertex").labels[: touched.size]
+    hit = np.zeros(mass.shape[0], dtype=bool)
+    hit[labels[touched & (labels >= 0)]] = True
+    hit &= free & (mass > 0)
+    share = float(mass[hit].sum())
+    if share <= 0:
+        return
+    dv = (before.p - m @ v) / share
+    if not np.any(dv):
+        return
+    v = v.copy()
+    v[hit] += dv
+    gmap.set_values("vel", v)
