@@ -30,6 +30,7 @@ from gmrules.engine.run import Runner, RunOptions
 from gmrules.engine.run.scene import setup_scene
 from gmrules.engine.run.solve import JacobianStep
 from gmrules.engine.run.stability import vertex_arrays
+from gmrules.physics.ichol import ichol0
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.physics.solvers import free_dofs
 
@@ -75,15 +76,20 @@ def time_direct(g: sp.csr_matrix, b: np.ndarray) -> float:
     return time.perf_counter() - t0
 
 
-def time_cg(g: sp.csr_matrix, b: np.ndarray) -> tuple[float, int]:
-    d = np.abs(g.diagonal())
-    pre = spla.LinearOperator(g.shape, matvec=lambda r: r / d, dtype=np.float64)
+def time_cg(g: sp.csr_matrix, b: np.ndarray, precond: str = "jacobi") -> tuple[float, int]:
+    """Seconds (the preconditioner's set-up included) and iterations of CG to 1e-9 ‖b‖."""
     count = [0]
 
     def callback(_: np.ndarray) -> None:
         count[0] += 1
 
     t0 = time.perf_counter()
+    if precond == "ic0":
+        ic = ichol0(g)
+        pre = spla.LinearOperator(g.shape, matvec=ic, dtype=np.float64)
+    else:
+        d = np.abs(g.diagonal())
+        pre = spla.LinearOperator(g.shape, matvec=lambda r: r / d, dtype=np.float64)
     spla.cg(g, b, rtol=1e-9, maxiter=20000, M=pre, callback=callback)
     return time.perf_counter() - t0, count[0]
 
@@ -96,17 +102,21 @@ def main() -> None:
     args = parser.parse_args()
     crossover = None
     print(f"{'box':>12} {'dofs':>8} {'assemble s':>11} {'direct s':>9} {'cg s':>9} "
-          f"{'cg iters':>9}")
+          f"{'cg iters':>9} {'ic0-cg s':>9} {'ic0 iters':>9}")
     with tempfile.TemporaryDirectory() as folder:
         for k in (int(s) for s in args.sizes.split(",")):
             g, b, assemble = newton_matrix(beam(Path(folder), k), args.factor)
-            direct, cg, iters = [], [], 0
+            direct, cg, ic, iters, ic_iters = [], [], [], 0, 0
+            ichol0(g)  # compile (or load) the numba loops outside the timing
             for _ in range(args.repeats):
                 direct.append(time_direct(g, b))
                 seconds, iters = time_cg(g, b)
                 cg.append(seconds)
+                seconds, ic_iters = time_cg(g, b, "ic0")
+                ic.append(seconds)
             print(f"{f'{4 * k}x{k}x{k}':>12} {b.size:>8} {assemble:>11.3f} "
-                  f"{min(direct):>9.4f} {min(cg):>9.4f} {iters:>9}")
+                  f"{min(direct):>9.4f} {min(cg):>9.4f} {iters:>9} {min(ic):>9.4f} "
+                  f"{ic_iters:>9}")
             if crossover is None and min(cg) < min(direct):
                 crossover = b.size
     print(f"CG wins from {crossover} free dofs" if crossover else

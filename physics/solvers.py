@@ -14,8 +14,8 @@ keep their position and velocity.
   method on g(v) = M (v − v₀) − dt f(x₀ + dt v, v), whose matrix is
   G = M − dt ∂f/∂v − dt² ∂f/∂x (Baraff & Witkin 1998, eq. 15, iterated to convergence);
   x₁ = x₀ + dt v₁.  G is solved directly up to ``direct_max`` free dofs, by conjugate
-  gradients with a Jacobi preconditioner above (falling back to the direct solve if CG
-  does not converge).
+  gradients with an incomplete Cholesky IC(0) preconditioner above (Jacobi where IC(0)
+  does not exist; falling back to the direct solve if CG does not converge).
 
 Convergence (both): ‖r_k‖₂ ≤ tol ‖r₀‖₂ (r the residual on the free dofs), or the update
 moves no vertex by more than tol · L (L the diagonal of the bounding box of the positions,
@@ -33,6 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
+from gmrules.physics.ichol import ichol0
 
 __all__ = ["DIRECT_MAX", "MAXITER", "TOL", "Linearisation", "SolveError", "SolveStats",
            "Solver", "System", "backward_euler", "free_dofs", "linear_solve", "linear_solver",
@@ -55,6 +56,12 @@ LINE_SEARCH_HALVINGS = 12
 
 CG_MAXITER = 5000
 """Most conjugate-gradient iterations of one linear solve."""
+
+JACOBI_ITERS = 60
+"""CG iterations with the Jacobi preconditioner before IC(0) takes over: near the explicit
+limit Jacobi ends in about 20 and building IC(0) would cost more than it saves; at 1000
+times the limit it needs 250–640, and IC(0) 3.3 times fewer (``benchmarks/
+bench_linear_solve.py``)."""
 
 
 class Linearisation(Protocol):
@@ -161,27 +168,73 @@ def _factor(a: Any, stats: SolveStats) -> Callable[[ArrayF], ArrayF]:
     return solve
 
 
-def _cg(a: Any, b: ArrayF, atol: float, stats: SolveStats) -> ArrayF | None:
-    """Jacobi-preconditioned CG; None when it does not converge."""
-    import scipy.sparse.linalg as spla
-
-    stats.linear_solves += 1
+def _jacobi(a: Any) -> Callable[[ArrayF], ArrayF]:
     d = a.diagonal()
     d = np.where(np.abs(d) > 0, np.abs(d), 1.0)
-    pre = spla.LinearOperator(a.shape, matvec=lambda r: r / d, dtype=np.float64)
-    x, info = spla.cg(a, b, rtol=1e-12, atol=atol, maxiter=CG_MAXITER, M=pre)
-    return x if info == 0 and np.all(np.isfinite(x)) else None
+    return lambda r: r / d
+
+
+def _cg(a: Any, b: ArrayF, atol: float, pre: Callable[[ArrayF], ArrayF], maxiter: int,
+        x0: ArrayF | None = None) -> tuple[ArrayF, bool]:
+    """Preconditioned CG from ``x0``: (x, converged)."""
+    import scipy.sparse.linalg as spla
+
+    op = spla.LinearOperator(a.shape, matvec=pre, dtype=np.float64)
+    x, info = spla.cg(a, b, x0=x0, rtol=1e-12, atol=atol, maxiter=maxiter, M=op)
+    finite = bool(np.all(np.isfinite(x)))
+    return (x if finite else np.zeros_like(b)), info == 0 and finite
 
 
 Solver = Callable[[ArrayF, float], ArrayF]
 """``(b (n,), atol) -> x (n,)``: solves one matrix's system for any right-hand side."""
 
 
+@dataclass
+class _Iterative:
+    """CG on one matrix: Jacobi first; IC(0) from the first solve that Jacobi does not end
+    in :data:`JACOBI_ITERS` iterations (it goes on from Jacobi's iterate); the direct solve
+    if CG does not converge."""
+
+    a: Any
+    stats: SolveStats
+    jacobi: Callable[[ArrayF], ArrayF]
+    ic: Callable[[ArrayF], ArrayF] | None = None
+    direct: Callable[[ArrayF], ArrayF] | None = None
+
+    def __call__(self, b: ArrayF, atol: float) -> ArrayF:
+        if self.direct is not None:
+            return self.direct(b)
+        self.stats.linear_solves += 1
+        x0 = None
+        if self.ic is None:
+            x0, ok = _cg(self.a, b, atol, self.jacobi, JACOBI_ITERS)
+            if ok:
+                return self._done(x0, "cg")
+            try:
+                self.ic = ichol0(self.a)
+            except ValueError:  # a diagonal entry ≤ 0: no IC(0); Jacobi goes on
+                self.ic = self.jacobi
+        x, ok = _cg(self.a, b, atol, self.ic, CG_MAXITER, x0)
+        if ok:
+            return self._done(x, "cg" if self.ic is self.jacobi else "cg-ic0")
+        self.stats.method = "cg+direct"
+        self.direct = _factor(self.a, self.stats)
+        return self.direct(b)
+
+    def _done(self, x: ArrayF, method: str) -> ArrayF:
+        rank = ("", "direct", "cg", "cg-ic0", "cg+direct")
+        if rank.index(method) > rank.index(self.stats.method or ""):
+            self.stats.method = method
+        return x
+
+
 def linear_solver(a: Any, stats: SolveStats, direct_max: int = DIRECT_MAX) -> Solver:
     """A solver for ``a x = b`` (``a`` sparse, n × n): SuperLU's factorisation, made once,
-    when n ≤ ``direct_max``; else Jacobi-preconditioned CG to ‖a x − b‖ ≤ max(atol,
-    1e-12 ‖b‖), falling back to the (then made) factorisation.  Records the solves and the
-    method in ``stats``.
+    when n ≤ ``direct_max``; else conjugate gradients to ‖a x − b‖ ≤ max(atol, 1e-12 ‖b‖),
+    Jacobi-preconditioned, then IC(0)-preconditioned (:mod:`gmrules.physics.ichol`) when
+    Jacobi needs more than :data:`JACOBI_ITERS` iterations, falling back to the (then
+    made) factorisation.  Records the solves and the method (``direct``, ``cg``,
+    ``cg-ic0``, ``cg+direct``) in ``stats``.
 
     Raises (when called):
         SolveError: ``"singular"`` when the direct solve fails.
@@ -190,19 +243,7 @@ def linear_solver(a: Any, stats: SolveStats, direct_max: int = DIRECT_MAX) -> So
         stats.method = stats.method or "direct"
         factor = _factor(a, stats)
         return lambda b, atol: factor(b)
-    fallback: list[Callable[[ArrayF], ArrayF]] = []
-
-    def solve(b: ArrayF, atol: float) -> ArrayF:
-        if not fallback:
-            x = _cg(a, b, atol, stats)
-            if x is not None:
-                stats.method = stats.method or "cg"
-                return x
-            stats.method = "cg+direct"
-            fallback.append(_factor(a, stats))
-        return fallback[0](b)
-
-    return solve
+    return _Iterative(a, stats, _jacobi(a))
 
 
 def linear_solve(a: Any, b: ArrayF, stats: SolveStats, direct_max: int = DIRECT_MAX,

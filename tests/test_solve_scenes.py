@@ -236,13 +236,16 @@ def test_a_solver_error_names_its_reason(tmp_path: Path):
     assert exc.value.reason == "singular" and exc.value.step == 0
 
 
-def test_cg_above_direct_max_gives_the_direct_answer(tmp_path: Path):
-    """``direct_max=0`` sends every Newton system to CG (Jacobi-preconditioned)."""
+@pytest.mark.parametrize("dt, method", [(1e-3, "cg"), (1.0, "cg-ic0")])
+def test_cg_above_direct_max_gives_the_direct_answer(tmp_path: Path, dt: float, method: str):
+    """``direct_max=0`` sends every Newton system to CG: Jacobi-preconditioned near the
+    explicit limit (about 0.0068 s here), IC(0)-preconditioned at 150 times it, where
+    Jacobi needs more than JACOBI_ITERS iterations."""
     cg = run(scene(tmp_path, integrator="implicit_euler(direct_max=0, tol=1e-12)", steps=2,
-                   name="cg"), g=9.81, dt=1.0)
+                   name="cg"), g=9.81, dt=dt)
     direct = run(scene(tmp_path, integrator="implicit_euler(tol=1e-12)", steps=2), g=9.81,
-                 dt=1.0)
-    assert cg.report.solver["linear_solver"] == "cg"
+                 dt=dt)
+    assert cg.report.solver["linear_solver"] == method
     assert direct.report.solver["linear_solver"] == "direct"
     u_c = cg.gmap.values("pos") - cg.gmap.values("rest")
     u_d = direct.gmap.values("pos") - direct.gmap.values("rest")
