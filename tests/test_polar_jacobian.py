@@ -211,14 +211,15 @@ def _displacement(runner: Runner) -> np.ndarray:
 
 def test_newton_converges_quadratically_on_a_bent_polar_cantilever(tmp_path: Path) -> None:
     """A tip load of 9 N bends the beam by 5.6 % of its length (constant-strain tets are stiff):
-    the residuals fall quadratically once Newton is close (read above 1e-10 of the first:
-    below, round-off), so the derived Jacobian is the force's."""
+    the residuals fall quadratically once Newton is close (read from 0.1 of the first
+    residual down to 1e-13: the full first step, which the natural monotonicity test
+    accepts, raises the residual ten times), so the derived Jacobian is the force's."""
     polar = _run(tmp_path, "tet_corotational_polar", "static(tol=1e-11)")
     assert -_displacement(polar)[:, 1].min() > 0.04
     r = np.array(polar.jacobian_step.totals.last_residuals)
     r = r / r[0]
     assert r[-1] <= 1e-10, r
-    pairs = [(a, b) for a, b in itertools.pairwise(r) if 1e-10 < b < 1e-2]
+    pairs = [(a, b) for a, b in itertools.pairwise(r) if a < 0.1 and 1e-13 < b]
     assert len(pairs) >= 2, r
     assert all(math.log(b) / math.log(a) >= 1.8 for a, b in pairs[-2:]), r
 

@@ -45,7 +45,6 @@ from gmrules.engine.compile.backend_numba import (
 )
 from gmrules.engine.compile.cache import compile_cached
 from gmrules.engine.compile.kernels import KernelError
-from gmrules.engine.compile.threads import parallel_loops
 from gmrules.rules import ir
 from gmrules.rules.builtins import BUILTINS
 from gmrules.rules.derivatives import CallRule, NotDifferentiable, Tangent, call_rule, derive
@@ -216,6 +215,13 @@ def wrt_cells(k: ir.KernelIR, wrt: str) -> list[tuple[int, tuple[int, ...]]]:
 class DerivativeProgram:
     """The derivative kernel of a rule's stores into ``target`` with respect to ``wrt``.
 
+    Its loop is serial whatever numba's thread count: a parallel (``prange``) form takes
+    about ten times longer to compile, which the solve never wins back.  The hexahedral
+    ``hex_linear`` (8 corners, 2 × 2 × 2 Gauss points), cold, one static solve of 14,739
+    dofs on ``box(16, 16, 16)``: 671 s with the parallel form on 2 threads, 62 s serial
+    (load average 7–10); warm, the whole solve took 5.2–7.5 s against 6.4–7.8 s with every
+    kernel on one thread.
+
     Args:
         k: the rule's IR (hoisted as the rule's kernel runs it: hoisted values are invariant,
             so they have no tangent).
@@ -244,21 +250,20 @@ class DerivativeProgram:
             if any(isinstance(n, ir.Read | ir.Reduce) and n.emb == wrt for n in ir.walk(h)):
                 raise NoDerivativeError(k.name, f"a hoisted value of {wrt}")
         self.source: str | None = None
-        self._fns: dict[bool, Any] = {}
-        self._sources: dict[bool, str] = {}
+        self._fn: Any = None
+        self._source: str | None = None
         self.compile_s = 0.0
         if self.cells:
-            self.source = self._generate(True)
+            self.source = self._generate()
 
     @property
     def shape(self) -> tuple[int, int, int, int]:
         """The item shape of the blocks of one row: (S, T, K, M)."""
         return (len(self.stores), self.sizes[0], len(self.cells), self.sizes[1])
 
-    def _generate(self, parallel: bool) -> str:
-        got = self._sources.get(parallel)
-        if got is not None:
-            return got
+    def _generate(self) -> str:
+        if self._source is not None:
+            return self._source
         gen = _DerivCodegen(self.ir, self.wrt, self.cells)
         body = gen.body(self.stores)
         lay = gen.layout
@@ -268,10 +273,10 @@ class DerivativeProgram:
         names += ["prm", *(f"v{j}" for j in range(len(lay.embs)))]
         names += [f"h{j}" for j in range(lay.n_hoisted)]
         names.append("jac")
-        src = "\n".join([*header(parallel), f"def kernel({', '.join(names)}):",
+        src = "\n".join([*header(False), f"def kernel({', '.join(names)}):",
                          "    for i in prange(n):", *body, "    return 0", ""])
         self.layout = lay
-        self._sources[parallel] = src
+        self._source = src
         return src
 
     def _static(self, topo: Topology) -> tuple[Any, ...]:
@@ -304,16 +309,14 @@ class DerivativeProgram:
             return out
         args = (*self._static(topo), prm, *(values[e] for e in self.layout.embs), *hoisted,
                 out)
-        parallel = parallel_loops()
-        fn = self._fns.get(parallel)
-        if fn is None:
+        if self._fn is None:
             t0 = time.perf_counter()
-            src = self._generate(parallel)
-            fn = load_source(src)
-            compile_cached(fn, [numba.typeof(a) for a in args], source_path(src), "kernel")
+            src = self._generate()
+            self._fn = load_source(src)
+            compile_cached(self._fn, [numba.typeof(a) for a in args], source_path(src),
+                           "kernel")
             self.compile_s += time.perf_counter() - t0
-            self._fns[parallel] = fn
-        fn(*args)
+        self._fn(*args)
         return out
 
 
