@@ -5,10 +5,13 @@ lumped masses, clamped at x = 0, under gravity) is assembled once per size with 
 Jacobian provider; the Newton matrix G = M − dt ∂f/∂v − dt² ∂f/∂x of its free dofs at
 dt = ``--factor`` times symplectic Euler's limit 2/ω_max (ω_max from
 ``gmrules.engine.run.stability``) is then solved for the first Newton step's right-hand side
-dt f by SuperLU (``splu``, what ``direct_max`` selects) and by Jacobi-preconditioned CG to
-the tolerance a Newton step asks for (1e-9 of ‖b‖), interleaved, best of ``--repeats``.  It
-prints the time of each, CG's iterations, and the size from which CG wins: what
-:data:`gmrules.physics.solvers.DIRECT_MAX` is chosen from.
+dt f by SuperLU (``splu``, what ``direct_max`` selects), by Jacobi-preconditioned CG and by
+IC(0)-preconditioned CG (:mod:`gmrules.physics.ichol`, its factorisation timed with the
+solve) to the tolerance a Newton step asks for (1e-9 of ‖b‖), interleaved, best of
+``--repeats``.  It prints the time of each, the CG iterations, and the size from which
+Jacobi's CG wins over the direct solve: what :data:`gmrules.physics.solvers.DIRECT_MAX` is
+chosen from (and the two preconditioners' columns what
+:data:`gmrules.physics.solvers.JACOBI_ITERS` is).
 
 Run:  python benchmarks/bench_linear_solve.py [--sizes 2,4,6,8,10] [--factor 1000]
       [--repeats 3]

@@ -219,7 +219,7 @@ def test_newton_converges_quadratically_on_a_bent_polar_cantilever(tmp_path: Pat
     r = np.array(polar.jacobian_step.totals.last_residuals)
     r = r / r[0]
     assert r[-1] <= 1e-10, r
-    pairs = [(a, b) for a, b in itertools.pairwise(r) if a < 0.1 and 1e-13 < b]
+    pairs = [(a, b) for a, b in itertools.pairwise(r) if a < 0.1 and b > 1e-13]
     assert len(pairs) >= 2, r
     assert all(math.log(b) / math.log(a) >= 1.8 for a, b in pairs[-2:]), r
 

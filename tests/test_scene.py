@@ -146,3 +146,22 @@ def test_a_fix_on_what_init_writes_is_evaluated_after_init(tmp_path: Path) -> No
     assert not seen.any()
     text = " ".join(runner.report.warnings)
     assert "count_fixed read 'fixed'" in text and "reads rest" in text
+
+
+def test_a_fix_on_what_the_mesh_gives_is_seen_by_init(tmp_path: Path) -> None:
+    """``fix v.pos.y > 0.999``: pos comes from the mesh, so the fix is marked before init
+    and init items that read ``fixed`` see it, even when an init item writes pos."""
+    from gmrules.engine.run import Runner, RunOptions
+
+    text = FIX_ON_REST.replace("fix v.rest.x < 0.001 or v.pos.y > 0.999", "fix v.pos.y > 0.999")
+    text = text.replace("init { rest_state;", "init { rest_state; shift;")
+    shift = "attribute shift(v: vertex) { v.pos = v.pos * 1.0 }\n"
+    text = text.replace("scene s {", shift + "scene s {")
+    path = tmp_path / "fix.rules"
+    path.write_text(text)
+    runner = Runner(setup_scene(path), RunOptions())
+    runner.run()
+    pos = runner.gmap.values("rest")
+    seen = runner.gmap.values("seen").astype(bool)
+    assert np.array_equal(seen, pos[:, 1] > 0.999) and seen.sum() == 5
+    assert not any("read 'fixed'" in w for w in runner.report.warnings)

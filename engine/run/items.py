@@ -37,7 +37,7 @@ from gmrules.engine.run.fusing import Fusion
 from gmrules.engine.run.guard import EnergyGuard, divergence_error, nonfinite
 from gmrules.engine.run.integrate import fusable, integrate_arrays, integrate_in_place
 from gmrules.engine.run.last_good import LastGood
-from gmrules.engine.run.momentum import give_back, momentum
+from gmrules.engine.run.momentum import give_back, momentum, sets_velocity
 from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
@@ -205,8 +205,8 @@ class StepItems:
         before left; then the init items re-run once on the union of the touched cells, and
         the stable time step is estimated again."""
         dirty: np.ndarray | None = None
-        before = momentum(self.gmap) \
-            if "vel" not in item.writes and self._may_rewrite(item) else None
+        before = momentum(self.gmap) if self._may_rewrite(item) \
+            and not sets_velocity(p.rule for p in item.applies) else None
         for part in item.applies:
             touched = self._apply_one(part)
             if touched is None:

@@ -12,24 +12,29 @@ vertices as one uniform velocity change::
 Only touched vertices change; the total momentum is then exact to rounding, and the kinetic
 energy changes by O(|Δv|²).
 
-This is done only for what re-lumping alone moves: an event that creates no vertex, keeps
-the total mass and whose rules write no ``vel``.  An event that creates vertices must give
+This is done only for what re-lumping alone moves: an event that creates no vertex
+(it may merge vertices: a collapse), keeps the total mass, and whose rules set no ``vel``
+other than a copy of a matched vertex's own (``q.vel = n1.vel``: the merged vertex keeps
+one of the velocities; :func:`sets_velocity`).  An event that creates vertices must give
 them the velocity of the mass they take (std rules interpolate it, and conserve momentum on
 their own; a rule that gets it wrong is then caught by
-:func:`gmrules.testing.assert_conserves`, not hidden); one that removes material takes that
-material's momentum away, which is not known here.  Scenes without a per-vertex ``vel``
-(vec3) and ``mass`` are left alone.
+:func:`gmrules.testing.assert_conserves`, not hidden); one that sets velocities means it
+(a rule that stops what it touches); one that removes material takes that material's
+momentum away, which is not known here.  Scenes without a per-vertex ``vel`` (vec3) and
+``mass`` are left alone.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 from gmrules.engine.gmap import GMap
 from gmrules.engine.run.stability import vertex_arrays
+from gmrules.rules import ast
 
-__all__ = ["MASS_RTOL", "Momentum", "give_back", "momentum"]
+__all__ = ["MASS_RTOL", "Momentum", "give_back", "momentum", "sets_velocity"]
 
 MASS_RTOL = 1e-12
 """The total mass counts as unchanged by an event within this relative difference."""
@@ -56,6 +61,17 @@ def _arrays(gmap: GMap) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     return v, mass, ~fixed
 
 
+def sets_velocity(rules: Iterable[ast.Rule | None]) -> bool:
+    """Whether a rule sets ``vel`` to anything but a matched node's own (``q.vel = n1.vel``)."""
+    for rule in rules:
+        for a in rule.assigns if rule is not None else ():
+            v = a.value
+            copy = isinstance(v, ast.Attr) and v.name == "vel" and isinstance(v.base, ast.Name)
+            if a.embedding == "vel" and not copy:
+                return True
+    return False
+
+
 def momentum(gmap: GMap) -> Momentum | None:
     """Σ m v and Σ m over the free vertices, or None (see the module docstring)."""
     arrays = _arrays(gmap)
@@ -72,14 +88,14 @@ def give_back(gmap: GMap, before: Momentum | None, touched: np.ndarray) -> None:
     Args:
         gmap: the G-map after the event and the init re-run (its ``vel`` is changed).
         before: :func:`momentum` before the event (None: nothing to give back, as for an
-            event whose rules write ``vel``).
+            event whose rules set ``vel``).
         touched: bool (gmap.size,), the darts of the touched cells.
     """
     arrays = _arrays(gmap)
     if before is None or arrays is None:
         return
     v, mass, free = arrays
-    if mass.shape[0] != before.vertices:
+    if mass.shape[0] > before.vertices:
         return
     m = np.where(free, mass, 0.0)
     total = float(m.sum())

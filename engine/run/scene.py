@@ -20,8 +20,8 @@ Conventions:
 - ``fix EXPR`` (over the vertex variable ``v``) sets ``fixed : bool on vertex``, declared
   implicitly when the program does not declare it; several ``fix`` items are or-ed.
   Integrators neither move nor accelerate fixed vertices.  A ``fix`` that reads an
-  embedding the ``init`` items write (``v.rest``) is evaluated after them
-  (:func:`init_then_fix`).
+  embedding the ``init`` items write and the mesh gives no values (``v.rest``) is evaluated
+  after them (:func:`init_then_fix`).
 """
 
 from __future__ import annotations
@@ -77,6 +77,7 @@ class SceneSetup:
         fix: the ``fix`` items.
         fixed_base: bool (vertices,), the mesh's own ``fixed`` values (all False when the
             mesh has none), which the ``fix`` items add to.
+        from_mesh: the embeddings the mesh gave values to (``pos``, and a file's fields).
         source_hash: sha256 of the program's sources (checkpoints compare it).
     """
 
@@ -93,6 +94,7 @@ class SceneSetup:
     run: ast.Run | None = None
     fix: tuple[ast.Fix, ...] = field(default_factory=tuple)
     fixed_base: np.ndarray | None = None
+    from_mesh: frozenset[str] = frozenset()
     source_hash: str = ""
 
     @property
@@ -329,9 +331,12 @@ def init_then_fix(setup: SceneSetup, params: Mapping[str, ParamValue],
                   init_writes: Iterable[str], init_readers: Sequence[str],
                   run_init: Callable[[], None]) -> str | None:
     """Run the ``init`` items, marking the fixed vertices of a ``fix`` item that reads an
-    embedding they write (``fix v.rest.x < 0.001`` after ``rest_state``) after them; before
-    init such a condition would see the declared default.  During init, ``fixed`` holds the
-    mesh's own values (:attr:`SceneSetup.fixed_base`) and the other ``fix`` items.
+    embedding they write and the mesh gave no values (``fix v.rest.x < 0.001`` after
+    ``rest_state``) after them: before init such a condition would see the declared
+    default.  A ``fix`` on what the mesh gives (``v.pos``) is marked before init, so that
+    init items can read ``fixed`` (``displace when not v.fixed``).  During init, ``fixed``
+    holds the mesh's own values (:attr:`SceneSetup.fixed_base`) and the ``fix`` items
+    marked before.
 
     Args:
         setup: the scene (its G-map as :func:`setup_scene` left it).
@@ -344,7 +349,7 @@ def init_then_fix(setup: SceneSetup, params: Mapping[str, ParamValue],
         a warning when init items read ``fixed`` and a ``fix`` item waits for init, else
         None.
     """
-    writes = set(init_writes)
+    writes = set(init_writes) - setup.from_mesh
     late = [f for f in setup.fix if expr_reads(f.expr, writes)]
     if not late:
         run_init()
@@ -357,8 +362,9 @@ def init_then_fix(setup: SceneSetup, params: Mapping[str, ParamValue],
         return None
     names = ", ".join(sorted(set().union(*(expr_reads(f.expr, writes) for f in late))))
     return (f"init items {', '.join(init_readers)} read 'fixed', but a fix item reads "
-            f"{names}, which init writes, so it applies after init: during init, 'fixed' "
-            "holds only the mesh's values and the other fix items")
+            f"{names}, which init writes (the mesh gives no values), so it applies after "
+            "init: during init, 'fixed' holds only the mesh's values and the other fix "
+            "items")
 
 
 # ---------------------------------------------------------------------------- assembly
@@ -410,6 +416,7 @@ def setup_scene(path: str | Path, scene: str | None = None,
     parts = _parts(chosen)
     params = resolve_params(symbols, overrides)
     gmap, desc = build_mesh(parts["mesh"][0], path.parent, params, symbols, budget)
+    from_mesh = frozenset(gmap.embeddings)
     if gmap.dim != symbols.dim:
         raise SceneError(f"the mesh {desc} is a {gmap.dim}-G-map, but the program is "
                          f"'gmap {symbols.dim}'")
@@ -427,4 +434,4 @@ def setup_scene(path: str | Path, scene: str | None = None,
         if not all(math.isfinite(c) for c in np.ravel(value)):
             raise SceneError(f"param {name} = {format_param(value)} is not finite")
     return SceneSetup(path, chosen.name, chosen, files, symbols, gmap, params, desc, init,
-                      step, run, tuple(parts["fix"]), base, _hash(files))
+                      step, run, tuple(parts["fix"]), base, from_mesh, _hash(files))
