@@ -17,11 +17,23 @@ timed. Reported: fracture step / plain step, (fracture step + the next step's ex
 plain step (the event's whole cost; the issue's bound is 3 steps), the same less the
 stability estimate, and a breakdown of the fracture step.
 
-Run:  python benchmarks/bench_topology_sim.py [--size 25,10,20] [--fraction 0.01]
-      [--settle 20] [--repeat 5] [--plain 5]
+The **cut sweep** half (``--half cut``): ``examples/cut_plate.rules`` as shipped (2,400 tets)
+or on a finer plate of the same extents (``--cut-size nx,ny,nz``; the blade is then a quarter
+of an element off the middle layer, ``snap`` 0.4 of an element and dt 0.4 ms × 20 / nx).  The run is
+stepped until the plate falls in two; the state S before that step is kept.  For each
+repetition S is restored and the **cut step** is timed: the step whose std/cut3d program
+snaps the underside's row of the middle layer onto the blade's plane and unsews the last
+faces (forces, integration, ``blade_tool``, ``snap_check``, ``apply { cut_snap at …;
+cut_separate at … }``, the init re-runs on the touched cells, the stable time step estimated
+again), then the next step and ``--plain`` plain steps of the same scene (the blade goes on
+moving; no vertex is within its reach again for dozens of steps).  Reported as the fracture
+half: cut step / plain step, with the next step's excess, less the stability estimate, and
+the breakdown.
 
-Not a test: pytest never collects it (it lives outside ``tests/``).  The cut-sweep half of the
-issue's benchmark waits for the cutting rules (issue 12 §3).
+Run:  python benchmarks/bench_topology_sim.py [--half fracture|cut|both] [--size 25,10,20]
+      [--fraction 0.01] [--settle 20] [--cut-size 20,2,10] [--repeat 5] [--plain 5]
+
+Not a test: pytest never collects it (it lives outside ``tests/``).
 """
 
 from __future__ import annotations
@@ -40,9 +52,19 @@ from gmrules.engine.run.scene import setup_scene
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_rewrite_in_sim import Phases, med, restore, snapshot, time_events  # noqa: E402
+from bench_rewrite_in_sim import (  # noqa: E402
+    Events,
+    Phases,
+    med,
+    restore,
+    snapshot,
+    time_events,
+)
 
 SCENE = HERE.parent / "examples" / "fracturing_beam.rules"
+PLATE = HERE.parent / "examples" / "cut_plate.rules"
+PLATE_MESH = 'mesh box(20, 2, 10, size=(0.4, 0.04, 0.2), kind="tet")'
+PLATE_TOOL = ("blade_point = vec3(0.205, 0.05, 0)", "param snap = 0.008", "param dt = 0.0004")
 NEVER = 1e30  # a toughness no vertex reaches
 MESH = 'mesh box(10, 2, 2, size=(0.5, 0.1, 0.1), kind="tet")'
 LOAD = "force = vec3(gx, gy, gz) * mass * (t / ramp)"
@@ -69,15 +91,55 @@ def toughness_for(r: Runner, s1: dict, count: int) -> float:
     return float(0.5 * (stress[count - 1] + stress[count]))
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--size", default="25,10,20", help="box cells nx,ny,nz (6 tets each)")
-    p.add_argument("--fraction", type=float, default=0.01, help="vertices past toughness")
-    p.add_argument("--settle", type=int, default=20, help="steps before the event")
-    p.add_argument("--repeat", type=int, default=5, help="repetitions")
-    p.add_argument("--plain", type=int, default=5, help="plain steps per repetition")
-    args = p.parse_args(argv)
-    run_options.STABILITY_GAP = 0  # the fracture step pays its own estimate
+def plate_file(folder: Path, size: tuple[int, int, int]) -> Path:
+    """The shipped plate, or a finer one of the same extents (nx even: x = 0.2 m is a mesh
+    layer); the blade a quarter element off that layer, snap 0.4 element and dt in
+    proportion to the element (the stable limit is), as shipped."""
+    text = PLATE.read_text()
+    assert PLATE_MESH in text and all(x in text for x in PLATE_TOOL), \
+        "the cut plate's mesh or blade line changed"
+    nx, ny, nz = size
+    if nx % 2:
+        raise SystemExit("--cut-size: nx must be even (the middle layer x = 0.2 m)")
+    h = 0.4 / nx
+    text = (text.replace(PLATE_MESH, f'mesh box({nx}, {ny}, {nz}, size=(0.4, 0.04, 0.2), '
+                                     'kind="tet")')
+            .replace(PLATE_TOOL[0], f"blade_point = vec3({0.2 + h / 4:.12g}, 0.05, 0)")
+            .replace(PLATE_TOOL[1], f"param snap = {0.4 * h:.12g}")
+            .replace(PLATE_TOOL[2], f"param dt = {0.0004 * 20 / nx:.12g}"))
+    path = folder / "cut_plate_bench.rules"
+    path.write_text(text)
+    return path
+
+
+def report(ev: Events, what: str) -> None:
+    """Print the event's ratios to the plain step and its breakdown."""
+    event, after, plain, rows = ev.event, ev.after, ev.plain, ev.phases
+    ratio = [a / b for a, b in zip(event, plain, strict=True)]
+    whole = [(a + c - b) / b for a, b, c in zip(event, plain, after, strict=True)]
+    stab = rows["stability re-estimate"]
+    rest = [(a + c - b - s) / b for a, b, c, s in zip(event, plain, after, stab, strict=True)]
+    print(f"   plain step {1e3 * statistics.median(plain):.2f} ms; {what} step "
+          f"{1e3 * statistics.median(event):.2f} ms; the step after it "
+          f"{1e3 * statistics.median(after):.2f} ms")
+    ok = statistics.median(whole) <= 3
+    print(f"   {what} step / plain step: {med(ratio)}")
+    print(f"   whole event ({what} step + the next step's excess) / plain step: {med(whole)}"
+          f"  -> {'meets' if ok else 'FAILS'} the 3-step bound")
+    print(f"   the same less its stability estimate: {med(rest)}")
+    tm = statistics.median(event)
+    named = 0.0
+    print(f"   breakdown of the {what} step (medians, ms and share):")
+    for name in Phases.NAMES:
+        m = statistics.median(rows[name])
+        named += m
+        print(f"     {name:40s} {1e3 * m:8.2f} ms  {100 * m / tm:5.1f} %")
+    rest_name = "the rest (the step's own items)"
+    print(f"     {rest_name:40s} {1e3 * (tm - named):8.2f} ms  "
+          f"{100 * (tm - named) / tm:5.1f} %")
+
+
+def fracture(args: argparse.Namespace) -> None:
     size = tuple(int(x) for x in args.size.split(","))
     with tempfile.TemporaryDirectory() as tmp:
         path = scene_file(Path(tmp), size)  # type: ignore[arg-type]
@@ -88,7 +150,6 @@ def main(argv: list[str] | None = None) -> int:
     assert r.fusion.segments is not None, "the step was not fused"
     g = r.gmap
     tets, verts = g.count_cells("volume"), g.count_cells("vertex")
-    print(f"{os.cpu_count()} CPUs; load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"fracturing beam {size}: {tets} tets, {verts} vertices, {g.n_darts} darts; "
           f"{args.settle} steps of settling under its weight")
     r._one_step()
@@ -99,31 +160,56 @@ def main(argv: list[str] | None = None) -> int:
           f"{tough:.4g} N")
     ev = time_events(r, s1, "toughness", tough, NEVER, "fracture_split", args.repeat,
                      args.plain)
-    event, after, plain, split, unsewn, rows = (ev.event, ev.after, ev.plain, ev.split,
-                                                ev.applied, ev.phases)
-    ratio = [a / b for a, b in zip(event, plain, strict=True)]
-    whole = [(a + c - b) / b for a, b, c in zip(event, plain, after, strict=True)]
-    stab = rows["stability re-estimate"]
-    rest = [(a + c - b - s) / b for a, b, c, s in zip(event, plain, after, stab, strict=True)]
-    print(f"   faces unsewn per event: {sorted(set(unsewn))}, vertices split off: "
-          f"{sorted(set(split))}; {args.repeat} repetitions, each from the same state")
-    print(f"   plain step {1e3 * statistics.median(plain):.2f} ms; fracture step "
-          f"{1e3 * statistics.median(event):.2f} ms; the step after it "
-          f"{1e3 * statistics.median(after):.2f} ms")
-    ok = statistics.median(whole) <= 3
-    print(f"   fracture step / plain step: {med(ratio)}")
-    print(f"   whole event (fracture step + the next step's excess) / plain step: {med(whole)}"
-          f"  -> {'meets' if ok else 'FAILS'} the 3-step bound")
-    print(f"   the same less its stability estimate: {med(rest)}")
-    tm = statistics.median(event)
-    named = 0.0
-    print("   breakdown of the fracture step (medians, ms and share):")
-    for name in Phases.NAMES:
-        m = statistics.median(rows[name])
-        named += m
-        print(f"     {name:40s} {1e3 * m:8.2f} ms  {100 * m / tm:5.1f} %")
-    print(f"     {'the rest (forces, tensors, integration)':40s} {1e3 * (tm - named):8.2f} ms  "
-          f"{100 * (tm - named) / tm:5.1f} %")
+    print(f"   faces unsewn per event: {sorted(set(ev.applied))}, vertices split off: "
+          f"{sorted(set(ev.split))}; {args.repeat} repetitions, each from the same state")
+    report(ev, "fracture")
+
+
+def cut(args: argparse.Namespace) -> None:
+    size = tuple(int(x) for x in args.cut_size.split(","))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = plate_file(Path(tmp), size)  # type: ignore[arg-type]
+        setup = setup_scene(path)
+        setup.run = None
+        r = Runner(setup, RunOptions(steps=1, backend="numba", fuse=True))
+        r.run()
+    assert r.fusion.segments is not None, "the step was not fused"
+    while True:  # to the step that cuts the plate in two
+        s = snapshot(r)
+        r._one_step()
+        if r.gmap.n_components() > 1:
+            break
+        if r.step > 10_000:
+            raise SystemExit("the plate was not cut in two in 10,000 steps")
+    g = s["gmap"]
+    snap = float(r.params["snap"])
+    print(f"cut plate {size}: {g.count_cells('volume')} tets, {g.count_cells('vertex')} "
+          f"vertices, {g.n_darts} darts; the cut step is step {s['step'] + 1} "
+          f"(t = {s['t']:.4g} s), snap = {snap:g} m")
+    snapped = r.report.rules["cut_snap"].applied
+    ev = time_events(r, s, "snap", snap, snap, "cut_separate", args.repeat, args.plain)
+    print(f"   faces unsewn per cut step: {sorted(set(ev.applied))}, vertices split off: "
+          f"{sorted(set(ev.split))} (vertices snapped in the whole sweep: {snapped}); "
+          f"{args.repeat} repetitions, each from the same state")
+    report(ev, "cut")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--half", choices=("fracture", "cut", "both"), default="both")
+    p.add_argument("--size", default="25,10,20", help="beam: box cells nx,ny,nz (6 tets each)")
+    p.add_argument("--fraction", type=float, default=0.01, help="vertices past toughness")
+    p.add_argument("--settle", type=int, default=20, help="beam: steps before the event")
+    p.add_argument("--cut-size", default="20,2,10", help="plate: box cells nx,ny,nz")
+    p.add_argument("--repeat", type=int, default=5, help="repetitions")
+    p.add_argument("--plain", type=int, default=5, help="plain steps per repetition")
+    args = p.parse_args(argv)
+    run_options.STABILITY_GAP = 0  # the event step pays its own estimate
+    print(f"{os.cpu_count()} CPUs; load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if args.half in ("fracture", "both"):
+        fracture(args)
+    if args.half in ("cut", "both"):
+        cut(args)
     return 0
 
 
