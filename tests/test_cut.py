@@ -265,12 +265,12 @@ scene block {{
 SEPARATE = "snap_check\n        apply { cut_snap; cut_separate }"
 REMOVE = "cut_touch\n        apply { cut_free; cut_remove }"
 DIMS = {  # the block: 0.4 × 0.2 (× 0.2) m, 0.1 m cells; density 1000 kg/m³ (kg/m² in 2D)
-    3: dict(fem="fem_tet", mass="mass3d", cutfile="cut3d", rest="tet_rest",
-            force="tet_corotational", zdir=1,
-            mesh='box(4, 2, 2, size=(0.4, 0.2, 0.2), kind="tet")'),
-    2: dict(fem="fem_tri", mass="mass2d", cutfile="cut2d", rest="tri_rest",
-            force="tri_corotational", zdir=0,
-            mesh='grid(4, 2, size=(0.4, 0.2), tri="alternate")'),
+    3: {"fem": "fem_tet", "mass": "mass3d", "cutfile": "cut3d", "rest": "tet_rest",
+        "force": "tet_corotational", "zdir": 1,
+        "mesh": 'box(4, 2, 2, size=(0.4, 0.2, 0.2), kind="tet")'},
+    2: {"fem": "fem_tri", "mass": "mass2d", "cutfile": "cut2d", "rest": "tri_rest",
+        "force": "tri_corotational", "zdir": 0,
+        "mesh": 'grid(4, 2, size=(0.4, 0.2), tri="alternate")'},
 }
 
 
@@ -405,3 +405,55 @@ def test_cut_conserves_momentum(tmp_path: Path, dim: int, x: float, snap: float,
     run = assert_conserves(path, "cut_separate", "momentum", steps=80)
     assert run.runner.gmap.n_components() == 2
     assert_conserves(path, "cut_separate", "mass", steps=80)
+
+
+CLOTH = """gmap 2
+use "std/fem_tri"
+use "std/mass2d"
+use "std/cut2d"
+param young = 4e4, poisson = 0.3, thickness = 0.0005, density = 0.3, cv = 0.0002
+param blade_point = vec3(0.51, 1.051, 0), blade_n = vec3(1, 0, 0)
+param blade_dir = vec3(0, -1, 0), blade_speed = 4.0, snap = 0.04
+param dt = 0.0005
+scene cloth {
+    mesh grid(8, 8, size=(1, 1), tri="alternate")
+    init { rest_state; tri_rest; corner_mass; lump_mass }
+    fix v.pos.y > 0.999 and (v.pos.x < 0.001 or v.pos.x > 0.999)
+    step {
+        force = vec3(gx, gy, gz) * mass
+        tri_corotational
+        viscosity
+        integrate symplectic_euler
+        blade_tool
+        snap_check
+        apply { cut_snap; cut_separate }
+    }
+    run 300 steps
+}
+"""
+
+
+def test_hanging_cloth_is_cut_in_two(tmp_path: Path) -> None:
+    """A 1 m cloth of 128 triangles (std/fem_tri) hung by its two top corners, cut from the
+    top by the blade x = 0.51 at 4 m/s: the column x = 0.5 snaps onto it (0.01 m < snap);
+    valid, finite, mass to 1e-12, no inverted triangle after every step; one component until
+    the edge has passed the bottom row (t ≥ 1.051 / 4 = 0.26275 s: the step that starts at
+    t = 0.263 s, 0-based 526), two from then on."""
+    path = tmp_path / "cloth.rules"
+    path.write_text(CLOTH)
+    comps: list[int] = []
+    state: dict[str, float] = {}
+
+    def check(g: GMap, step: int) -> None:
+        mass = float(np.asarray(g.values("mass")).sum())
+        state.setdefault("mass", mass)
+        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
+        assert np.all(_orientation(g) > 0), f"an inverted triangle after step {step}"
+        comps.append(g.n_components())
+
+    run = run_checked(path, "cut_separate", check, steps=560, backend="numba")
+    assert abs(state["mass"] - 0.3) <= 1e-12 * 0.3
+    c = np.array(comps)
+    assert np.all(c[:527] == 1) and np.all(c[527:] == 2)
+    assert run.runner.report.rules["cut_snap"].applied == 9
+    assert run.runner.report.rules["cut_separate"].applied == 8
