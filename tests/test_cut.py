@@ -201,6 +201,29 @@ def test_small_plate_falls_apart_in_two(tmp_path: Path) -> None:
     assert not np.any(np.isclose(rest[:, 0], 0.2, atol=1e-12))
 
 
+@pytest.mark.slow
+def test_shipped_plate_falls_apart_in_two() -> None:
+    """examples/cut_plate.rules as shipped, to just after its cut (130 steps): the same
+    checks after every step; 33 vertices snapped, 40 faces unsewn, two components from the
+    127th step on (the edge passes the underside at t = 0.05 s)."""
+    comps: list[int] = []
+    state: dict[str, float] = {}
+
+    def check(g: GMap, step: int) -> None:
+        mass = float(np.asarray(g.values("mass")).sum())
+        state.setdefault("mass", mass)
+        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
+        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
+        comps.append(g.n_components())
+
+    run = run_checked(PLATE, "cut_separate", check, steps=130, backend="numba")
+    assert abs(state["mass"] - 3.2) <= 1e-12 * 3.2
+    assert (run.runner.report.rules["cut_snap"].applied,
+            run.runner.report.rules["cut_separate"].applied) == (33, 40)
+    c = np.array(comps)
+    assert np.all(c[:127] == 1) and np.all(c[127:] == 2)
+
+
 def test_plate_without_snapping_stays_whole(tmp_path: Path) -> None:
     """snap = 0: no vertex lies in the blade's plane x = 0.205, no face is cut."""
     path = _plate(tmp_path, SMALL)
@@ -457,3 +480,18 @@ def test_hanging_cloth_is_cut_in_two(tmp_path: Path) -> None:
     assert np.all(c[:527] == 1) and np.all(c[527:] == 2)
     assert run.runner.report.rules["cut_snap"].applied == 9
     assert run.runner.report.rules["cut_separate"].applied == 8
+
+
+def test_a_fixed_vertex_is_not_snapped(tmp_path: Path) -> None:
+    """The same cloth pinned along its whole top row: the pinned vertex (0.5, 1) stays where
+    it is held (rest and pos), the 8 below it snap, and the halves stay joined around it."""
+    path = tmp_path / "cloth.rules"
+    path.write_text(CLOTH.replace("fix v.pos.y > 0.999 and (v.pos.x < 0.001 or v.pos.x > 0.999)",
+                                  "fix v.pos.y > 0.999"))
+    run = run_checked(path, "cut_separate", lambda g, step: None, steps=560, backend="numba")
+    g = run.runner.gmap
+    assert run.runner.report.rules["cut_snap"].applied == 8
+    assert g.n_components() == 1
+    for name in ("rest", "pos"):
+        x = np.asarray(g.values(name))
+        assert np.sum(np.all(np.abs(x[:, :2] - [0.5, 1.0]) <= 1e-15, axis=1)) == 1, name
