@@ -447,6 +447,14 @@ def _arith(op: str, a: object, b: object) -> object:
     raise NotImplementedError(op)
 
 
+def _normalize(v: object) -> object:
+    n = sum(c * c for c in v) ** 0.5  # type: ignore[attr-defined]
+    return tuple(c / n for c in v)  # type: ignore[attr-defined]
+
+
+#: the plain built-ins a guard or a node expression of the standard library calls
+_CALLS = {"abs": abs, "normalize": _normalize}
+
 _COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,
             "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b}
 
@@ -484,6 +492,8 @@ def evaluate(expr: ast.Expr, g: Dicts, nodes: dict[str, int], params: dict[str, 
         cells = g.cells[g.orbits[name]]
         distinct = sorted({cells[d] for d in orbit(g, start, alphas)})  # type: ignore[arg-type]
         return _reduce(expr.func, [g.values[name][c] for c in distinct])
+    if isinstance(expr, ast.Call) and expr.func in _CALLS:
+        return _CALLS[expr.func](*(evaluate(a, g, nodes, params) for a in expr.args))
     if isinstance(expr, ast.BinOp):
         if expr.op in ("and", "or"):
             a = _truth(evaluate(expr.left, g, nodes, params))

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gmrules.engine.rewrite.apply import apply_rule, load_rules, prepare_embeddings
+from gmrules.engine.rewrite.rule_eval import param_values
 from gmrules.testing import gmaps
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -95,6 +96,12 @@ def _policies(symbols) -> dict[str, str]:
     return {name: info.policy for name, info in symbols.embeddings.items()}
 
 
+#: parameters other than the declared ones, where the std default (or the random values of
+#: ``_randomize``, in [-1, 1]) would leave a rule's guard false everywhere
+PARAMS = {**{(stem, "cut_snap"): {"snap": 0.5} for stem in ("cut2d", "cut3d")},
+          **{(stem, "cut_separate"): {"cut_tol": 0.9} for stem in ("cut2d", "cut3d")}}
+
+
 @pytest.mark.parametrize("stem, rule", RULES, ids=[f"{s}.{r}" for s, r in RULES])
 @settings(max_examples=EXAMPLES, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
@@ -104,8 +111,10 @@ def test_batch_rewrite_equals_the_reference(stem: str, rule: str, data) -> None:
     g = data.draw(gmaps(dim=symbols.dim, max_cells=10), label="gmap")
     prepare_embeddings(g, rule, symbols)
     _randomize(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
-    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], policies=_policies(symbols))
-    report = apply_rule(g, rule, symbols)
+    params = param_values(symbols, PARAMS.get((stem, rule)))
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], params,
+                                    policies=_policies(symbols))
+    report = apply_rule(g, rule, symbols, params=params)
     assert report.applied == applied
     _assert_same(dicts_of(g), want)
 
