@@ -238,6 +238,28 @@ def test_plate_without_snapping_stays_whole(tmp_path: Path) -> None:
     assert state["components"] == 1
 
 
+def test_small_plate_by_removal(tmp_path: Path) -> None:
+    """The example's removal variant (its header's lines, with std/cut3d's `at` filters) on
+    the small plate: the layer 0.2 < x < 0.25 that the plane x = 0.205 crosses (2 × 2 hexes,
+    24 tets) is removed by the time the edge has passed the underside; the mass drops by
+    exactly theirs (1e-12 relative) and the plate is in two; no inverted element."""
+    path = _plate(tmp_path, SMALL, step_lines="        cut_touch\n        apply { cut_free at "
+                  "n0.cut_hit > 0; cut_remove at n0.cut_hit > 0 }\n")
+    state: dict[str, float] = {}
+
+    def check(g: GMap, step: int) -> None:
+        state.setdefault("mass", float(np.asarray(g.values("mass")).sum()))
+        state["last"] = float(np.asarray(g.values("mass")).sum())
+        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
+
+    run = run_checked(path, "cut_remove", check, steps=150, backend="numba")
+    g = run.runner.gmap
+    assert run.runner.report.rules["cut_remove"].applied == 24
+    assert g.count_cells("volume") == 192 - 24 and g.n_components() == 2
+    layer = DENSITY * 0.05 * 0.04 * 0.1
+    assert abs(state["mass"] - state["last"] - layer) <= 1e-12 * state["mass"]
+
+
 def _tet_volumes(x: np.ndarray, cells: np.ndarray) -> np.ndarray:
     return np.abs(_measure(x[cells])) / 6
 
