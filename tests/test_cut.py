@@ -14,10 +14,12 @@ by separation with snapping (Nienhuys 2001), and ``examples/cut_plate.rules``.
   statement selects, the mass drops by exactly their mass (1e-12 relative) and the
   remaining cells keep their rest volume and their vertices' masses are the remaining
   cells' quarters (thirds).
-- A small version of the example, step by step: valid G-map, no NaN (the helper), mass to
-  1e-12 relative, no inverted element, one component until the blade's edge has passed the
-  underside, two from that step on.  Momentum across the cut: a free block pulled apart
-  (no fixed vertex, no external force) keeps its momentum to 1e-12 (the helper's bound).
+- A small version of the example (and the example as shipped, slow), step by step: valid
+  G-map, no NaN (the helper), mass to 1e-12 relative, no inverted element, one component
+  until the blade's edge has passed the underside, two from that step on; its removal
+  variant; without snapping it stays whole.  The same for std/cut2d on a hanging cloth; a
+  fixed vertex is not snapped.  Momentum across the cut: a free block pulled apart (no
+  fixed vertex, no external force) keeps its momentum to 1e-12 (the helper's bound).
 """
 
 from __future__ import annotations
