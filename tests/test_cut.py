@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fem_cases import run_rule, setup
+from fem_cases import BACKENDS, run_rule, setup
 from gmrules.engine.gmap import GMap
 from gmrules.engine.rewrite.apply import load_rules
 from gmrules.rules.check import check_files
@@ -119,8 +119,9 @@ def _worst_ratio(x: np.ndarray, shift: np.ndarray, n: np.ndarray) -> np.ndarray:
     return out
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dim", [2, 3])
-def test_snap_check_is_the_worst_subset(tmp_path: Path, dim: int) -> None:
+def test_snap_check_is_the_worst_subset(tmp_path: Path, dim: int, backend: str) -> None:
     """Random positions near a box (grid), random distances and sweep: snap_worst is the
     smallest ratio over all subsets of the snapping corners, at rest and at pos."""
     rng = np.random.default_rng(3 + dim)
@@ -142,7 +143,7 @@ def test_snap_check_is_the_worst_subset(tmp_path: Path, dim: int) -> None:
     c = rng.uniform(-0.5, 1.0, nv)
     g.set_values("cut_d", d)
     g.set_values("cut_in", c)
-    run_rule(s, "snap_check", "numba")
+    run_rule(s, "snap_check", backend)
     n = np.array([1.0, 0.3, -0.2]) / np.linalg.norm([1.0, 0.3, -0.2])
     corners = _corners(g)
     snaps = (c >= 0) & (np.abs(d) < snap) & (np.abs(d) > tol)
