@@ -399,8 +399,10 @@ def _touched(points: np.ndarray, cells: np.ndarray, x: float, edge_y: float) -> 
     return (d.min(axis=1) < 0) & (d.max(axis=1) > 0) & (top >= edge_y)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dim", [2, 3])
-def test_removal_takes_away_the_touched_cells(tmp_path: Path, dim: int) -> None:
+def test_removal_takes_away_the_touched_cells(tmp_path: Path, dim: int, backend: str
+                                              ) -> None:
     """A block at rest, the blade x = 0.25 (inside the layer 0.2 < x < 0.3) coming down at
     10 m/s for 15 steps of 1 ms: its edge is at 0.25 - 10 · 0.014 = 0.11 m in the last
     step.  The cells removed are those the statement selects (some of the layer, not all);
@@ -413,7 +415,7 @@ def test_removal_takes_away_the_touched_cells(tmp_path: Path, dim: int) -> None:
         state.setdefault("mass", float(np.asarray(g.values("mass")).sum()))
         assert np.all(_orientation(g) > 0)
 
-    run = run_checked(path, "cut_remove", check, steps=15, backend="numba",
+    run = run_checked(path, "cut_remove", check, steps=15, backend=backend,
                       overrides={"drift": 0.0})
     g = run.runner.gmap
     points, cells = _cells(dim)
