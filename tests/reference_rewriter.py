@@ -448,10 +448,12 @@ def _arith(op: str, a: object, b: object) -> object:
     raise NotImplementedError(op)
 
 
-_COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,
-            "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b}
+def _normalize(v: object) -> object:
+    n = sum(c * c for c in v) ** 0.5  # type: ignore[attr-defined]
+    return tuple(c / n for c in v)  # type: ignore[attr-defined]
 
 
+#: the plain built-ins a guard or a node expression of the standard library calls
 def _flip_quality(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> float:
     """The new triangles acd, bcd of a flipped edge ab: the smaller signed area, in the
     plane of the quadrilateral's normal, over the quadrilateral's area (−1 when flat)."""
@@ -462,6 +464,13 @@ def _flip_quality(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) ->
     new_acd = -(unit @ np.cross(d - c, a - c)) / 2
     new_bcd = (unit @ np.cross(d - c, b - c)) / 2
     return float(min(new_acd, new_bcd) / (np.linalg.norm(n) / 2))
+
+
+_CALLS = {"abs": abs, "normalize": _normalize,
+          "flip_quality": lambda *p: _flip_quality(*(np.asarray(x, dtype=float) for x in p))}
+
+_COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,
+            "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b}
 
 
 def evaluate(expr: ast.Expr, g: Dicts, nodes: dict[str, int], params: dict[str, object]
@@ -497,9 +506,8 @@ def evaluate(expr: ast.Expr, g: Dicts, nodes: dict[str, int], params: dict[str, 
         cells = g.cells[g.orbits[name]]
         distinct = sorted({cells[d] for d in orbit(g, start, alphas)})  # type: ignore[arg-type]
         return _reduce(expr.func, [g.values[name][c] for c in distinct])
-    if isinstance(expr, ast.Call) and expr.func == "flip_quality":
-        return _flip_quality(*(np.asarray(evaluate(a, g, nodes, params), dtype=float)
-                               for a in expr.args))
+    if isinstance(expr, ast.Call) and expr.func in _CALLS:
+        return _CALLS[expr.func](*(evaluate(a, g, nodes, params) for a in expr.args))
     if isinstance(expr, ast.BinOp):
         if expr.op in ("and", "or"):
             a = _truth(evaluate(expr.left, g, nodes, params))
