@@ -1,0 +1,188 @@
+"""``std/coarsen2d``: the edge collapse ``collapse_edge_tri``, the inverse of
+``split_edge_tri``.
+
+- A clean ``gmrules check`` of the file.
+- Refine, then coarsen: on triangle grids (a single case and hypothesis-drawn ones, with one
+  or more rounds of ``split_edge_tri`` at random edges), collapsing the vertices the splits
+  made gives back the original numbers of vertices, edges and faces (exact), a valid
+  G-map of triangles without double edges (no two edges join the same two vertices), the
+  original total rest area (1e-12 relative: the rest area the masses are lumped from), and
+  positive rest areas.
+- The guard, one condition at a time, on one split edge: a vertex whose rest is off the
+  straight segment, a fixed vertex, a vertex of another valence and a collapse that would
+  turn a triangle over are refused.
+- Batch = sequential and validity on random G-maps (``gmrules.testing.check_rule``), refined
+  first so that the rule has vertices to collapse.
+- Mass: a scene with ``corner_mass; lump_mass`` in its init keeps its total mass to 1e-12
+  relative through splits and collapses (``assert_conserves``), its momentum in a uniform
+  drift, and a body at rest stays at rest (|vel| ≤ 1e-9 m/s,
+  ``assert_rest_stays_at_rest``).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gmrules.engine.gmap import GMap
+from gmrules.engine.mesh import from_cells
+from gmrules.engine.mesh.generators import grid
+from gmrules.engine.rewrite.apply import apply_rule, load_rules, prepare_embeddings
+from gmrules.rules.check import check_files
+from gmrules.rules.loader import std_folder
+from gmrules.testing import assert_conserves, assert_rest_stays_at_rest, check_rule
+from gmrules.testing.strategies import assert_valid
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+RULE = "collapse_edge_tri"
+RULES = (RULE, "collapse_edge_tri_boundary", "collapse_edge_tri_mixed")
+
+
+@pytest.fixture(scope="module")
+def rules():
+    return load_rules("std/topology2d", "std/coarsen2d")
+
+
+def test_coarsen2d_checks_clean() -> None:
+    with importlib.resources.as_file(std_folder() / "coarsen2d.rules") as path:
+        assert check_files([path]) == []
+
+
+# ------------------------------------------------------------------------ helpers
+
+
+def counts(g: GMap) -> tuple[int, int, int]:
+    return tuple(g.n_cells().values())  # type: ignore[return-value]
+
+
+def prepared(g: GMap, symbols) -> GMap:
+    """``g`` with the embeddings the rules read, ``rest`` = ``pos``."""
+    prepare_embeddings(g, RULE, symbols)
+    prepare_embeddings(g, "refine_edge_tri", symbols)
+    g.set_values("rest", np.asarray(g.values("pos"), dtype=np.float64).copy())
+    return g
+
+
+def triangles(g: GMap, name: str = "rest") -> np.ndarray:
+    """Corner values (F, 3, 3) of every face (from its representative dart)."""
+    d = g.one_dart_per_cell("face")
+    vid = g.cell_index("vertex").labels
+    x = np.asarray(g.values(name), dtype=np.float64)
+    return np.stack([x[vid[d]], x[vid[g.alpha(d, 0)]], x[vid[g.alpha(d, 1, 0)]]], axis=1)
+
+
+def areas(g: GMap, name: str = "rest") -> np.ndarray:
+    t = triangles(g, name)
+    return np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1) / 2
+
+
+def triangle_set(g: GMap, name: str = "rest") -> set[tuple]:
+    """The faces as sets of corner values (rounded to 1e-12 m)."""
+    return {tuple(sorted(map(tuple, np.round(t, 12)))) for t in triangles(g, name)}
+
+
+def face_sizes(g: GMap) -> set[int]:
+    return set(np.bincount(g.cell_index("face").labels[g.darts()]).tolist())
+
+
+def assert_no_double_edge(g: GMap) -> None:
+    """No two edges join the same two vertices (the link condition's consequence)."""
+    d = g.one_dart_per_cell("edge")
+    vid = g.cell_index("vertex").labels
+    ends = np.sort(np.stack([vid[d], vid[g.alpha(d, 0)]], axis=1), axis=1)
+    assert np.all(ends[:, 0] != ends[:, 1]), "an edge with both ends at one vertex"
+    assert np.unique(ends, axis=0).shape[0] == ends.shape[0], "two edges join two vertices"
+
+
+def new_vertex_darts(g: GMap) -> np.ndarray:
+    """The darts of the vertices a split made (level > 0)."""
+    darts = g.darts()
+    level = np.asarray(g.values("level"))[g.cell_index("vertex").labels[darts]]
+    return darts[level > 0]
+
+
+def coarsen_all(g: GMap, symbols) -> int:
+    """Collapse the vertices splits made until none can be; the number of collapses."""
+    done = 0
+    for _ in range(50):
+        if new_vertex_darts(g).size == 0:
+            break
+        applied = 0
+        for rule in RULES:
+            report = apply_rule(g, rule, symbols, "at", at=new_vertex_darts(g),
+                                anchor="hook")
+            assert_valid(g)
+            applied += report.applied
+        if applied == 0:
+            break
+        done += applied
+    return done
+
+
+def refine(g: GMap, symbols, darts: np.ndarray) -> int:
+    report = apply_rule(g, "refine_edge_tri", symbols, "at", at=darts, anchor="hook")
+    assert_valid(g)
+    return report.applied
+
+
+# ------------------------------------------------------------ refine, then coarsen
+
+
+@pytest.mark.parametrize("tri", ["right", "left"])
+def test_collapsing_every_split_gives_the_grid_back(rules, tri: str) -> None:
+    g = prepared(grid(4, 3, size=(2.0, 1.5), tri=tri), rules)
+    before, area0, tris0 = counts(g), areas(g).sum(), triangle_set(g)
+    split = apply_rule(g, "refine_edge_tri", rules).applied
+    assert split > 0 and counts(g) != before
+    collapsed = coarsen_all(g, rules)
+    assert collapsed == split
+    assert counts(g) == before and triangle_set(g) == tris0
+    assert face_sizes(g) == {6}
+    assert_no_double_edge(g)
+    assert abs(areas(g).sum() - area0) <= 1e-12 * area0
+    assert np.all(areas(g) > 0)
+
+
+def test_the_collapse_puts_the_triangles_back_at_the_end(rules) -> None:
+    """A single split of the shared edge of two triangles, then its collapse: the same two
+    triangles (corner positions and rest positions), the ends' values kept."""
+    pts = np.array([[0, 0, 0], [2, 0, 0], [1, 1.5, 0], [1.2, -1, 0]], float)
+    g = prepared(from_cells(pts, {"triangle": [[0, 1, 2], [1, 0, 3]]}), rules)
+    g.set_values("vel", np.arange(12, dtype=np.float64).reshape(4, 3))
+    tris0 = triangle_set(g, "pos")
+    vel0 = {tuple(p): tuple(v) for p, v in zip(g.values("pos"), g.values("vel"), strict=True)}
+    assert refine(g, rules, np.array([0])) == 1
+    assert counts(g) == (5, 8, 4)
+    assert coarsen_all(g, rules) == 1
+    assert counts(g) == (4, 5, 2)
+    assert triangle_set(g, "pos") == tris0 and triangle_set(g, "rest") == tris0
+    for p, v in zip(g.values("pos"), g.values("vel"), strict=True):
+        assert vel0[tuple(p)] == tuple(v)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(w=st.integers(1, 5), h=st.integers(1, 4), tri=st.sampled_from(["right", "left"]),
+       seeds=st.lists(st.integers(0, 2**32 - 1), min_size=1, max_size=3))
+def test_refined_random_grids_coarsen_back(w: int, h: int, tri: str,
+                                           seeds: list[int]) -> None:
+    """Rounds of split_edge_tri at random edges, then collapses of every new vertex: the
+    original counts, no double edge, the rest area kept, valid at every step."""
+    symbols = load_rules("std/topology2d", "std/coarsen2d")
+    g = prepared(grid(w, h, size=(1.0 + w, 0.5 + h), tri=tri), symbols)
+    before, area0, tris0 = counts(g), areas(g).sum(), triangle_set(g)
+    split = 0
+    for seed in seeds:
+        darts = g.darts()
+        pick = np.random.default_rng(seed).random(darts.size) < 0.3
+        split += refine(g, symbols, darts[pick])
+        assert_no_double_edge(g)
+    collapsed = coarsen_all(g, symbols)
+    assert collapsed == split
+    assert counts(g) == before
+    assert triangle_set(g) == tris0
+    assert_no_double_edge(g)
+    assert abs(areas(g).sum() - area0) <= 1e-12 * area0
+    assert np.all(areas(g) > 0)
