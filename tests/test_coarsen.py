@@ -186,3 +186,163 @@ def test_refined_random_grids_coarsen_back(w: int, h: int, tri: str,
     assert_no_double_edge(g)
     assert abs(areas(g).sum() - area0) <= 1e-12 * area0
     assert np.all(areas(g) > 0)
+
+
+# ------------------------------------------------------------------------ the guard
+
+
+def two_triangles_split(rules, **change: object) -> GMap:
+    """Two triangles sharing the edge 0-1, that edge split once (M at its midpoint)."""
+    pts = np.array([[0, 0, 0], [2, 0, 0], [1, 1.5, 0], [1.2, -1, 0]], float)
+    g = prepared(from_cells(pts, {"triangle": [[0, 1, 2], [1, 0, 3]]}), rules)
+    assert refine(g, rules, np.array([0])) == 1
+    return g
+
+
+def collapses(g: GMap, rules) -> int:
+    return sum(apply_rule(g.copy(), rule, rules).applied for rule in RULES)
+
+
+def mid_vertex(g: GMap) -> int:
+    return int(np.flatnonzero(np.asarray(g.values("level")) > 0)[0])
+
+
+def test_the_guard_admits_the_split_vertex(rules) -> None:
+    assert collapses(two_triangles_split(rules), rules) == 1
+
+
+def test_the_guard_refuses_a_vertex_off_the_straight_rest_segment(rules) -> None:
+    g = two_triangles_split(rules)
+    rest = np.asarray(g.values("rest"), dtype=np.float64).copy()
+    rest[mid_vertex(g), 1] += 1e-6  # the rest area would change by 1e-6 m²
+    g.set_values("rest", rest)
+    assert collapses(g, rules) == 0
+
+
+def test_the_guard_refuses_a_fixed_vertex(rules) -> None:
+    g = two_triangles_split(rules)
+    fixed = np.asarray(g.values("fixed"), dtype=bool).copy()
+    fixed[mid_vertex(g)] = True
+    g.set_values("fixed", fixed)
+    assert collapses(g, rules) == 0
+
+
+def test_the_guard_refuses_a_collapse_that_turns_a_triangle_over(rules) -> None:
+    """M pulled across the line of its ends' neighbour: the triangles beside MP would turn
+    over when P takes M's place (the current positions, not the rest)."""
+    g = two_triangles_split(rules)
+    pos = np.asarray(g.values("pos"), dtype=np.float64).copy()
+    m = mid_vertex(g)
+    pos[m] = [1.0, -3.0, 0.0]  # beyond D = (1.2, -1): MQD and MPD are turned over now
+    g.set_values("pos", pos)
+    assert collapses(g, rules) == 0
+    pos[m] = [1.0, 0.2, 0.0]  # moved, not turned: the collapse is allowed
+    g.set_values("pos", pos)
+    assert collapses(g, rules) == 1
+
+
+def test_a_vertex_split_edge_tri_made_has_no_level_and_stays(rules) -> None:
+    """std/topology2d's split_edge_tri records no level: coarsen2d does not undo it."""
+    pts = np.array([[0, 0, 0], [2, 0, 0], [1, 1.5, 0], [1.2, -1, 0]], float)
+    g = prepared(from_cells(pts, {"triangle": [[0, 1, 2], [1, 0, 3]]}), rules)
+    assert apply_rule(g, "split_edge_tri", rules, "at", at=np.array([0]),
+                      anchor="hook").applied == 1
+    assert collapses(g, rules) == 0
+
+
+def test_the_newer_vertex_goes_first(rules) -> None:
+    """A vertex joined to a newer one is not collapsed before it."""
+    g = prepared(grid(1, 1, size=(2.0, 2.0), tri="right"), rules)
+    inner = g.darts()[g.alpha(g.darts(), 2) != g.darts()]
+    assert refine(g, rules, inner[:1]) == 1  # the diagonal
+    assert apply_rule(g, "refine_edge_tri", rules).applied >= 1  # sides of its triangles
+    level = np.asarray(g.values("level"))
+    first = apply_rule(g.copy(), RULE, rules)
+    collapsed_level = {float(level[v]) for v in
+                       g.cell_index("vertex").labels[np.asarray(first.taken).ravel()]}
+    assert collapsed_level == {float(level.max())}
+
+
+# ------------------------------------------------------------------ random G-maps
+
+
+def refined(symbols):
+    def prepare(g: GMap) -> None:
+        prepared(g, symbols)
+        apply_rule(g, "refine_edge_tri", symbols)
+    return prepare
+
+
+@pytest.mark.parametrize("rule", [*RULES, "refine_edge_tri"])
+def test_the_rules_on_random_gmaps(rules, rule: str) -> None:
+    """Validity and batch = sequential on random 2-G-maps (quads, triangles, holes, re-sewn
+    edges), refined by refine_edge_tri first so that there are vertices to collapse; the
+    Euler characteristic is kept."""
+    check_rule(rule, rules, dim=2, euler=0, max_examples=15, max_cells=10,
+               prepare=refined(rules))
+
+
+# ------------------------------------------------------------------------ in a scene
+
+#: a flat cloth at rest, no gravity: refined on the left half at step 1 and on the bottom
+#: rows at step 2, coarsened everywhere from step 4 on; ``{vel}`` is its initial velocity
+SCENE = """gmap 2
+use "std/van_gelder"
+use "std/bending"
+use "std/mass2d"
+use "std/coarsen2d"
+param young = 2.0e5, thickness = 0.0005, density = 0.3, kd = 0.002
+param gx = 0.0, gy = 0.0, gz = 0.0, dt = 0.0005
+# reads pos, which the step writes, so that (like rest_state) it runs once, not again on
+# the cells a rewrite touches: new vertices get their velocity from the split
+attribute drift(v: vertex) {{
+    v.vel = 0 * v.pos + {vel}
+}}
+scene s {{
+    mesh grid(6, 6, size=(1, 1), tri="right")
+    init {{ rest_state; drift; van_gelder; corner_mass; lump_mass }}
+    step {{
+        force = vec3(gx, gy, gz) * mass
+        face_spring
+        dihedral_bending
+        integrate symplectic_euler
+        apply {{
+            collapse_edge_tri at step >= 4
+            collapse_edge_tri_boundary at step >= 4
+            collapse_edge_tri_mixed at step >= 4
+            refine_edge_tri at (step == 1 and n0.rest.x < 0.5) or (step == 2 and n0.rest.y < 0.4)
+        }}
+    }}
+    run 8 steps
+}}
+"""
+
+
+def scene(tmp_path: Path, vel: str = "vec3(0, 0, 0)") -> Path:
+    path = tmp_path / "cloth.rules"
+    path.write_text(SCENE.format(vel=vel), encoding="utf-8")
+    return path
+
+
+def test_a_cloth_at_rest_refined_and_coarsened_stays_at_rest(tmp_path: Path) -> None:
+    for rule in (*RULES, "refine_edge_tri"):
+        if rule == "collapse_edge_tri_boundary":
+            continue  # a 6 x 6 grid with right diagonals has no such configuration
+        run = assert_rest_stays_at_rest(scene(tmp_path), rule, tol=1e-9)
+        assert run.applied > 0
+
+
+def test_refining_and_coarsening_conserve_the_mass(tmp_path: Path) -> None:
+    """Σ mass (kg) after every step, to 1e-12 relative, through both splits and collapses;
+    at the end the grid's 49 vertices are back."""
+    for rule in ("refine_edge_tri", RULE):
+        run = assert_conserves(scene(tmp_path), rule, "mass", rtol=1e-12)
+    assert run.runner.gmap.count_cells("vertex") == 49
+
+
+def test_a_drifting_cloth_keeps_its_momentum(tmp_path: Path) -> None:
+    """A uniform velocity (no force): Σ m v kept to 1e-12 relative by splits (interpolated
+    velocity, re-lumped masses) and collapses (P keeps its velocity)."""
+    for rule in ("refine_edge_tri", RULE):
+        assert_conserves(scene(tmp_path, "vec3(0.3, -0.1, 0.2)"), rule, "momentum",
+                         rtol=1e-12)
