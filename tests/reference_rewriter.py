@@ -36,6 +36,7 @@ Anything else raises ``NotImplementedError``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from gmrules.rules import ast
@@ -447,6 +448,19 @@ def _arith(op: str, a: object, b: object) -> object:
     raise NotImplementedError(op)
 
 
+def _cross(a: tuple, b: tuple) -> tuple:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _dot(a: tuple, b: tuple) -> float:
+    return sum(x * y for x, y in zip(a, b, strict=True))
+
+
+#: the built-ins node expressions and guards of the standard library call, from their
+#: formulas (two-argument min/max on numbers)
+_CALLS = {"norm": lambda a: math.sqrt(_dot(a, a)), "dot": _dot, "cross": _cross,
+          "max": max, "min": min, "abs": abs}
+
 _COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,
             "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b}
 
@@ -484,6 +498,8 @@ def evaluate(expr: ast.Expr, g: Dicts, nodes: dict[str, int], params: dict[str, 
         cells = g.cells[g.orbits[name]]
         distinct = sorted({cells[d] for d in orbit(g, start, alphas)})  # type: ignore[arg-type]
         return _reduce(expr.func, [g.values[name][c] for c in distinct])
+    if isinstance(expr, ast.Call) and expr.func in _CALLS:
+        return _CALLS[expr.func](*(evaluate(a, g, nodes, params) for a in expr.args))
     if isinstance(expr, ast.BinOp):
         if expr.op in ("and", "or"):
             a = _truth(evaluate(expr.left, g, nodes, params))

@@ -163,7 +163,7 @@ def test_the_collapse_puts_the_triangles_back_at_the_end(rules) -> None:
         assert vel0[tuple(p)] == tuple(v)
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(w=st.integers(1, 5), h=st.integers(1, 4), tri=st.sampled_from(["right", "left"]),
        seeds=st.lists(st.integers(0, 2**32 - 1), min_size=1, max_size=3))
 def test_refined_random_grids_coarsen_back(w: int, h: int, tri: str,

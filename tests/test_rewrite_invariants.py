@@ -5,8 +5,11 @@ masses) runs, keeps a body at rest at rest (|vel| ≤ 1e-9 m/s, no NaN), conserv
 G-map after every step; and the ``gmrules.testing`` scene helpers that check it fail, with
 a useful message, on rules or scenes that break it.
 
-Rules: split_edge_tri, triangle_1to3, unsew_faces (std/topology2d), edge_flip (std/flip2d)
-and one √3 round (sqrt3_split then sqrt3_flip, std/sqrt3) for all properties; sierpinski and
+Rules: split_edge_tri, triangle_1to3, unsew_faces (std/topology2d), edge_flip (std/flip2d),
+one √3 round (sqrt3_split then sqrt3_flip, std/sqrt3), refine_edge_tri and a split undone
+in the same step by the collapses (std/coarsen2d: the state before the split comes back,
+so the vibrating cloth's momentum too; a collapse later on drops its vertex's own velocity
+and is exact only for a uniform one) for all properties; sierpinski and
 remove_face remove material (mass and momentum go with it), so only at rest and validity.
 split_edge leaves quadrilaterals with a straight corner, outside van Gelder's triangles.
 The flips conserve momentum only for a uniform velocity: on a vibrating cloth that test is
@@ -50,6 +53,7 @@ scene cloth {{
 }}
 """
 TOP2D = 'use "std/topology2d"'
+COARSEN2D = 'use "std/coarsen2d"'
 
 # (rule checked, the file it comes from, the step's apply items)
 CONSERVING = {
@@ -59,6 +63,11 @@ CONSERVING = {
     "edge_flip": ('use "std/flip2d"', "apply edge_flip once"),
     # one √3 round per step: every face split, then every old interior edge flipped
     "sqrt3_flip": ('use "std/sqrt3"', "apply sqrt3_split\n        apply sqrt3_flip"),
+    "refine_edge_tri": (COARSEN2D, "apply refine_edge_tri once"),
+    # a split, then its collapse (by whichever of the three rules fits where it was)
+    "collapse_edge_tri": (COARSEN2D, "apply refine_edge_tri once\n        apply { "
+                          "collapse_edge_tri; collapse_edge_tri_boundary; "
+                          "collapse_edge_tri_mixed }"),
 }
 # rules that cut material out: a free triangle first (unsew every edge), then the rule
 REMOVING = {
