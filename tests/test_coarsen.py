@@ -3,16 +3,19 @@
 
 - A clean ``gmrules check`` of the file.
 - Refine, then coarsen: on triangle grids (a single case and hypothesis-drawn ones, with one
-  or more rounds of ``split_edge_tri`` at random edges), collapsing the vertices the splits
-  made gives back the original numbers of vertices, edges and faces (exact), a valid
-  G-map of triangles without double edges (no two edges join the same two vertices), the
-  original total rest area (1e-12 relative: the rest area the masses are lumped from), and
-  positive rest areas.
+  to three rounds of ``refine_edge_tri`` at random edges), collapsing the vertices the
+  splits made until none is left gives back the original numbers of vertices, edges and
+  faces and the original triangles (exact), a valid G-map of triangles without double
+  edges (no two edges join the same two vertices), the original total rest area (1e-12
+  relative: the rest area the masses are lumped from), and positive rest areas; the ends
+  keep their positions and velocities.
 - The guard, one condition at a time, on one split edge: a vertex whose rest is off the
-  straight segment, a fixed vertex, a vertex of another valence and a collapse that would
-  turn a triangle over are refused.
+  straight segment (by 1e-6 m), a fixed vertex, a vertex that split_edge_tri made (no
+  level) and a collapse that would turn a triangle over are refused; of two joined new
+  vertices the newer one goes first.
 - Batch = sequential and validity on random G-maps (``gmrules.testing.check_rule``), refined
-  first so that the rule has vertices to collapse.
+  first so that the rule has vertices to collapse, and on refined grids with shuffled dart
+  numbers (overlapping candidates in every order).
 - Mass: a scene with ``corner_mass; lump_mass`` in its init keeps its total mass to 1e-12
   relative through splits and collapses (``assert_conserves``), its momentum in a uniform
   drift, and a body at rest stays at rest (|vel| ≤ 1e-9 m/s,
@@ -33,7 +36,8 @@ from gmrules.engine.rewrite.apply import apply_rule, load_rules, prepare_embeddi
 from gmrules.rules.check import check_files
 from gmrules.rules.loader import std_folder
 from gmrules.testing import assert_conserves, assert_rest_stays_at_rest, check_rule
-from gmrules.testing.strategies import assert_valid
+from gmrules.testing.rules import assert_batch_equals_sequential, assert_keeps_valid
+from gmrules.testing.strategies import assert_valid, relabel
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -346,3 +350,21 @@ def test_a_drifting_cloth_keeps_its_momentum(tmp_path: Path) -> None:
     for rule in ("refine_edge_tri", RULE):
         assert_conserves(scene(tmp_path, "vec3(0.3, -0.1, 0.2)"), rule, "momentum",
                          rtol=1e-12)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(w=st.integers(1, 4), h=st.integers(1, 3), tri=st.sampled_from(["right", "alternate"]),
+       seed=st.integers(0, 2**32 - 1))
+def test_collapses_on_shuffled_refined_grids(w: int, h: int, tri: str, seed: int) -> None:
+    """Refined grids with shuffled dart numbers: overlapping collapse candidates in every
+    order exercise the greedy selection; batch = sequential, valid."""
+    symbols = load_rules("std/topology2d", "std/coarsen2d")
+    g = prepared(grid(w, h, tri=tri), symbols)
+    apply_rule(g, "refine_edge_tri", symbols)
+    apply_rule(g, "refine_edge_tri", symbols)
+    g = relabel(g, np.random.default_rng(seed).permutation(g.darts()))
+    applied = 0
+    for rule in RULES:
+        applied += assert_batch_equals_sequential(rule, g, symbols).applied
+        assert_keeps_valid(rule, g, symbols)
+    assert applied > 0
