@@ -36,6 +36,7 @@ Anything else raises ``NotImplementedError``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -453,7 +454,6 @@ def _normalize(v: object) -> object:
     return tuple(c / n for c in v)  # type: ignore[attr-defined]
 
 
-#: the plain built-ins a guard or a node expression of the standard library calls
 def _flip_quality(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> float:
     """The new triangles acd, bcd of a flipped edge ab: the smaller signed area, in the
     plane of the quadrilateral's normal, over the quadrilateral's area (−1 when flat)."""
@@ -466,7 +466,18 @@ def _flip_quality(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) ->
     return float(min(new_acd, new_bcd) / (np.linalg.norm(n) / 2))
 
 
-_CALLS = {"abs": abs, "normalize": _normalize,
+def _cross(a: tuple, b: tuple) -> tuple:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _dot(a: tuple, b: tuple) -> float:
+    return sum(x * y for x, y in zip(a, b, strict=True))
+
+
+#: the built-ins node expressions and guards of the standard library call, from their
+#: formulas (two-argument min/max on numbers)
+_CALLS = {"norm": lambda a: math.sqrt(_dot(a, a)), "dot": _dot, "cross": _cross,
+          "max": max, "min": min, "abs": abs, "normalize": _normalize,
           "flip_quality": lambda *p: _flip_quality(*(np.asarray(x, dtype=float) for x in p))}
 
 _COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,
