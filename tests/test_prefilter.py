@@ -1,6 +1,7 @@
-"""``apply r at EXPR`` and guards that read only the hook's own embeddings are evaluated
-before matching (:data:`gmrules.engine.rewrite.apply.PREFILTER`): the same matches are
-taken, in the same order, with the same dart ids, as when every candidate is matched first."""
+"""``apply r at EXPR`` and guards that read only the hook's own embeddings (or the terms of
+a guard ``c1 and c2`` that do) are evaluated before matching
+(:data:`gmrules.engine.rewrite.apply.PREFILTER`): the same matches are taken, in the same
+order, with the same dart ids, as when every candidate is matched first."""
 
 from __future__ import annotations
 
@@ -26,6 +27,10 @@ use "std/topology2d"
 embedding strain : float on <a0>
 param cut = 0.5
 rule tear_if(n0: <a0>) when n0.strain > cut {
+    left  { n0 -a2- n1:<a0> }
+    right { n0 -a2- n0  n1 -a2- n1 }
+}
+rule tear_partly(n0: <a0>) when n0.strain > cut and n0.a2.strain > 0.1 {
     left  { n0 -a2- n1:<a0> }
     right { n0 -a2- n0  n1 -a2- n1 }
 }
@@ -105,6 +110,8 @@ def _same(a: tuple, b: tuple) -> None:
     ("tear_if", "n0.strain < 0.9"),
     ("split_if", "n0.pos.y < 0.7"),            # a creating rule: same new dart ids
     ("unsew_faces", "n0.strain > 0.3 and n0.a2.strain > 0.1"),  # full path both times
+    ("tear_partly", None),                     # the guard's own term first, then all of it
+    ("tear_partly", "n0.strain < 0.9"),
 ])
 def test_prefilter_takes_the_same_matches(seed: int, rule: str, at: str | None, symbols,
                                           monkeypatch: pytest.MonkeyPatch) -> None:
@@ -113,6 +120,8 @@ def test_prefilter_takes_the_same_matches(seed: int, rule: str, at: str | None, 
     on, off = _both(g, monkeypatch, rule, symbols, "at" if at else "all", at_expr)
     _same(on, off)
     assert on[0].tried <= off[0].tried == off[0].candidates
+    if rule == "tear_partly":
+        assert on[0].tried < off[0].tried
 
 
 def test_prefilter_with_once_and_nothing_selected(symbols, monkeypatch) -> None:

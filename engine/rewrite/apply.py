@@ -68,8 +68,10 @@ MODES = ("all", "once", "at")
 PREFILTER = True
 """Evaluate an ``at`` expression or a guard that reads only the hook's own embeddings
 (:func:`gmrules.rules.reads.reads_only_own`) before matching, and match only the candidates
-where it holds (none: no matching at all).  False: match every candidate first, then
-evaluate; both give the same matches, taken in the same order, with the same dart ids."""
+where it holds (none: no matching at all); of a guard ``c1 and c2 and ...`` whose terms do
+not all read only those, the terms that do are evaluated before matching, and the whole
+guard on the candidates that matched.  False: match every candidate first, then evaluate;
+both give the same matches, taken in the same order, with the same dart ids."""
 
 
 @dataclass
@@ -147,24 +149,37 @@ def _guard(plan: RulePlan, m: Matching, ids: np.ndarray, gmap: GMap, symbols: Sy
 
 
 _PREFILTERS: dict[tuple[int, int, int, frozenset[str]],
-                  tuple[RulePlan, object, Symbols, tuple[bool, bool]]] = {}
+                  tuple[RulePlan, object, Symbols, tuple[ast.Expr | None, bool, bool]]] = {}
+
+
+def _terms(expr: ast.Expr) -> list[ast.Expr]:
+    """The terms of ``c1 and c2 and ...`` (``[expr]`` for any other expression)."""
+    if isinstance(expr, ast.BinOp) and expr.op == "and":
+        return [*_terms(expr.left), *_terms(expr.right)]
+    return [expr]
 
 
 def _prefilters(plan: RulePlan, at: object, symbols: Symbols, gmap: GMap
-                ) -> tuple[bool, bool]:
-    """Whether the guard and ``at`` can be evaluated before matching (see
-    :data:`PREFILTER`): they read only the hook's own embeddings, of a one-hook rule
-    (memoised per rule, ``at``, declarations and embedding names)."""
+                ) -> tuple[ast.Expr | None, bool, bool]:
+    """What can be evaluated before matching (see :data:`PREFILTER`), of a one-hook rule:
+    (the guard's terms that read only the hook's own embeddings, joined by ``and``, or None;
+    whether they are the whole guard; whether ``at`` reads only those), memoised per rule,
+    ``at``, declarations and embedding names."""
     if not PREFILTER or plan.multi_hook:
-        return False, False
+        return None, False, False
     key = (id(plan), id(at), id(symbols), frozenset(gmap.embeddings))
     hit = _PREFILTERS.get(key)
     if hit is not None and hit[0] is plan and hit[1] is at and hit[2] is symbols:
         return hit[3]
     hook, names = plan.hooks[0], (*plan.left, *plan.new)
     embs = {*symbols.embeddings, *gmap.embeddings}
-    guard = plan.guard is not None and reads_only_own(plan.guard, hook, names, embs)
-    out = guard, isinstance(at, ast.Expr) and reads_only_own(at, hook, names, embs)
+    terms = [] if plan.guard is None else _terms(plan.guard)
+    own = [e for e in terms if reads_only_own(e, hook, names, embs)]
+    whole = bool(terms) and len(own) == len(terms)
+    pre = plan.guard if whole else None
+    for e in [] if whole else own:
+        pre = e if pre is None else ast.BinOp("and", pre, e)
+    out = pre, whole, isinstance(at, ast.Expr) and reads_only_own(at, hook, names, embs)
     if len(_PREFILTERS) > 512:
         _PREFILTERS.clear()
     _PREFILTERS[key] = (plan, at, symbols, out)
@@ -172,12 +187,12 @@ def _prefilters(plan: RulePlan, at: object, symbols: Symbols, gmap: GMap
 
 
 def _preselect(plan: RulePlan, gmap: GMap, symbols: Symbols, params: dict[str, float],
-               guard: bool, at: ast.Expr | None, selected: np.ndarray | None = None
+               guard: ast.Expr | None, at: ast.Expr | None, selected: np.ndarray | None = None
                ) -> np.ndarray:
     """bool array (C,) over the hook's orbits: those where ``at`` holds on one of its darts
     (as :func:`_select_at` on a row; ``selected`` when given, else evaluated on every live
-    dart at once) and, with ``guard``, the guard holds at its smallest dart (as
-    :func:`_guard`)."""
+    dart at once) and, with ``guard`` (the guard or its own terms), it holds at its smallest
+    dart (as :func:`_guard`)."""
     orbit = _orbit(plan)
     index = gmap.cell_index(orbit)
     hook = plan.hooks[0]
@@ -192,9 +207,9 @@ def _preselect(plan: RulePlan, gmap: GMap, symbols: Symbols, params: dict[str, f
         sel[:] = False
         sel[labels[live[hit]]] = True
     ids = np.flatnonzero(sel)
-    if guard and ids.size:
+    if guard is not None and ids.size:
         reps = index.reps[ids]
-        held = np.asarray(rule_eval.evaluate(plan.guard, gmap, symbols, params, {hook: reps},
+        held = np.asarray(rule_eval.evaluate(guard, gmap, symbols, params, {hook: reps},
                                              ids.size, orbit), dtype=bool).reshape(ids.size)
         sel[ids[~held]] = False
     return sel
@@ -416,7 +431,7 @@ def apply_rule(
             return _nothing(gmap, plan, selected.size, orbits, t0)
     values = rule_eval.param_values(symbols, params) if (symbols.params or params) else {}
     _ensure_embeddings(gmap, plan, symbols, at, values)
-    pre_guard, pre_at = _prefilters(plan, at, symbols, gmap)
+    pre_guard, whole_guard, pre_at = _prefilters(plan, at, symbols, gmap)
     pre_at = pre_at or selected is not None
     tried = None
     if plan.multi_hook:
@@ -424,7 +439,7 @@ def apply_rule(
         _as_darts(gmap, tuples.ravel())
         m = match_tuples(gmap, plan, tuples)
         at = None
-    elif pre_guard or pre_at:
+    elif pre_guard is not None or pre_at:
         pre = _preselect(plan, gmap, symbols, values, pre_guard, at if pre_at else None,
                          selected)
         tried = int(pre.sum())
@@ -437,7 +452,7 @@ def apply_rule(
         m = match_all(gmap, plan)
     ids = np.flatnonzero(m.matched)
     ok = m.matched.copy()
-    if not pre_guard:
+    if not whole_guard:
         ok[ids[~_guard(plan, m, ids, gmap, symbols, values)]] = False
     asked = None
     sel = ok
