@@ -138,7 +138,8 @@ def test_split_edge_tet_is_conforming() -> None:
 
 
 def _random_cut(g: GMap) -> None:
-    """Random classes -1, 0, 1 (and some 2) on the vertices, distances of their sign."""
+    """Random classes -1, 0, 1 (and some 2) on the vertices, distances of their sign, and
+    most edges marked."""
     rng = np.random.default_rng(g.size)
     n = g.count_cells("vertex")
     cls = rng.choice([-1.0, 0.0, 1.0, 2.0], size=n, p=[0.35, 0.3, 0.3, 0.05])
@@ -146,6 +147,19 @@ def _random_cut(g: GMap) -> None:
     g.add_embedding("dside", "float", "vertex",
                     values=np.where(np.abs(cls) == 1, cls, 0.0) * rng.uniform(0.5, 2.0, n))
     g.add_embedding("rest", "vec3", "vertex", values=np.asarray(g.values("pos")).copy())
+    g.add_embedding("dcross", "float", "edge",
+                    values=(rng.uniform(size=g.count_cells("edge")) < 0.7).astype(np.float64))
+
+
+def _plane_cut(g: GMap, c: float) -> None:
+    """The classes and marks of the cut x = c (snap 1e-9 m) on a mesh of the unit box."""
+    _random_cut(g)
+    x = np.asarray(g.values("pos"))[:, 0]
+    g.set_values("dside", x - c)
+    cls = np.where(x - c >= 1e-9, 1.0, np.where(x - c <= -1e-9, -1.0, 0.0))
+    g.set_values("dclass", cls)
+    e = _edges(g)
+    g.set_values("dcross", (cls[e[:, 0]] * cls[e[:, 1]] == -1).astype(np.float64))
 
 
 @pytest.mark.parametrize(("name", "rule", "dim"), [
@@ -153,9 +167,16 @@ def _random_cut(g: GMap) -> None:
     ("std/divide3d", "divide_edge", 3), ("std/divide3d", "divide_unsew", 3),
     ("std/divide2d", "divide_edge", 2), ("std/divide2d", "divide_unsew", 2)])
 def test_rules_on_random_gmaps(name: str, rule: str, dim: int) -> None:
+    """Validity, batch = sequential and (the splits) the Euler characteristic kept, on
+    random G-maps; and the random data makes the rule apply on a mesh of simplices."""
+    symbols = load_rules(name)
     euler = 0 if rule != "divide_unsew" else None
-    check_rule(rule, load_rules(name), dim=dim, euler=euler, max_examples=12, max_cells=12,
+    check_rule(rule, symbols, dim=dim, euler=euler, max_examples=12, max_cells=12,
                prepare=_random_cut)
+    g = (generators.box(2, 2, 1, kind="tet") if dim == 3
+         else generators.grid(2, 2, tri="alternate"))
+    _plane_cut(g, 0.5 if rule == "divide_unsew" else 0.3)
+    assert apply_rule(g, rule, symbols).applied > 0
 
 
 # ----------------------------------------------------------- division on random planes
@@ -171,12 +192,14 @@ def _scene(tmp_path: Path, dim: int) -> SceneSetup:
 
 
 def _classify(s: SceneSetup, g: GMap, params: dict) -> None:
-    low = bridge.lower_item(s.symbols.attributes["divide_classify"], s.symbols)
-    bridge.compile_item(low, "numpy").run(g, params)
+    """divide_classify and divide_mark (numpy back end)."""
+    for name in ("divide_classify", "divide_mark"):
+        low = bridge.lower_item(s.symbols.attributes[name], s.symbols)
+        bridge.compile_item(low, "numpy").run(g, params)
 
 
 def _divide(s: SceneSetup, g: GMap, params: dict, rounds: int) -> int:
-    """One step's division: classify, divide_edge ``rounds`` times (stopping when nothing
+    """One step's division: classify and mark, divide_edge ``rounds`` times (stopping when nothing
     matches), divide_unsew; the rounds that applied something."""
     _classify(s, g, params)
     used = 0
@@ -275,3 +298,153 @@ def test_division_on_random_planes(tmp_path: Path, dim: int) -> None:
 
     run()
     assert max(rounds) >= 1
+
+
+@pytest.mark.parametrize(("snap", "bisected"), [(1e-3, False), (1e-9, True)])
+def test_snap_keeps_slivers_out(tmp_path: Path, snap: float, bisected: bool) -> None:
+    """The plane x = 0.1 + 1e-6 m, beside the layer of vertices at x = 0.1 of the tet box:
+    with a 1 mm snap that layer is on the cut, nothing is bisected and the box comes apart
+    along its faces; with 1e-9 m the edges from the layer are cut 1e-6 m from it, into
+    slivers of a 1e-5 fraction of their tetrahedra.  Two components either way."""
+    s = _scene(tmp_path, 3)
+    g = s.gmap.copy()
+    g.set_values("rest", np.asarray(g.values("pos")).copy())
+    vol0 = np.abs(_signed(np.asarray(g.values("rest")), _corners(g)))
+    params = dict(s.params, divide_point=(0.1 + 1e-6, 0.0, 0.0), divide_normal=(1.0, 0, 0),
+                  divide_snap=snap)
+    used = _divide(s, g, params, ROUNDS[3])
+    assert_valid(g)
+    assert (used > 0) is bisected
+    assert g.n_components() == 2
+    vol = np.abs(_signed(np.asarray(g.values("rest")), _corners(g)))
+    assert abs(vol.sum() - vol0.sum()) <= 1e-12 * vol0.sum()
+    if bisected:
+        assert vol.min() < 1e-4 * vol0.min()
+    else:
+        assert vol.min() == pytest.approx(vol0.min(), rel=1e-12)
+
+
+# --------------------------------------------------------------------------- scenes
+
+BAR = """gmap 3
+use "std/divide3d"
+use "std/fem_tet"
+use "std/mass3d"
+param young = 2e4, poisson = 0.3, density = 100, dt = 2e-4
+param divide_point = vec3(0.43, 0.2, 0), divide_normal = vec3(1, 0, 0), divide_snap = 0.005
+param divide_dir = vec3(0, -1, 0), divide_speed = 5
+scene bar {
+    mesh box(8, 2, 2, size=(0.8, 0.2, 0.2), kind="tet")
+    init { rest_state; tet_rest; corner_mass; lump_mass }
+    fix v.pos.x < 0.001 or v.pos.x > 0.799
+    step {
+        force = vec3(gx, gy, gz) * mass
+        tet_corotational
+        integrate symplectic_euler
+        divide_classify
+        divide_mark
+        apply { divide_edge; divide_edge; divide_edge; divide_edge; divide_edge; divide_edge
+                divide_unsew }
+    }
+    run 220 steps
+}
+"""
+
+CLOTH = """gmap 2
+use "std/divide2d"
+use "std/fem_tri"
+use "std/mass2d"
+param young = 4e4, poisson = 0.3, thickness = 0.0005, density = 0.3, dt = 5e-4
+param divide_point = vec3(0.47, 1, 0), divide_normal = vec3(1, 0.1, 0), divide_snap = 0.005
+param divide_dir = vec3(0, -1, 0), divide_speed = 10
+scene cloth {
+    mesh grid(8, 8, size=(1, 1), tri="alternate")
+    init { rest_state; tri_rest; corner_mass; lump_mass }
+    fix v.pos.y > 0.999
+    step {
+        force = vec3(gx, gy, gz) * mass
+        tri_corotational
+        integrate symplectic_euler
+        divide_classify
+        divide_mark
+        apply { divide_edge; divide_edge; divide_edge; divide_unsew }
+    }
+    run 220 steps
+}
+"""
+
+
+def _write(tmp_path: Path, text: str, **changes: str) -> Path:
+    for old, new in changes.items():
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "scene.rules"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(("text", "steps"), [(BAR, 220), (CLOTH, 220)], ids=["bar", "cloth"])
+def test_blade_divides_the_body_in_two(tmp_path: Path, text: str, steps: int) -> None:
+    """A blade moving with t (from the top, 5 m/s through the 0.2 m bar, 10 m/s through the
+    1 m cloth) divides a tet bar on two supports, and a hanging cloth, under gravity.  After
+    every step: valid and finite (the helper), total mass to 1e-12 relative, no inverted
+    element; one component until the blade has gone through, two at the end."""
+    state: dict[str, float] = {}
+
+    def check(g: GMap, step: int) -> None:
+        mass = float(np.asarray(g.values("mass")).sum())
+        state.setdefault("mass", mass)
+        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
+        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
+        state.setdefault("first", g.n_components())
+        state["components"] = g.n_components()
+
+    run = run_checked(_write(tmp_path, text), "divide_unsew", check, steps=steps,
+                      backend="numba")
+    assert state["first"] == 1
+    assert state["components"] == 2
+    assert run.runner.report.rules["divide_edge"].applied > 0
+
+
+SPIN = """
+attribute spin(v: vertex) {
+    v.vel = vec3(0.1, -0.2, 0.05) + cross(vec3(0.5, 1, -2), v.pos) + 0.3 * v.pos.x * vec3(1, 0, 0)
+}
+"""
+FREE = {  # the changes that make the scene a free, moving body divided at once
+    "bar": {"fix v.pos.x < 0.001 or v.pos.x > 0.799": "",
+            "param divide_dir = vec3(0, -1, 0), divide_speed = 5": "",
+            "init { rest_state; tet_rest; corner_mass; lump_mass }":
+            "init { rest_state; tet_rest; corner_mass; lump_mass; spin }"},
+    "cloth": {"fix v.pos.y > 0.999": "",
+              "param divide_dir = vec3(0, -1, 0), divide_speed = 10": "",
+              "init { rest_state; tri_rest; corner_mass; lump_mass }":
+              "init { rest_state; tri_rest; corner_mass; lump_mass; spin }"}}
+SPIN_2D = SPIN.replace("vec3(0.1, -0.2, 0.05)", "vec3(0.1, -0.2, 0)").replace(
+    "vec3(0.5, 1, -2)", "vec3(0, 0, -2)")
+
+
+@pytest.mark.parametrize(("text", "spin", "name"), [(BAR, SPIN, "bar"),
+                                                    (CLOTH, SPIN_2D, "cloth")],
+                         ids=["bar", "cloth"])
+def test_division_conserves_momentum_and_mass(tmp_path: Path, text: str, spin: str,
+                                              name: str) -> None:
+    """A free body (no support, no gravity), moving, spinning and stretching by its initial
+    velocity, divided at once at the first step: its momentum and mass stay the initial
+    ones (the helper's 1e-12 relative), and it ends in two pieces."""
+    path = _write(tmp_path, text + spin, **FREE[name],
+                  **{"force = vec3(gx, gy, gz) * mass": "force = vec3(0, 0, 0)"})
+    run = assert_conserves(path, "divide_unsew", "momentum", steps=10)
+    assert run.runner.gmap.n_components() == 2
+    assert_conserves(path, "divide_unsew", "mass", steps=10)
+
+
+@pytest.mark.parametrize("text", [BAR, CLOTH], ids=["bar", "cloth"])
+def test_body_at_rest_stays_at_rest(tmp_path: Path, text: str) -> None:
+    """No gravity, the body at rest: divided by the blade while it runs, it does not move
+    (|vel| ≤ 1e-9 m/s): the new vertices' rest and pos agree, and the touched elements' rest
+    data are rebuilt."""
+    path = _write(tmp_path, text, **{"force = vec3(gx, gy, gz) * mass":
+                                     "force = vec3(0, 0, 0)"})
+    run = assert_rest_stays_at_rest(path, "divide_unsew", steps=220, backend="numba")
+    assert run.runner.gmap.n_components() == 2
