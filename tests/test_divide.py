@@ -104,8 +104,8 @@ def _barycentric(p: np.ndarray, x: np.ndarray, corners: np.ndarray) -> np.ndarra
 
 def test_split_edge_tet_is_conforming() -> None:
     """box(2, 1, 1) of tets, split_edge_tet applied in rounds: each round's counts follow
-    the header (per edge of k tets and b boundary faces: V +1, E +1 + k + b, F +k + b + k,
-    C +k), faces stay triangles, volumes tetrahedra with positive volume, and the volume is
+    the header (per edge of f faces and k tets, f = k + 1 on the boundary: V +1, E +1 + f,
+    F +f + k, C +k), faces stay triangles, volumes tetrahedra with positive volume, and the volume is
     the box's."""
     g = generators.box(2, 1, 1, size=(0.4, 0.2, 0.3), kind="tet")
     symbols = load_rules("std/topology3d")
@@ -115,14 +115,15 @@ def test_split_edge_tet_is_conforming() -> None:
         taken = apply_rule(g, "split_edge_tet", symbols).taken
         assert taken.size > 0
         assert_valid(g)
-        k = np.array([np.unique(g.cell_index("volume").labels[g.darts_of_orbit(int(d), (2, 3))]
-                                ).size for d in taken])
+        around = [g.darts_of_orbit(int(d), (2, 3)) for d in taken]  # at A, around AM
+        k = sum(np.unique(g.cell_index("volume").labels[o]).size for o in around)
+        f = sum(np.unique(g.cell_index("face").labels[o]).size for o in around)
+        assert f - k == sum(int(np.any(g.is_free(o, 3))) for o in around)
         after = g.n_cells()
         assert after[0] - before[0] == taken.size
-        assert after[3] - before[3] == k.sum()
-        b = (after[1] - before[1]) - taken.size - k.sum()
-        assert after[2] - before[2] == b + 2 * k.sum()
-        assert np.all(b >= 0)
+        assert after[1] - before[1] == taken.size + f
+        assert after[2] - before[2] == f + k
+        assert after[3] - before[3] == k
         now = {tuple(np.round(p, 12)) for p in np.asarray(g.values("pos"))}
         assert {tuple(np.round(p, 12)) for p in x0} <= now
     volumes = np.bincount(g.cell_index("volume").labels[g.darts()])
@@ -221,10 +222,11 @@ def _affine(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_division(s: SceneSetup, dim: int, normal: np.ndarray, offset: float, snap: float,
-                    seed: int) -> int:
+                    seed: int) -> tuple[int, float]:
     """Divide a fresh copy of the mesh by the plane through CENTRE + offset n with normal
     ``normal`` and snap ``snap``, in steps of ROUNDS rounds until nothing crosses; check the
-    statements of the module docstring; return the rounds used in all."""
+    statements of the module docstring; return the rounds used in all and the smallest
+    ratio of a divided element's volume to its bound (inf: none divided)."""
     g = s.gmap.copy()
     rng = np.random.default_rng(seed)
     a, b = _affine(rng)
@@ -277,12 +279,14 @@ def _check_division(s: SceneSetup, dim: int, normal: np.ndarray, offset: float, 
                   * (1 - 1e-9))
     if np.any(cls0 == 1) and np.any(cls0 == -1):
         assert g.n_components() == 2
-    return used
+    cut = k[parent] > 0
+    return used, float(np.min(np.abs(vol[cut]) / lo[cut], initial=np.inf))
 
 
-PLANES = dict(normal=st.tuples(*[st.floats(-1, 1)] * 3).filter(
-    lambda v: np.linalg.norm(v[:2]) > 0.1), offset=st.floats(-0.03, 0.03),
-    snap=st.floats(0.002, 0.03), seed=st.integers(0, 2**16))
+PLANES = {  # the normal's x, y part non-zero (the 2D normal), the offset (m), snap / H
+    "normal": st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: np.linalg.norm(v[:2]) > 0.1),
+    "offset": st.floats(-0.03, 0.03), "snap": st.floats(0.002, 0.03),
+    "seed": st.integers(0, 2**16)}
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -294,7 +298,7 @@ def test_division_on_random_planes(tmp_path: Path, dim: int) -> None:
     @given(**PLANES)
     def run(normal, offset: float, snap: float, seed: int) -> None:
         nv = np.array(normal if dim == 3 else (normal[0], normal[1], 0.0))
-        rounds.append(_check_division(s, dim, nv, offset, snap * H, seed))
+        rounds.append(_check_division(s, dim, nv, offset, snap * H, seed)[0])
 
     run()
     assert max(rounds) >= 1
