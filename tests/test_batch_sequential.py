@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 FILES = {"std/topology2d": 2, "std/flip2d": 2, "std/topology3d": 3, "std/sqrt3": 2}
 # Euler changes that hold on any G-map (a barycentric split only preserves it on closed
 # cells, which random G-maps with unsewn faces need not have: see test_std_topology).
-EULER = {"split_edge": 0, "edge_flip": 0, "sqrt3_flip": 0}
+EULER = {"split_edge": 0, "edge_flip": 0, "sqrt3_flip": 0, "split_edge_tet": 0}
 
 
 @pytest.fixture(scope="module")

@@ -105,8 +105,8 @@ def _barycentric(p: np.ndarray, x: np.ndarray, corners: np.ndarray) -> np.ndarra
 def test_split_edge_tet_is_conforming() -> None:
     """box(2, 1, 1) of tets, split_edge_tet applied in rounds: each round's counts follow
     the header (per edge of f faces and k tets, f = k + 1 on the boundary: V +1, E +1 + f,
-    F +f + k, C +k), faces stay triangles, volumes tetrahedra with positive volume, and the volume is
-    the box's."""
+    F +f + k, C +k), faces stay triangles, volumes tetrahedra with positive volume, and the
+    volume is the box's."""
     g = generators.box(2, 1, 1, size=(0.4, 0.2, 0.3), kind="tet")
     symbols = load_rules("std/topology3d")
     for _ in range(3):
@@ -266,9 +266,9 @@ def _check_division(s: SceneSetup, dim: int, normal: np.ndarray, offset: float, 
     vol = _signed(rest, new)
     assert np.all(_orientation(g) > 0), "an inverted element"
     bary = _barycentric(rest[new].mean(axis=1), rest0, old)
-    inside = np.all(bary >= -1e-9, axis=2)
-    assert np.all(inside.sum(axis=1) == 1)
-    parent = np.argmax(inside, axis=1)
+    depth = bary.min(axis=2)  # > 0 inside an original element, < 0 outside
+    parent = np.argmax(depth, axis=1)
+    assert np.all(depth.max(axis=1) > -1e-9), "an element outside the original ones"
     filled = np.bincount(parent, weights=np.abs(vol), minlength=len(old))
     assert np.max(np.abs(filled - np.abs(vol0))) <= 1e-12 * np.abs(vol0).max()
     lo = np.abs(vol0[parent]) * (snap / _longest(rest0, old)[parent]) ** k[parent]

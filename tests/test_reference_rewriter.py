@@ -48,7 +48,9 @@ def test_every_std_topological_rule_is_compared() -> None:
             "topology2d.remove_face",
             "topology2d.triangle_1to3", "topology2d.sierpinski", "flip2d.edge_flip",
             "sqrt3.sqrt3_split", "sqrt3.sqrt3_flip", "topology3d.unsew_volumes",
-            "topology3d.remove_volume", "topology3d.split_edge", "topology3d.tet_1to4"} <= names
+            "topology3d.remove_volume", "topology3d.split_edge", "topology3d.tet_1to4",
+            "topology3d.split_edge_tet", "divide2d.divide_edge", "divide2d.divide_unsew",
+            "divide3d.divide_edge", "divide3d.divide_unsew"} <= names
 
 
 def _randomize(g, rng: np.random.Generator) -> None:
