@@ -200,8 +200,8 @@ def _classify(s: SceneSetup, g: GMap, params: dict) -> None:
 
 
 def _divide(s: SceneSetup, g: GMap, params: dict, rounds: int) -> int:
-    """One step's division: classify and mark, divide_edge ``rounds`` times (stopping when nothing
-    matches), divide_unsew; the rounds that applied something."""
+    """One step's division: classify and mark, divide_edge ``rounds`` times (stopping when
+    nothing matches), divide_unsew; the rounds that applied something."""
     _classify(s, g, params)
     used = 0
     for _ in range(rounds):
@@ -291,6 +291,9 @@ PLANES = {  # the normal's x, y part non-zero (the 2D normal), the offset (m), s
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_division_on_random_planes(tmp_path: Path, dim: int) -> None:
+    """Random planes near the middle of box(3, 3, 2) of tets and of a 6 × 5 triangle grid,
+    snaps from 0.2 to 3 mm, a random affine deformation: the statements of the module
+    docstring (_check_division)."""
     s = _scene(tmp_path, dim)
     rounds: list[int] = []
 
