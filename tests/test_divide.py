@@ -381,6 +381,10 @@ scene cloth {
 """
 
 
+CLOTH_VAN_GELDER = CLOTH.replace('use "std/fem_tri"', 'use "std/van_gelder"').replace(
+    "tri_rest", "van_gelder").replace("tri_corotational", "face_spring")
+
+
 def _write(tmp_path: Path, text: str, **changes: str) -> Path:
     for old, new in changes.items():
         assert old in text
@@ -390,10 +394,12 @@ def _write(tmp_path: Path, text: str, **changes: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize(("text", "steps"), [(BAR, 220), (CLOTH, 220)], ids=["bar", "cloth"])
+@pytest.mark.parametrize(("text", "steps"), [(BAR, 220), (CLOTH, 220), (CLOTH_VAN_GELDER, 220)],
+                         ids=["bar", "cloth", "cloth-van-gelder"])
 def test_blade_divides_the_body_in_two(tmp_path: Path, text: str, steps: int) -> None:
     """A blade moving with t (from the top, 5 m/s through the 0.2 m bar, 10 m/s through the
-    1 m cloth) divides a tet bar on two supports, and a hanging cloth, under gravity.  After
+    1 m cloth) divides a tet bar on two supports, and a hanging cloth (FEM membrane or van
+    Gelder springs), under gravity.  After
     every step: valid and finite (the helper), total mass to 1e-12 relative, no inverted
     element; one component until the blade has gone through, two at the end."""
     state: dict[str, float] = {}
@@ -446,7 +452,8 @@ def test_division_conserves_momentum_and_mass(tmp_path: Path, text: str, spin: s
     assert_conserves(path, "divide_unsew", "mass", steps=10)
 
 
-@pytest.mark.parametrize("text", [BAR, CLOTH], ids=["bar", "cloth"])
+@pytest.mark.parametrize("text", [BAR, CLOTH, CLOTH_VAN_GELDER],
+                         ids=["bar", "cloth", "cloth-van-gelder"])
 def test_body_at_rest_stays_at_rest(tmp_path: Path, text: str) -> None:
     """No gravity, the body at rest: divided by the blade while it runs, it does not move
     (|vel| ≤ 1e-9 m/s): the new vertices' rest and pos agree, and the touched elements' rest
