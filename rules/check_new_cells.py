@@ -10,6 +10,11 @@ with the node placed, or ``new default``) gets ``W-new-cell-default``, at the ``
 What the scene reads: the embeddings read by its ``init`` and ``step`` items (attribute
 rules, whole-embedding assignments, the guards and expressions of applied rules), its
 ``fix`` condition, its integrator's state and its outputs.
+
+Likewise, an orbit that ``r`` merges gets the default value of such an embedding when the
+rule has no expression for it (its file cannot see it): ``W-merge-default``, at the
+``apply``, unless the embedding is declared ``new default`` (the default is right on the
+cells rewrites make).
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from collections.abc import Iterable
 
 from gmrules.rules import ast
 from gmrules.rules.check_common import orbit_text
-from gmrules.rules.check_topology import new_orbit_defaults
+from gmrules.rules.check_topology import merge_defaults, new_orbit_defaults
 from gmrules.rules.reads import expr_reads
 from gmrules.rules.symbols import Symbols
 
@@ -99,3 +104,23 @@ def check_new_cells(scene: ast.Scene, symbols: Symbols) -> None:
                      "rule's placement of its new nodes, or 'new default' if the default is "
                      "right",
                 rule=item.rule)
+        _merged(item, symbols, read)
+
+
+def _merged(item: ast.Apply, symbols: Symbols, read: set[str]) -> None:
+    """``W-merge-default`` at an ``apply`` whose rule merges orbits of an embedding the scene
+    reads without an expression for it (the rule's file cannot see the embedding)."""
+    for first, other, orbit, embs in merge_defaults(symbols.rules[item.rule], symbols):
+        hit = [e for e in embs if e in read and symbols.embeddings[e].decl.policy != "default"]
+        if not hit:
+            continue
+        symbols.warning(
+            item.span, "W-merge-default",
+            f"apply {item.rule}: the {orbit_text(orbit, symbols.dim)} orbits of '{first}' "
+            f"and '{other}' merge, and {', '.join(hit)}, which the scene reads, "
+            f"{'gets its' if len(hit) == 1 else 'get their'} default value there",
+            hint="the rule's file cannot name embeddings declared after it: recompute them "
+                 "in the scene's init items (they re-run on the touched cells) and declare "
+                 "them 'new default', or write the rule in your own file with an expression "
+                 "for them",
+            rule=item.rule)

@@ -790,6 +790,22 @@ class _Probe(_Checker):
         pass
 
 
+def _probe(rule: ast.Rule, symbols: Symbols) -> _Probe | None:
+    """The embedding analysis of ``rule`` against every embedding of ``symbols``, or None
+    for a rule that is not well formed (its own check reports why)."""
+    probe = _Probe(rule, symbols)
+    probe._new_orbits, probe._merges = {}, {}
+    probe._placed = {p.node for p in rule.places}
+    probe.hooks()
+    probe.sides()
+    if probe.errors == 0:
+        probe.components()
+    if probe.errors:
+        return None
+    probe.embeddings()
+    return probe
+
+
 def new_orbit_defaults(rule: ast.Rule, symbols: Symbols
                        ) -> list[tuple[str, tuple[int, ...], list[str]]]:
     """The new orbits of a rule that get embeddings' default values for want of an
@@ -800,15 +816,24 @@ def new_orbit_defaults(rule: ast.Rule, symbols: Symbols
         ``(first node, orbit type, embedding names)`` per such orbit; ``[]`` for a rule
         that is not well formed (its own check reports why).
     """
-    probe = _Probe(rule, symbols)
-    probe._new_orbits, probe._merges = {}, {}
-    probe._placed = {p.node for p in rule.places}
-    probe.hooks()
-    probe.sides()
-    if probe.errors == 0:
-        probe.components()
-    if probe.errors:
+    probe = _probe(rule, symbols)
+    if probe is None:
         return []
-    probe.embeddings()
     return [(nodes[0], orbit, [e for e, _ in embs])
             for (orbit, nodes), embs in probe._new_orbits.items()]
+
+
+def merge_defaults(rule: ast.Rule, symbols: Symbols
+                   ) -> list[tuple[str, str, tuple[int, ...], list[str]]]:
+    """The orbits a rule merges whose embeddings get their default value for want of an
+    expression (what ``W-merge-default`` names), against every embedding of ``symbols``.
+
+    Returns:
+        ``(first node, other node, orbit type, embedding names)`` per merge; ``[]`` for a
+        rule that is not well formed.
+    """
+    probe = _probe(rule, symbols)
+    if probe is None:
+        return []
+    return [(first, other, orbit, embs)
+            for (orbit, first, other), embs in probe._merges.items()]

@@ -205,6 +205,13 @@ SEMANTIC_MISTAKES: tuple[SemanticMistake, ...] = (
         "scene s { mesh grid(2, 2); step { apply split_edge; integrate verlet } }\n",
         "a scene's rewrite that leaves what the scene reads at its default on new cells"),
     SemanticMistake(
+        "W-merge-default", "apply collapse_edge_tri: the vertex orbits of 'q2' and 'q5' "
+        "merge, and temp, which the scene reads, gets its default value there",
+        'use "std/coarsen2d"\nembedding temp : float on vertex = 7\n'
+        "attribute heat(v: vertex) { v.temp = v.temp + 1 }\n"
+        "scene s { mesh grid(4, 4, tri=\"alternate\"); step { heat; apply collapse_edge_tri } }\n",
+        "a scene's rewrite that merges cells of an embedding the rule cannot see"),
+    SemanticMistake(
         "E-unknown-rule", "unknown attribute rule 'sprng'",
         _SPRING + "scene s { mesh grid(2, 2); step { sprng } }\n",
         "a scene naming an attribute rule that does not exist"),
