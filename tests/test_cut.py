@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from body_checks import orientation, steady_body
 from fem_cases import BACKENDS, run_rule, setup
 from gmrules.engine.gmap import GMap
 from gmrules.engine.rewrite.apply import load_rules
@@ -37,7 +38,6 @@ from gmrules.rules.check import check_files
 from gmrules.rules.loader import std_folder
 from gmrules.testing import assert_conserves, check_rule
 from gmrules.testing.scenes import SceneRun, run_checked
-from test_fracture import _orientation
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PLATE = EXAMPLES / "cut_plate.rules"
@@ -181,18 +181,10 @@ def test_small_plate_falls_apart_in_two(tmp_path: Path) -> None:
     passed the underside's vertices at the step that starts at t ≥ 0.0501 s (the 126th,
     0-based: t = 0.0504 s), two from then on."""
     path = _plate(tmp_path, SMALL)
-    state: dict[str, object] = {"components": []}
-
-    def check(g: GMap, step: int) -> None:
-        mass = float(np.asarray(g.values("mass")).sum())
-        state.setdefault("mass", mass)
-        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
-        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
-        state["components"].append(g.n_components())  # type: ignore[attr-defined]
-
-    run = run_checked(path, "cut_separate", check, steps=150, backend="numba",
+    state: dict = {}
+    run = run_checked(path, "cut_separate", steady_body(state), steps=150, backend="numba",
                       overrides={"blade_point": (0.205, 0.0501, 0.0)})
-    comps = np.array(state["components"])  # after init (0) and after every step
+    comps = np.array(state["history"])  # after init (0) and after every step
     assert abs(state["mass"] - DENSITY * 0.4 * 0.04 * 0.1) <= 1e-12 * DENSITY * 0.0016
     assert np.all(comps[:127] == 1) and np.all(comps[127:] == 2)
     report = run.runner.report
@@ -209,21 +201,12 @@ def test_shipped_plate_falls_apart_in_two() -> None:
     """examples/cut_plate.rules as shipped, to just after its cut (130 steps): the same
     checks after every step; 33 vertices snapped, 40 faces unsewn, two components from the
     127th step on (the edge passes the underside at t = 0.05 s)."""
-    comps: list[int] = []
-    state: dict[str, float] = {}
-
-    def check(g: GMap, step: int) -> None:
-        mass = float(np.asarray(g.values("mass")).sum())
-        state.setdefault("mass", mass)
-        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
-        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
-        comps.append(g.n_components())
-
-    run = run_checked(PLATE, "cut_separate", check, steps=130, backend="numba")
+    state: dict = {}
+    run = run_checked(PLATE, "cut_separate", steady_body(state), steps=130, backend="numba")
     assert abs(state["mass"] - 3.2) <= 1e-12 * 3.2
     assert (run.runner.report.rules["cut_snap"].applied,
             run.runner.report.rules["cut_separate"].applied) == (33, 40)
-    c = np.array(comps)
+    c = np.array(state["history"])
     assert np.all(c[:127] == 1) and np.all(c[127:] == 2)
 
 
@@ -253,7 +236,7 @@ def test_small_plate_by_removal(tmp_path: Path) -> None:
     def check(g: GMap, step: int) -> None:
         state.setdefault("mass", float(np.asarray(g.values("mass")).sum()))
         state["last"] = float(np.asarray(g.values("mass")).sum())
-        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
+        assert np.all(orientation(g) > 0), f"an inverted element after step {step}"
 
     run = run_checked(path, "cut_remove", check, steps=150, backend="numba")
     g = run.runner.gmap
@@ -344,15 +327,8 @@ def _block(tmp_path: Path, dim: int, cut: str, *, x: float, snap: float = 0.0,
 
 def _run(path: Path, rule: str, steps: int, **overrides: float) -> SceneRun:
     """run_checked with mass (1e-12 relative) and orientation checks after every step."""
-    state: dict[str, float] = {}
-
-    def check(g: GMap, step: int) -> None:
-        mass = float(np.asarray(g.values("mass")).sum())
-        state.setdefault("mass", mass)
-        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
-        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
-
-    return run_checked(path, rule, check, steps=steps, backend="numba", overrides=overrides)
+    return run_checked(path, rule, steady_body({}), steps=steps, backend="numba",
+                       overrides=overrides)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -413,7 +389,7 @@ def test_removal_takes_away_the_touched_cells(tmp_path: Path, dim: int, backend:
 
     def check(g: GMap, step: int) -> None:
         state.setdefault("mass", float(np.asarray(g.values("mass")).sum()))
-        assert np.all(_orientation(g) > 0)
+        assert np.all(orientation(g) > 0)
 
     run = run_checked(path, "cut_remove", check, steps=15, backend=backend,
                       overrides={"drift": 0.0})
@@ -491,19 +467,10 @@ def test_hanging_cloth_is_cut_in_two(tmp_path: Path) -> None:
     t = 0.263 s, 0-based 526), two from then on."""
     path = tmp_path / "cloth.rules"
     path.write_text(CLOTH)
-    comps: list[int] = []
-    state: dict[str, float] = {}
-
-    def check(g: GMap, step: int) -> None:
-        mass = float(np.asarray(g.values("mass")).sum())
-        state.setdefault("mass", mass)
-        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
-        assert np.all(_orientation(g) > 0), f"an inverted triangle after step {step}"
-        comps.append(g.n_components())
-
-    run = run_checked(path, "cut_separate", check, steps=560, backend="numba")
+    state: dict = {}
+    run = run_checked(path, "cut_separate", steady_body(state), steps=560, backend="numba")
     assert abs(state["mass"] - 0.3) <= 1e-12 * 0.3
-    c = np.array(comps)
+    c = np.array(state["history"])
     assert np.all(c[:527] == 1) and np.all(c[527:] == 2)
     assert run.runner.report.rules["cut_snap"].applied == 9
     assert run.runner.report.rules["cut_separate"].applied == 8

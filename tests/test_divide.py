@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from body_checks import orientation, steady_body
 from fem_cases import setup
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh import generators
@@ -42,7 +43,6 @@ from gmrules.testing.scenes import run_checked
 from gmrules.testing.strategies import assert_valid
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_fracture import _orientation
 
 ROUNDS = {2: 3, 3: 6}
 """Rounds of divide_edge a step applies (the files' headers): enough on these meshes."""
@@ -264,7 +264,7 @@ def _check_division(s: SceneSetup, dim: int, normal: np.ndarray, offset: float, 
     assert not np.any(cls[e[:, 0]] * cls[e[:, 1]] == -1), "an edge still crosses the cut"
     new = _corners(g)
     vol = _signed(rest, new)
-    assert np.all(_orientation(g) > 0), "an inverted element"
+    assert np.all(orientation(g) > 0), "an inverted element"
     bary = _barycentric(rest[new].mean(axis=1), rest0, old)
     depth = bary.min(axis=2)  # > 0 inside an original element, < 0 outside
     parent = np.argmax(depth, axis=1)
@@ -402,17 +402,8 @@ def test_blade_divides_the_body_in_two(tmp_path: Path, text: str, steps: int) ->
     Gelder springs), under gravity.  After
     every step: valid and finite (the helper), total mass to 1e-12 relative, no inverted
     element; one component until the blade has gone through, two at the end."""
-    state: dict[str, float] = {}
-
-    def check(g: GMap, step: int) -> None:
-        mass = float(np.asarray(g.values("mass")).sum())
-        state.setdefault("mass", mass)
-        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
-        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
-        state.setdefault("first", g.n_components())
-        state["components"] = g.n_components()
-
-    run = run_checked(_write(tmp_path, text), "divide_unsew", check, steps=steps,
+    state: dict = {}
+    run = run_checked(_write(tmp_path, text), "divide_unsew", steady_body(state), steps=steps,
                       backend="numba")
     assert state["first"] == 1
     assert state["components"] == 2

@@ -29,6 +29,7 @@ from pathlib import Path
 import meshio
 import numpy as np
 import pytest
+from body_checks import orientation, steady_body
 from fem_cases import BACKENDS, rotation, run_rule, setup, vertex_of_point
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.generators import box_cells, grid_cells
@@ -403,40 +404,13 @@ def test_fracture_split_on_random_gmaps(name: str, dim: int) -> None:
 # ------------------------------------------------------------------------- the examples
 
 
-def _orientation(g: GMap) -> np.ndarray:
-    """Per top cell, det [x1-x0, x2-x0, (x3-x0 | n)] at ``pos`` times the same at ``rest``
-    (from each cell's representative dart): > 0 where the element is not inverted."""
-    top = "volume" if g.dim == 3 else "face"
-    d = g.one_dart_per_cell(top)
-    corners = [d, g.alpha(d, 0), g.alpha(d, 1, 0)] + ([g.alpha(d, 2, 1, 0)] if g.dim == 3
-                                                     else [])
-    vid = g.cell_index("vertex").labels
-    out = np.ones(d.size)
-    for name in ("pos", "rest"):
-        x = np.asarray(g.values(name))[[vid[c] for c in corners]]
-        e1, e2 = x[1] - x[0], x[2] - x[0]
-        if g.dim == 3:
-            out *= np.einsum("ij,ij->i", np.cross(e1, e2), x[3] - x[0])
-        else:
-            out *= np.cross(e1, e2)[:, 2]
-    return out
-
-
 def _check_example(name: str, steps: int, **overrides: float) -> SceneRun:
     """Run the example (its own parameters but ``overrides``, ``steps`` steps) and check
     after every step: valid, finite (run_checked), mass to 1e-12, no inverted element;
     components grow."""
-    state: dict[str, float] = {}
-
-    def check(g: GMap, step: int) -> None:
-        mass = float(np.asarray(g.values("mass")).sum())
-        state.setdefault("mass", mass)
-        assert abs(mass - state["mass"]) <= 1e-12 * state["mass"], (step, mass)
-        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
-        state["components"] = g.n_components()
-
-    run = run_checked(EXAMPLES / f"{name}.rules", "fracture_split", check, steps=steps,
-                      backend="numba", overrides=overrides)
+    state: dict = {}
+    run = run_checked(EXAMPLES / f"{name}.rules", "fracture_split", steady_body(state),
+                      steps=steps, backend="numba", overrides=overrides)
     assert run.steps == steps
     assert state["components"] >= 2
     return run
@@ -480,7 +454,7 @@ def test_tearing_sheet_tears_by_the_averaged_stress(tmp_path: Path) -> None:
     state: dict[str, int] = {}
 
     def check(g: GMap, step: int) -> None:
-        assert np.all(_orientation(g) > 0), f"an inverted element after step {step}"
+        assert np.all(orientation(g) > 0), f"an inverted element after step {step}"
         state["components"] = g.n_components()
 
     run_checked(path, "fracture_split", check, steps=420, backend="numba",
