@@ -21,8 +21,9 @@ tet), clamped at x = 0, E = 1e7 Pa, ν = 0.3, ρ = 1000 kg/m³, gravity -9.81 m/
    same), then interleaved, the derivative kernels compiled and loaded before timing.
    gmrules' time is broken down into the derived Jacobian (derivative kernels and CSR
    assembly, :class:`~gmrules.engine.run.derived_jacobian.DerivedJacobian`), the linear
-   solves (``physics.solvers._direct``/``_cg``) and the rest (force evaluations, the line
-   search, the runner's work), by wrapping those functions with timers;
+   solves (``physics.solvers``: factorisations, their solves, CG, IC(0)) and the rest
+   (force evaluations, the line search, the runner's work), by wrapping those functions
+   with timers;
 3. **one implicit Euler step**: ``tet_corotational`` with ``integrate implicit_euler`` at a
    dt of ``--implicit-factor`` (1000) times the explicit limit, from rest, on the first
    beam: Newton iterations, linear solves, the linear solver and the time (median of
@@ -203,8 +204,9 @@ def explicit(folder: Path, dims: tuple[int, int, int], args: argparse.Namespace,
 
 class Breakdown:
     """Wall time spent in the derived Jacobian and in the linear solves (s), by timers
-    wrapped around :meth:`DerivedJacobian.__call__`, ``solvers._direct`` and
-    ``solvers._cg`` while the context is open."""
+    wrapped around :meth:`DerivedJacobian.__call__` and, in ``physics.solvers``, the
+    factorisation ``_factor`` and every solve with it, ``_cg`` and ``ichol0``, while the
+    context is open."""
 
     def __init__(self) -> None:
         self.jacobian = self.solve = 0.0
@@ -221,16 +223,23 @@ class Breakdown:
                     self.calls += 1
         return wrapper
 
+    def _factor(self, fn: Callable) -> Callable:
+        """A timed factorisation whose solves are timed too."""
+        timed = self._timed(fn, "solve")
+        return lambda *a, **k: self._timed(timed(*a, **k), "solve")
+
     @contextmanager
     def active(self) -> Iterator[Breakdown]:
-        saved = dj.DerivedJacobian.__call__, solvers._direct, solvers._cg
+        saved = dj.DerivedJacobian.__call__, solvers._factor, solvers._cg, solvers.ichol0
         dj.DerivedJacobian.__call__ = self._timed(saved[0], "jacobian")  # type: ignore[method-assign]
-        solvers._direct = self._timed(saved[1], "solve")  # type: ignore[assignment]
+        solvers._factor = self._factor(saved[1])  # type: ignore[assignment]
         solvers._cg = self._timed(saved[2], "solve")  # type: ignore[assignment]
+        solvers.ichol0 = self._timed(saved[3], "solve")  # type: ignore[assignment]
         try:
             yield self
         finally:
-            dj.DerivedJacobian.__call__, solvers._direct, solvers._cg = saved  # type: ignore[method-assign, assignment]
+            (dj.DerivedJacobian.__call__, solvers._factor, solvers._cg,  # type: ignore[method-assign]
+             solvers.ichol0) = saved
 
 
 def from_rest(runner: Runner) -> Callable[[], dict[str, float]]:
