@@ -227,3 +227,248 @@ def test_mark_tet_strain_of_a_uniform_stretch(tmp_path: Path) -> None:
     got = np.asarray(g.values("volume_strain"))[g.cell_index("volume").labels[reps]]
     assert np.max(np.abs(got - expected)) <= 1e-12
     assert np.all(_marks(g, "refine_volume") == (np.asarray(g.values("volume_strain")) > 0.01))
+
+
+# ------------------------------------------------------------------ series stiffness
+
+
+def _by_rest(g: GMap, values: np.ndarray) -> dict[tuple[float, ...], np.ndarray]:
+    """Vertex values keyed by rest position (rounded to 1e-9 m)."""
+    rest = np.asarray(g.values("rest"))
+    return {tuple(np.round(p, 9)): v for p, v in zip(rest, values, strict=True)}
+
+
+def test_split_strained_springs_keep_the_force_of_a_stretched_strip(tmp_path: Path) -> None:
+    """A strip of quads with edge springs k = EA / l0, stretched by ε along x: each
+    horizontal spring pulls with EA ε, the vertical ones with 0.  mark_strain marks the
+    horizontal edges, red_green_split bisects them, edge_springs gives each half l0 / 2 and
+    2 k: every old vertex keeps its force, the midpoints get none, and an end vertex is
+    pulled inwards with EA ε by its one spring (1e-9 · EA ε)."""
+    ea = 50.0
+    s = setup(tmp_path, ["mass_spring", "refine2d"], "grid(4, 2, size=(0.4, 0.2))", 2,
+              f"ea = {ea}, strain_max = {EPS / 2}")
+    g = s.gmap
+    for rule in ("rest_state", "edge_springs"):
+        run_rule(s, rule, "numpy")
+
+    def forces() -> np.ndarray:
+        g.set_values("pos", np.asarray(g.values("rest")) * [1 + EPS, 1, 1])
+        g.set_values("force", np.zeros_like(g.values("pos")))
+        run_rule(s, "spring", "numba")
+        return np.array(g.values("force"))
+
+    before = _by_rest(g, forces())
+    k0 = ea / 0.1
+    for rule in ("refine_clear", "mark_strain"):
+        run_rule(s, rule, "numpy")
+    assert int(np.asarray(g.values("refine_edge")).sum()) == 12  # 4 × 3 horizontal edges
+    report = apply_rule(g, "red_green_split", s.symbols)
+    assert report.applied == 12
+    assert_valid(g)
+    assert not np.any(g.values("refine_edge"))  # the halves are unmarked
+    run_rule(s, "edge_springs", "numpy")
+    ids, a, b = _edges(g, "rest")
+    horizontal = np.abs(a[:, 1] - b[:, 1]) < 1e-12
+    np.testing.assert_allclose(np.asarray(g.values("k"))[ids][horizontal], 2 * k0, rtol=1e-12)
+    after = _by_rest(g, forces())
+    scale = ea * EPS
+    assert len(after) == len(before) + 12
+    for p, f in after.items():
+        want = before.get(p, np.zeros(3))
+        assert np.max(np.abs(f - want)) <= 1e-9 * scale, p
+        if p[0] in (0.0, 0.4):  # an end vertex: one horizontal spring, pulled inwards
+            np.testing.assert_allclose(f, [scale if p[0] == 0 else -scale, 0, 0],
+                                       rtol=0, atol=1e-9 * scale)
+
+
+def test_refine_split_tri_bisects_marked_edges_into_triangles(tmp_path: Path) -> None:
+    """refine_split_tri at the marked edges of a triangle grid: every face a triangle, the
+    halves unmarked (applying it again splits nothing), each half l0 / 2 with 2 k."""
+    s = setup(tmp_path, ["mass_spring", "refine2d"],
+              'grid(3, 2, size=(0.3, 0.2), tri="alternate")', 2, "ea = 10.0")
+    g = s.gmap
+    for rule in ("rest_state", "edge_springs"):
+        run_rule(s, rule, "numpy")
+    ids, a, b = _edges(g, "rest")
+    horizontal = np.zeros(g.count_cells("edge"), dtype=bool)
+    horizontal[ids] = np.abs(a[:, 1] - b[:, 1]) < 1e-12
+    g.set_values("refine_edge", horizontal)
+    f0 = g.count_cells("face")
+    done = 0
+    for _ in range(4):
+        done += apply_rule(g, "refine_split_tri", s.symbols).applied
+        assert_valid(g)
+    assert done == int(horizontal.sum()) == 9
+    assert set(_face_sizes(g).tolist()) == {6}
+    assert g.count_cells("face") == f0 + 6 + 2 * 3  # 6 of the 9 on the boundary, 3 inside
+    run_rule(s, "edge_springs", "numpy")
+    ids, a, b = _edges(g, "rest")
+    halves = (np.abs(a[:, 1] - b[:, 1]) < 1e-12) & (np.linalg.norm(b - a, axis=1) < 0.06)
+    assert halves.sum() == 18
+    np.testing.assert_allclose(np.asarray(g.values("k"))[ids][halves], 10.0 / 0.05, rtol=1e-12)
+
+
+# ----------------------------------------------------------------------- red–green
+
+
+def _reference_red_green(cells: np.ndarray, marked: np.ndarray) -> tuple[int, int]:
+    """(triangles, split edges) after red–green refinement with one closure pass, counted on
+    the cell list: the marked triangles' edges are split; a triangle with two or more split
+    edges is marked too and its edges split; a triangle with s split edges becomes s + 1."""
+    def edges(t: np.ndarray) -> list[tuple[int, int]]:
+        return [tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) for i in range(3)]
+
+    split = {e for t, m in zip(cells, marked, strict=True) if m for e in edges(t)}
+    closed = [sum(e in split for e in edges(t)) >= 2 for t in cells]
+    split |= {e for t, m in zip(cells, closed, strict=True) if m for e in edges(t)}
+    return sum(1 + sum(e in split for e in edges(t)) for t in cells), len(split)
+
+
+def _face_centroids(g: GMap, name: str = "rest") -> np.ndarray:
+    reps = g.cell_index("face").reps
+    ids = g.cell_index("face").labels[reps]
+    out = np.empty((len(reps), 3))
+    out[ids] = sum(g.dart_values(name, d) for d in (reps, g.alpha(reps, 0),
+                                                    g.alpha(reps, 1, 0))) / 3
+    return out
+
+
+RED_GREEN = ("red_green_mark", "red_green_close", "red_green_mark")
+TRIANGULATE = ("red_green_split", "refine_red", "refine_blue", "refine_green")
+
+
+@pytest.mark.parametrize(("seed", "tri"), [(1, "alternate"), (2, "right"), (3, "alternate")])
+def test_red_green_refinement_is_conforming(tmp_path: Path, seed: int, tri: str) -> None:
+    """Random marked triangles of a 5×4 grid: after the closure and the rules every face is
+    a triangle, the G-map is valid, the triangles and vertices are those counted on the cell
+    list, the area is conserved to 1e-12 and no triangle is inverted or flat; the marks and
+    midpoint flags are cleared."""
+    size = (1.0, 0.8)
+    s = setup(tmp_path, ["mass_spring", "refine2d"], f'grid(5, 4, size={size}, tri="{tri}")', 2)
+    g = s.gmap
+    run_rule(s, "rest_state", "numpy")
+    points, cells = grid_cells(5, 4, size, tri)
+    tris = cells["triangle"]
+    marked = np.random.default_rng(seed).random(len(tris)) < 0.2
+    key = {tuple(np.round(c, 9)): i for i, c in enumerate(points[tris].mean(axis=1))}
+    order = np.array([key[tuple(np.round(c, 9))] for c in _face_centroids(g)])
+    g.set_values("refine_face", marked[order])
+    for rule in RED_GREEN:
+        run_rule(s, rule, "numba")
+    want_faces, want_split = _reference_red_green(tris, marked)
+    v0 = g.count_cells("vertex")
+    for rule in TRIANGULATE:
+        apply_rule(g, rule, s.symbols)
+        assert_valid(g)
+    run_rule(s, "red_green_done", "numpy")
+    assert set(_face_sizes(g).tolist()) == {6}
+    assert g.count_cells("face") == want_faces
+    assert g.count_cells("vertex") == v0 + want_split
+    area = _areas(g, "rest")
+    assert abs(area.sum() - size[0] * size[1]) <= 1e-12
+    assert area.min() > 0.1 * size[0] * size[1] / len(tris) / 4  # at worst a quarter… of a half
+    assert not np.any(g.values("refine_face")) and not np.any(g.values("refine_edge"))
+    assert not np.any(g.values("refine_mid"))
+
+
+def test_red_triangle_and_its_green_neighbours(tmp_path: Path) -> None:
+    """One marked triangle in the middle of a grid: 4 children of a quarter of its area, its
+    three neighbours (of the same area) bisected into halves, 3 new vertices."""
+    s = setup(tmp_path, ["mass_spring", "refine2d"], 'grid(3, 3, tri="alternate")', 2)
+    g = s.gmap
+    run_rule(s, "rest_state", "numpy")
+    c = _face_centroids(g)
+    target = int(np.argmin(np.linalg.norm(c - [0.45, 0.55, 0], axis=1)))
+    a0 = _areas(g, "rest")[target]
+    marks = np.zeros(g.count_cells("face"), dtype=bool)
+    marks[target] = True
+    g.set_values("refine_face", marks)
+    for rule in RED_GREEN:
+        run_rule(s, rule, "numpy")
+    counts = {r: apply_rule(g, r, s.symbols).applied for r in TRIANGULATE}
+    assert counts == {"red_green_split": 3, "refine_red": 1, "refine_blue": 0,
+                      "refine_green": 3}
+    area = _areas(g, "rest")
+    assert np.isclose(area, a0 / 4, rtol=1e-12).sum() == 4  # the red children
+    assert np.isclose(area, a0 / 2, rtol=1e-12).sum() == 6  # the green halves
+    mid = np.asarray(g.values("refine_mid"), dtype=bool)
+    assert mid.sum() == 3
+    assert g.count_cells("face") == 18 + 3 + 3
+
+
+# ----------------------------------------------------------------------- cut-guided √3
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (N,) from points p (N, 3) to the segment a → b."""
+    s = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+    return np.linalg.norm(p - (a + s[:, None] * (b - a)), axis=1)
+
+
+def test_cut_guided_sqrt3_refines_only_near_the_cut(tmp_path: Path) -> None:
+    """A 6×6 grid and a cut from (0.1, 0.45) to (0.9, 0.55) with radius 0.12: exactly the
+    triangles whose centroid is within 0.12 of the segment are split 1 to 3, the flips are
+    the interior edges between two of them, the far triangles are untouched, every face a
+    triangle, the area conserved (1e-12), each centre at its triangle's centroid."""
+    a, b, r = np.array([0.1, 0.45, 0.0]), np.array([0.9, 0.55, 0.0]), 0.12
+    s = setup(tmp_path, ["mass_spring", "refine2d"], 'grid(6, 6, tri="alternate")', 2,
+              f"cut_a = vec3({a[0]}, {a[1]}, 0), cut_b = vec3({b[0]}, {b[1]}, 0), "
+              f"cut_radius = {r}")
+    g = s.gmap
+    run_rule(s, "rest_state", "numpy")
+    points, cells = grid_cells(6, 6, (1.0, 1.0), "alternate")
+    tris = cells["triangle"]
+    cent = points[tris].mean(axis=1)
+    near = _segment_distance(cent, a, b) <= r
+    faces = {}
+    for i, t in enumerate(tris):
+        for j in range(3):
+            faces.setdefault(tuple(sorted((t[j], t[(j + 1) % 3]))), []).append(i)
+    flips = sum(1 for f in faces.values() if len(f) == 2 and near[f[0]] and near[f[1]])
+    assert 0 < near.sum() < len(tris) // 2 and flips > 0
+    run_rule(s, "sqrt3_unmark", "numpy")
+    split = apply_rule(g, "cut_sqrt3_split", s.symbols)
+    flipped = apply_rule(g, "cut_sqrt3_flip", s.symbols)
+    assert_valid(g)
+    assert split.applied == near.sum() and flipped.applied == flips
+    assert set(_face_sizes(g).tolist()) == {6}
+    assert g.count_cells("face") == len(tris) + 2 * near.sum()
+    assert abs(_areas(g, "rest").sum() - 1.0) <= 1e-12
+    reps = g.cell_index("face").reps
+    after = {tuple(sorted(tuple(np.round(g.dart_values("rest", d), 9)) for d in
+                          (f, g.alpha(f, 0), g.alpha(f, 1, 0)))) for f in reps}
+    far = {tuple(sorted(tuple(np.round(points[v], 9)) for v in t)) for t in tris[~near]}
+    assert far <= after  # the far triangles are all still there
+    centres = np.asarray(g.values("rest"))[np.asarray(g.values("sqrt3_centre"), dtype=bool)]
+    np.testing.assert_allclose(np.sort(centres, axis=0), np.sort(cent[near], axis=0),
+                               atol=1e-15)
+
+
+def test_refine_blue_cuts_a_triangle_with_two_midpoints_by_its_shorter_diagonal(
+        tmp_path: Path) -> None:
+    """The triangle A (0,0), B (2,0), C (2,1) with AB and BC split (no closure): the corner
+    B is cut off by Mab–Mbc and the rest by Mab–C (√2), shorter than A–Mbc (√4.25); areas
+    1/4, 1/4 and 1/2 of its 1 m²."""
+    s = setup(tmp_path, ["mass_spring", "refine2d"], 'grid(1, 1, size=(2, 1), tri="right")', 2)
+    g = s.gmap
+    run_rule(s, "rest_state", "numpy")
+    ids, a, b = _edges(g, "rest")
+    ends = {frozenset((tuple(p), tuple(q))) for p, q in zip(a, b, strict=True)}
+    assert frozenset(((0.0, 0.0, 0.0), (2.0, 1.0, 0.0))) in ends  # the diagonal A–C
+    pick = [frozenset((tuple(p), tuple(q))) in (frozenset(((0.0, 0.0, 0.0), (2.0, 0.0, 0.0))),
+                                               frozenset(((2.0, 0.0, 0.0), (2.0, 1.0, 0.0))))
+            for p, q in zip(a, b, strict=True)]
+    marks = np.zeros(g.count_cells("edge"), dtype=bool)
+    marks[ids[np.array(pick)]] = True
+    g.set_values("refine_edge", marks)
+    counts = {r: apply_rule(g, r, s.symbols).applied for r in TRIANGULATE}
+    assert counts == {"red_green_split": 2, "refine_red": 0, "refine_blue": 1,
+                      "refine_green": 0}
+    assert_valid(g)
+    assert set(_face_sizes(g).tolist()) == {6}
+    np.testing.assert_allclose(np.sort(_areas(g, "rest")), [0.25, 0.25, 0.5, 1.0], rtol=1e-12)
+    _, a, b = _edges(g, "rest")
+    ends = {frozenset((tuple(p), tuple(q))) for p, q in zip(a, b, strict=True)}
+    assert frozenset(((1.0, 0.0, 0.0), (2.0, 1.0, 0.0))) in ends  # Mab–C
+    assert frozenset(((1.0, 0.0, 0.0), (2.0, 0.5, 0.0))) in ends  # Mab–Mbc
+    assert frozenset(((0.0, 0.0, 0.0), (2.0, 0.5, 0.0))) not in ends  # not A–Mbc
