@@ -44,7 +44,7 @@ EPS = 0.02
 E, NU = 2.0e5, 0.3
 
 
-@pytest.mark.parametrize("name", ["adapt_criteria", "refine2d", "refine3d"])
+@pytest.mark.parametrize("name", ["adapt_criteria", "refine2d", "cut_sqrt3", "refine3d"])
 def test_std_refine_files_check_clean(name: str) -> None:
     with importlib.resources.as_file(std_folder() / f"{name}.rules") as path:
         assert check_files([path]) == []
@@ -411,7 +411,7 @@ def test_cut_guided_sqrt3_refines_only_near_the_cut(tmp_path: Path) -> None:
     the interior edges between two of them, the far triangles are untouched, every face a
     triangle, the area conserved (1e-12), each centre at its triangle's centroid."""
     a, b, r = np.array([0.1, 0.45, 0.0]), np.array([0.9, 0.55, 0.0]), 0.12
-    s = setup(tmp_path, ["mass_spring", "refine2d"], 'grid(6, 6, tri="alternate")', 2,
+    s = setup(tmp_path, ["cut_sqrt3", "mass_spring"], 'grid(6, 6, tri="alternate")', 2,
               f"cut_a = vec3({a[0]}, {a[1]}, 0), cut_b = vec3({b[0]}, {b[1]}, 0), "
               f"cut_radius = {r}")
     g = s.gmap
@@ -472,3 +472,189 @@ def test_refine_blue_cuts_a_triangle_with_two_midpoints_by_its_shorter_diagonal(
     assert frozenset(((1.0, 0.0, 0.0), (2.0, 1.0, 0.0))) in ends  # Mab–C
     assert frozenset(((1.0, 0.0, 0.0), (2.0, 0.5, 0.0))) in ends  # Mab–Mbc
     assert frozenset(((0.0, 0.0, 0.0), (2.0, 0.5, 0.0))) not in ends  # not A–Mbc
+
+
+# ---------------------------------------------------------------- scenes that refine
+
+# A 4×3 triangle cloth (1 m × 0.75 m), no gravity, no fixed vertex, refined red–green while
+# it runs where `mark_region` says (triangles left of x = 0.35, larger than 0.005 m² at
+# rest: two rounds), or near a cut (std/cut_sqrt3, used first: its flip merges corners and
+# faces).  {uses}, {init}, {force}: the stiffness model's file and rules.
+CLOTH = """gmap 2
+{first}
+{uses}
+use "std/mass2d"
+use "std/refine2d"
+param thickness = 0.0005, density = 0.3, dt = 0.0005
+param gx = 0, gy = 0, gz = 0
+param vx = 0.0, vy = 0.0, stretch = 1.0
+param refine_min_area = 0.005
+param cut_a = vec3(0.1, 0.4, 0), cut_b = vec3(0.9, 0.35, 0), cut_radius = 0.1
+attribute kick(v: vertex) {{ v.vel = v.vel + vec3(vx, vy, 0) }}
+attribute stretched(v: vertex) {{ v.pos = v.pos * stretch }}
+attribute mark_region(t: face) {{
+    let c = (t.rest + t.a0.rest + t.a1.a0.rest) / 3
+    let area = norm(cross(t.a0.rest - t.rest, t.a1.a0.rest - t.rest)) / 2
+    t.refine_face = t.refine_face or (c.x < 0.35 and area > refine_min_area)
+}}
+scene cloth {{
+    mesh grid(4, 3, size=(1, 0.75), tri="alternate")
+    init {{ rest_state; {init}; corner_mass; lump_mass; kick; stretched }}
+    step {{
+        force = vec3(gx, gy, gz) * mass
+        {force}
+        integrate symplectic_euler
+        {refine}
+    }}
+    run 3 steps
+}}
+"""
+MODELS = {
+    "van_gelder": ('use "std/van_gelder"\nparam young = 4.0e4', "van_gelder", "face_spring"),
+    "fem_tri": ('use "std/fem_tri"\nparam young = 4.0e4', "tri_rest", "tri_corotational"),
+}
+REFINE = {
+    "refine_red": "refine_clear; refine_clear_face; mark_region; red_green_mark; "
+                  "red_green_close; red_green_mark\n        apply { red_green_split; "
+                  "refine_red; refine_blue; refine_green }\n        red_green_done",
+    "cut_sqrt3_split": "sqrt3_unmark\n        apply { cut_sqrt3_split; cut_sqrt3_flip }",
+}
+CLOTH_MASS = 0.3 * 0.75  # density (kg/m²) × area (m²)
+
+
+def _cloth(tmp_path: Path, model: str, refine: str, vel: tuple[float, float] = (0, 0),
+           stretch: float = 1.0, steps: int = 3) -> Path:
+    uses, init, force = MODELS[model]
+    first = 'use "std/cut_sqrt3"' if refine == "cut_sqrt3_split" else ""
+    text = CLOTH.format(first=first, uses=uses, init=init, force=force, refine=REFINE[refine])
+    text = text.replace("param vx = 0.0, vy = 0.0, stretch = 1.0",
+                        f"param vx = {vel[0]}, vy = {vel[1]}, stretch = {stretch}")
+    text = text.replace("run 3 steps", f"run {steps} steps")
+    path = tmp_path / f"{model}.rules"
+    path.write_text(text)
+    return path
+
+
+def _not_inverted(g: GMap, step: int) -> None:
+    """No element inverted or flat: each triangle's area (each tetrahedron's det [x1 - x0,
+    x2 - x0, x3 - x0]) now, oriented as at rest, is > 0."""
+    if g.dim == 2:
+        worst = float(_areas(g).min())
+    else:
+        reps = g.cell_index("volume").reps
+        dets = []
+        for name in ("pos", "rest"):
+            x = [g.dart_values(name, d) for d in
+                 (reps, g.alpha(reps, 0), g.alpha(reps, 1, 0), g.alpha(reps, 2, 1, 0))]
+            dets.append(np.einsum("ij,ij->i", np.cross(x[1] - x[0], x[2] - x[0]), x[3] - x[0]))
+        worst = float((dets[0] * np.sign(dets[1])).min())
+    assert worst > 0, f"after step {step}: an element is inverted or flat ({worst:.3g})"
+
+
+@pytest.mark.parametrize("refine", REFINE)
+@pytest.mark.parametrize("model", MODELS)
+def test_a_cloth_at_rest_stays_at_rest_while_it_is_refined(tmp_path: Path, model: str,
+                                                           refine: str) -> None:
+    """|vel| ≤ 1e-9 m/s, no NaN, valid after every step; the rule applied; no element
+    inverted; every face a triangle at the end."""
+    path = _cloth(tmp_path, model, refine)
+    run = assert_rest_stays_at_rest(path, refine, steps=3)
+    assert run.applied >= 1
+    g = run.runner.gmap
+    _not_inverted(g, run.steps)
+    assert set(_face_sizes(g).tolist()) == {6}
+    assert g.count_cells("face") > 24
+
+
+@pytest.mark.parametrize("refine", REFINE)
+@pytest.mark.parametrize("model", MODELS)
+def test_refining_a_vibrating_cloth_conserves_mass(tmp_path: Path, model: str,
+                                                   refine: str) -> None:
+    """A cloth stretched by 2 % and let go, refined while it vibrates: Σ mass = 0.225 kg to
+    1e-12 relative after every step, no element inverted."""
+    path = _cloth(tmp_path, model, refine, stretch=1.02)
+    run = assert_conserves(path, refine, "mass", steps=3)
+    assert abs(float(run.runner.gmap.values("mass").sum()) - CLOTH_MASS) <= 1e-12 * CLOTH_MASS
+    run_checked(path, refine, _not_inverted, steps=3)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_red_green_refinement_conserves_the_momentum_of_a_vibrating_cloth(
+        tmp_path: Path, model: str) -> None:
+    """The vibrating cloth, its vertices at different velocities: internal forces cancel,
+    and red–green places each midpoint's velocity and mass so that the momentum of each
+    old triangle (lumped: a third of its mass at each corner, velocity linear over it) is
+    unchanged: |Σ m v| ≤ 1e-12 Σ m|v| after every step."""
+    path = _cloth(tmp_path, model, "refine_red", stretch=1.02)
+    run = assert_conserves(path, "refine_red", "momentum", steps=3)
+    vel = np.asarray(run.runner.gmap.values("vel"))
+    assert np.ptp(vel, axis=0).max() > 1e-3  # the check is not idle
+
+
+def test_cut_guided_sqrt3_conserves_the_momentum_of_a_translating_cloth(tmp_path: Path
+                                                                        ) -> None:
+    """A translating cloth (0.2, -0.1, 0) m/s: Σ m v stays M v0 to 1e-12 relative (the √3
+    flips move mass between vertices: exact for a uniform velocity only)."""
+    path = _cloth(tmp_path, "van_gelder", "cut_sqrt3_split", vel=(0.2, -0.1))
+    run = assert_conserves(path, "cut_sqrt3_split", "momentum", steps=3)
+    g = run.runner.gmap
+    p = (np.asarray(g.values("mass"))[:, None] * np.asarray(g.values("vel"))).sum(axis=0)
+    np.testing.assert_allclose(p, [0.2 * CLOTH_MASS, -0.1 * CLOTH_MASS, 0], rtol=0, atol=1e-14)
+
+
+def test_a_refined_cloth_at_rest_on_the_numba_back_end(tmp_path: Path) -> None:
+    """The compiled kernels keep the red–green refined cloth at rest (|vel| ≤ 1e-9 m/s)."""
+    run = assert_rest_stays_at_rest(_cloth(tmp_path, "fem_tri", "refine_red"), "refine_red",
+                                    steps=3, backend="numba")
+    assert run.applied >= 1
+
+
+# A tetrahedral box, no gravity, no fixed vertex: every tetrahedron larger than 1e-4 m³ at
+# rest is split (mark_tet_strain with strain_max = -1 marks them all): one round.
+BOX = """gmap 3
+use "std/fem_tet"
+use "std/mass3d"
+use "std/refine3d"
+param dt = 1e-5, gx = 0, gy = 0, gz = 0, stretch = {stretch}
+param strain_max = -1, refine_min_volume = 1e-4
+attribute stretched(v: vertex) {{ v.pos = v.pos * stretch }}
+scene box {{
+    mesh box(2, 1, 1, size=(0.2, 0.1, 0.1), kind="tet")
+    init {{ rest_state; tet_rest; corner_mass; lump_mass; stretched }}
+    step {{
+        force = vec3(gx, gy, gz) * mass
+        tet_corotational
+        integrate symplectic_euler
+        refine_clear_volume; mark_tet_strain
+        apply refine_tet
+    }}
+    run 3 steps
+}}
+"""
+
+
+def _box(tmp_path: Path, stretch: float = 1.0) -> Path:
+    path = tmp_path / "box.rules"
+    path.write_text(BOX.format(stretch=stretch))
+    return path
+
+
+def test_a_tet_box_at_rest_stays_at_rest_while_it_is_refined(tmp_path: Path) -> None:
+    """12 tetrahedra of 1.67e-4 m³ split once into 48 (the new ones are below 1e-4 m³):
+    |vel| ≤ 1e-9 m/s, no NaN, valid, not inverted; rest volumes sum to the box's."""
+    run = assert_rest_stays_at_rest(_box(tmp_path), "refine_tet", steps=3)
+    g = run.runner.gmap
+    assert run.applied == 12 and g.count_cells("volume") == 48
+    assert float(np.asarray(g.values("vol")).sum()) == pytest.approx(0.002, rel=1e-13)
+    _not_inverted(g, run.steps)
+
+
+def test_refining_a_vibrating_tet_box_conserves_mass_and_momentum(tmp_path: Path) -> None:
+    """The box stretched by 1 % and let go, split while it vibrates: mass (2 kg) to 1e-12,
+    momentum to 1e-12 Σ m|v| (each new centre gets V/4 and the mean velocity)."""
+    path = _box(tmp_path, 1.01)
+    run = assert_conserves(path, "refine_tet", "mass", steps=3)
+    assert float(run.runner.gmap.values("mass").sum()) == pytest.approx(2.0, rel=1e-12)
+    run = assert_conserves(path, "refine_tet", "momentum", steps=3)
+    assert np.ptp(np.asarray(run.runner.gmap.values("vel")), axis=0).max() > 1e-4
+    run_checked(path, "refine_tet", _not_inverted, steps=3)
