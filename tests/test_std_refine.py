@@ -658,3 +658,97 @@ def test_refining_a_vibrating_tet_box_conserves_mass_and_momentum(tmp_path: Path
     run = assert_conserves(path, "refine_tet", "momentum", steps=3)
     assert np.ptp(np.asarray(run.runner.gmap.values("vel")), axis=0).max() > 1e-4
     run_checked(path, "refine_tet", _not_inverted, steps=3)
+
+
+# ------------------------------------------------- batch = sequential, validity (random)
+
+
+def _random_marks(g: GMap) -> None:
+    """Random edge, face and volume marks, centre flags, and rest positions near pos."""
+    rng = np.random.default_rng(g.size)
+    pos = np.asarray(g.values("pos"))
+    g.add_embedding("rest", "vec3", "vertex", values=pos + 1e-3 * rng.normal(size=pos.shape))
+    g.add_embedding("refine_edge", "bool", "edge",
+                    values=rng.random(g.count_cells("edge")) < 0.5)
+    g.add_embedding("sqrt3_centre", "bool", "vertex",
+                    values=rng.random(g.count_cells("vertex")) < 0.5)
+    top = "volume" if g.dim == 3 else "face"
+    g.add_embedding(f"refine_{top}", "bool", top, values=rng.random(g.count_cells(top)) < 0.5)
+
+
+def _random_midpoints(symbols: object):
+    """Random marks, then the marked edges bisected by red_green_split, so that faces with
+    midpoints (and some random extra refine_mid flags) are there for the face rules."""
+    def prepare(g: GMap) -> None:
+        _random_marks(g)
+        apply_rule(g, "red_green_split", symbols)
+        rng = np.random.default_rng(g.size + 1)
+        mid = np.asarray(g.values("refine_mid"), dtype=bool)
+        g.set_values("refine_mid", mid | (rng.random(mid.size) < 0.05))
+    return prepare
+
+
+@pytest.mark.parametrize("rule", ["refine_split_tri", "red_green_split", "refine_red",
+                                  "refine_blue", "refine_green"])
+def test_refine2d_rules_on_random_gmaps(rule: str) -> None:
+    symbols = load_rules("std/refine2d")
+    prepare = _random_marks if rule in ("refine_split_tri", "red_green_split") \
+        else _random_midpoints(symbols)
+    check_rule(rule, symbols, dim=2, euler=0 if rule == "cut_sqrt3_flip" else None,
+               max_examples=15, max_cells=10, prepare=prepare)
+
+
+def _near_the_default_cut(g: GMap) -> None:
+    """Random marks, and the G-map squashed onto the default cut path (0, 0, 0) → (1, 0, 0)
+    (y × 0.02), so that cut_sqrt3_split's guard holds on many faces."""
+    g.set_values("pos", np.asarray(g.values("pos")) * [1, 0.02, 1])
+    _random_marks(g)
+
+
+def _split_near_the_default_cut(symbols: object):
+    """As _near_the_default_cut, then a split round from no centre: flips to do."""
+    def prepare(g: GMap) -> None:
+        _near_the_default_cut(g)
+        g.set_values("sqrt3_centre", np.zeros(g.count_cells("vertex"), dtype=bool))
+        apply_rule(g, "cut_sqrt3_split", symbols)
+    return prepare
+
+
+@pytest.mark.parametrize("rule", ["cut_sqrt3_split", "cut_sqrt3_flip"])
+def test_cut_sqrt3_rules_on_random_gmaps(rule: str) -> None:
+    """χ is kept by the flip; the split changes it on a face sewn to itself (random
+    re-sewing: hypothesis found 0 → 1 on one quad with two of its edges sewn together, as
+    for std/sqrt3's split), so it has no Euler check."""
+    symbols = load_rules("std/cut_sqrt3")
+    prepare = _near_the_default_cut if rule == "cut_sqrt3_split" \
+        else _split_near_the_default_cut(symbols)
+    check_rule(rule, symbols, dim=2, euler=0 if rule == "cut_sqrt3_flip" else None,
+               max_examples=15, max_cells=10, prepare=prepare)
+
+
+def test_refine_tet_on_random_gmaps() -> None:
+    """No Euler check: a volume sewn to itself (random re-sewing) has a boundary that is not
+    a sphere, and its barycentric split changes χ by 2 - χ(boundary)."""
+    check_rule("refine_tet", load_rules("std/refine3d"), dim=3, max_examples=10,
+               max_cells=6, prepare=_random_marks)
+
+
+def test_the_face_rules_apply_on_random_gmaps() -> None:
+    """The random marks of the property tests do reach the face rules: on a 4×4 triangle
+    grid with every second edge marked, each of refine_red, refine_blue, refine_green
+    applies (so the properties above are not tested on no match at all)."""
+    from gmrules.engine.mesh.generators import grid
+
+    symbols = load_rules("std/refine2d")
+    applied = {r: 0 for r in TRIANGULATE}
+    for seed in range(4):
+        g = grid(4, 4, tri="alternate")
+        rng = np.random.default_rng(seed)
+        g.add_embedding("rest", "vec3", "vertex", values=np.asarray(g.values("pos")))
+        g.add_embedding("refine_edge", "bool", "edge",
+                        values=rng.random(g.count_cells("edge")) < 0.4)
+        for r in TRIANGULATE:
+            applied[r] += apply_rule(g, r, symbols).applied
+        assert_valid(g)
+        assert set(_face_sizes(g).tolist()) == {6}
+    assert min(applied.values()) > 0, applied
