@@ -311,16 +311,26 @@ def test_refine_split_tri_bisects_marked_edges_into_triangles(tmp_path: Path) ->
 # ----------------------------------------------------------------------- red–green
 
 
-def _reference_red_green(cells: np.ndarray, marked: np.ndarray) -> tuple[int, int]:
-    """(triangles, split edges) after red–green refinement with one closure pass, counted on
-    the cell list: the marked triangles' edges are split; a triangle with two or more split
-    edges is marked too and its edges split; a triangle with s split edges becomes s + 1."""
+def _reference_red_green(points: np.ndarray, cells: np.ndarray, marked: np.ndarray,
+                         passes: int = 1) -> tuple[int, int]:
+    """(triangles, split edges) after red–green refinement with ``passes`` closure passes,
+    counted on the cell list: the marked triangles' edges are split; a pass marks every
+    triangle with two or more split edges, or one split edge that is not its longest (ties
+    count as longest), and splits their edges; a triangle with s split edges becomes s + 1."""
     def edges(t: np.ndarray) -> list[tuple[int, int]]:
         return [tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) for i in range(3)]
 
+    def length(e: tuple[int, int]) -> float:
+        return float(np.linalg.norm(points[e[0]] - points[e[1]]))
+
     split = {e for t, m in zip(cells, marked, strict=True) if m for e in edges(t)}
-    closed = [sum(e in split for e in edges(t)) >= 2 for t in cells]
-    split |= {e for t, m in zip(cells, closed, strict=True) if m for e in edges(t)}
+    for _ in range(passes):
+        closed = []
+        for t in cells:
+            cut = [e for e in edges(t) if e in split]
+            top = max(length(e) for e in edges(t)) * (1 - 1e-12)
+            closed.append(len(cut) >= 2 or (len(cut) == 1 and length(cut[0]) < top))
+        split |= {e for t, m in zip(cells, closed, strict=True) if m for e in edges(t)}
     return sum(1 + sum(e in split for e in edges(t)) for t in cells), len(split)
 
 
@@ -339,10 +349,10 @@ TRIANGULATE = ("red_green_split", "refine_red", "refine_blue", "refine_green")
 
 @pytest.mark.parametrize(("seed", "tri"), [(1, "alternate"), (2, "right"), (3, "alternate")])
 def test_red_green_refinement_is_conforming(tmp_path: Path, seed: int, tri: str) -> None:
-    """Random marked triangles of a 5×4 grid: after the closure and the rules every face is
-    a triangle, the G-map is valid, the triangles and vertices are those counted on the cell
-    list, the area is conserved to 1e-12 and no triangle is inverted or flat; the marks and
-    midpoint flags are cleared."""
+    """Random marked triangles of a 5×4 grid: after one closure pass and the rules every face
+    is a triangle, the G-map is valid, the triangles and vertices are those counted on the
+    cell list, the area is conserved to 1e-12 and no triangle is inverted or flat; the marks
+    and midpoint flags are cleared."""
     size = (1.0, 0.8)
     s = setup(tmp_path, ["mass_spring", "refine2d"], f'grid(5, 4, size={size}, tri="{tri}")', 2)
     g = s.gmap
@@ -355,7 +365,7 @@ def test_red_green_refinement_is_conforming(tmp_path: Path, seed: int, tri: str)
     g.set_values("refine_face", marked[order])
     for rule in RED_GREEN:
         run_rule(s, rule, "numba")
-    want_faces, want_split = _reference_red_green(tris, marked)
+    want_faces, want_split = _reference_red_green(points, tris, marked)
     v0 = g.count_cells("vertex")
     for rule in TRIANGULATE:
         apply_rule(g, rule, s.symbols)
@@ -366,14 +376,53 @@ def test_red_green_refinement_is_conforming(tmp_path: Path, seed: int, tri: str)
     assert g.count_cells("vertex") == v0 + want_split
     area = _areas(g, "rest")
     assert abs(area.sum() - size[0] * size[1]) <= 1e-12
-    assert area.min() > 0.1 * size[0] * size[1] / len(tris) / 4  # at worst a quarter… of a half
+    assert area.min() >= size[0] * size[1] / len(tris) / 4 * (1 - 1e-12)  # at most 1 to 4
     assert not np.any(g.values("refine_face")) and not np.any(g.values("refine_edge"))
     assert not np.any(g.values("refine_mid"))
 
 
+def _quality(g: GMap) -> np.ndarray:
+    """Per triangle, twice its rest area over its longest rest edge squared (the altitude on
+    the longest edge over that edge: 1/2 for a right isosceles triangle)."""
+    reps = g.cell_index("face").reps
+    x = [g.dart_values("rest", d) for d in (reps, g.alpha(reps, 0), g.alpha(reps, 1, 0))]
+    area2 = np.linalg.norm(np.cross(x[1] - x[0], x[2] - x[0]), axis=1)
+    longest = np.max([np.linalg.norm(x[i] - x[(i + 1) % 3], axis=1) for i in range(3)], axis=0)
+    return area2 / longest ** 2
+
+
+def test_rivara_closure_keeps_every_triangle_similar_to_the_first(tmp_path: Path) -> None:
+    """Four rounds of red–green on random triangles of a grid of right isosceles triangles,
+    with enough closure passes: every green bisection is from the midpoint of a hypotenuse
+    and every red child similar to its parent, so every triangle stays right isosceles
+    (quality 1/2 to 1e-12) however deep the refinement; nothing is cut in three."""
+    s = setup(tmp_path, ["mass_spring", "refine2d"], 'grid(4, 4, tri="alternate")', 2)
+    g = s.gmap
+    run_rule(s, "rest_state", "numpy")
+    rng = np.random.default_rng(4)
+    blue = 0
+    for _ in range(4):
+        g.set_values("refine_face", rng.random(g.count_cells("face")) < 0.15)
+        run_rule(s, "red_green_mark", "numpy")
+        for _ in range(10):
+            for rule in ("red_green_close", "red_green_mark"):
+                run_rule(s, rule, "numpy")
+        for rule in TRIANGULATE:
+            report = apply_rule(g, rule, s.symbols)
+            blue += report.applied if rule == "refine_blue" else 0
+        run_rule(s, "red_green_done", "numpy")
+        assert_valid(g)
+        assert set(_face_sizes(g).tolist()) == {6}
+    assert g.count_cells("face") > 4 * 32 and blue == 0
+    np.testing.assert_allclose(_quality(g), 0.5, rtol=1e-12)
+    assert abs(_areas(g, "rest").sum() - 1.0) <= 1e-12
+
+
 def test_red_triangle_and_its_green_neighbours(tmp_path: Path) -> None:
-    """One marked triangle in the middle of a grid: 4 children of a quarter of its area, its
-    three neighbours (of the same area) bisected into halves, 3 new vertices."""
+    """One marked triangle in the middle of a grid, no closure pass (red_green_mark only):
+    4 children of a quarter of its area, its three neighbours (of the same area) bisected
+    into halves, 3 new vertices.  (With the closure, the two across its legs would be red:
+    a leg is not their longest edge.)"""
     s = setup(tmp_path, ["mass_spring", "refine2d"], 'grid(3, 3, tri="alternate")', 2)
     g = s.gmap
     run_rule(s, "rest_state", "numpy")
@@ -383,8 +432,7 @@ def test_red_triangle_and_its_green_neighbours(tmp_path: Path) -> None:
     marks = np.zeros(g.count_cells("face"), dtype=bool)
     marks[target] = True
     g.set_values("refine_face", marks)
-    for rule in RED_GREEN:
-        run_rule(s, rule, "numpy")
+    run_rule(s, "red_green_mark", "numpy")
     counts = {r: apply_rule(g, r, s.symbols).applied for r in TRIANGULATE}
     assert counts == {"red_green_split": 3, "refine_red": 1, "refine_blue": 0,
                       "refine_green": 3}
@@ -717,8 +765,8 @@ def _split_near_the_default_cut(symbols: object):
 @pytest.mark.parametrize("rule", ["cut_sqrt3_split", "cut_sqrt3_flip"])
 def test_cut_sqrt3_rules_on_random_gmaps(rule: str) -> None:
     """χ is kept by the flip; the split changes it on a face sewn to itself (random
-    re-sewing: hypothesis found 0 → 1 on one quad with two of its edges sewn together, as
-    for std/sqrt3's split), so it has no Euler check."""
+    re-sewing: hypothesis found 0 → 1 on a one-quad G-map of 5 edges), so it has no Euler
+    check."""
     symbols = load_rules("std/cut_sqrt3")
     prepare = _near_the_default_cut if rule == "cut_sqrt3_split" \
         else _split_near_the_default_cut(symbols)
