@@ -447,6 +447,20 @@ def _arith(op: str, a: object, b: object) -> object:
     raise NotImplementedError(op)
 
 
+def _dot(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    return sum(x * y for x, y in zip(a, b, strict=True))
+
+
+#: the scalar and vec3 built-ins guards and node expressions of the std rules call, in plain
+#: Python on floats and tuples (math.hypot-free: the sum of squares, then its root)
+_CALLS = {
+    "max": lambda a, b: max(a, b), "min": lambda a, b: min(a, b), "abs": abs,
+    "clamp": lambda x, lo, hi: min(max(x, lo), hi), "dot": _dot,
+    "norm": lambda a: _dot(a, a) ** 0.5,
+    "vec3": lambda x, y, z: (float(x), float(y), float(z)),
+}
+
+
 _COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,
             "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, ">=": lambda a, b: a >= b}
 
@@ -484,6 +498,8 @@ def evaluate(expr: ast.Expr, g: Dicts, nodes: dict[str, int], params: dict[str, 
         cells = g.cells[g.orbits[name]]
         distinct = sorted({cells[d] for d in orbit(g, start, alphas)})  # type: ignore[arg-type]
         return _reduce(expr.func, [g.values[name][c] for c in distinct])
+    if isinstance(expr, ast.Call) and expr.func in _CALLS:
+        return _CALLS[expr.func](*(evaluate(a, g, nodes, params) for a in expr.args))
     if isinstance(expr, ast.BinOp):
         if expr.op in ("and", "or"):
             a = _truth(evaluate(expr.left, g, nodes, params))

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from gmrules.engine.rewrite.apply import apply_rule, load_rules, prepare_embeddings
+from gmrules.engine.rewrite.rule_eval import param_values
 from gmrules.testing import gmaps
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -18,7 +19,7 @@ from hypothesis import strategies as st
 from tests.reference_rewriter import Dicts, apply_reference, dicts_of
 
 STD = Path(__file__).resolve().parents[1] / "rules" / "std"
-#: examples per rule: 12 rules × this stays well under a minute on a busy 2-core machine
+#: examples per rule: 20 rules × this stays well under a minute on a busy 2-core machine
 EXAMPLES = 30
 
 
@@ -48,7 +49,10 @@ def test_every_std_topological_rule_is_compared() -> None:
             "topology2d.remove_face",
             "topology2d.triangle_1to3", "topology2d.sierpinski", "flip2d.edge_flip",
             "sqrt3.sqrt3_split", "sqrt3.sqrt3_flip", "topology3d.unsew_volumes",
-            "topology3d.remove_volume", "topology3d.split_edge", "topology3d.tet_1to4"} <= names
+            "topology3d.remove_volume", "topology3d.split_edge", "topology3d.tet_1to4",
+            "refine2d.refine_split_tri", "refine2d.red_green_split", "refine2d.refine_red",
+            "refine2d.refine_blue", "refine2d.refine_green", "cut_sqrt3.cut_sqrt3_split",
+            "cut_sqrt3.cut_sqrt3_flip", "refine3d.refine_tet"} <= names
 
 
 def _randomize(g, rng: np.random.Generator) -> None:
@@ -104,7 +108,9 @@ def test_batch_rewrite_equals_the_reference(stem: str, rule: str, data) -> None:
     g = data.draw(gmaps(dim=symbols.dim, max_cells=10), label="gmap")
     prepare_embeddings(g, rule, symbols)
     _randomize(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
-    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], policies=_policies(symbols))
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule],
+                                    params=dict(param_values(symbols)),
+                                    policies=_policies(symbols))
     report = apply_rule(g, rule, symbols)
     assert report.applied == applied
     _assert_same(dicts_of(g), want)
@@ -165,7 +171,9 @@ def test_placements_follow_every_policy_as_the_reference_does(rule: str, data) -
         if name not in g.embeddings:
             g.add_embedding(name, info.type, info.orbit)
     _randomize_all(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
-    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], policies=_policies(symbols))
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule],
+                                    params=dict(param_values(symbols)),
+                                    policies=_policies(symbols))
     report = apply_rule(g, rule, symbols)
     assert report.applied == applied
     _assert_same(dicts_of(g), want)

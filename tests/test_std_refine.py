@@ -26,16 +26,18 @@ computed here by hand, and while scenes run.
 from __future__ import annotations
 
 import importlib.resources
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fem_cases import run_rule, setup
 from gmrules.engine.gmap import GMap
-from gmrules.engine.mesh.generators import grid_cells
+from gmrules.engine.mesh.generators import grid, grid_cells
 from gmrules.engine.rewrite.apply import apply_rule, load_rules
 from gmrules.rules.check import check_files
 from gmrules.rules.loader import std_folder
+from gmrules.rules.symbols import Symbols
 from gmrules.testing import assert_conserves, assert_rest_stays_at_rest, check_rule
 from gmrules.testing.scenes import run_checked
 from gmrules.testing.strategies import assert_valid
@@ -724,7 +726,7 @@ def _random_marks(g: GMap) -> None:
     g.add_embedding(f"refine_{top}", "bool", top, values=rng.random(g.count_cells(top)) < 0.5)
 
 
-def _random_midpoints(symbols: object):
+def _random_midpoints(symbols: Symbols) -> Callable[[GMap], None]:
     """Random marks, then the marked edges bisected by red_green_split, so that faces with
     midpoints (and some random extra refine_mid flags) are there for the face rules."""
     def prepare(g: GMap) -> None:
@@ -753,7 +755,7 @@ def _near_the_default_cut(g: GMap) -> None:
     _random_marks(g)
 
 
-def _split_near_the_default_cut(symbols: object):
+def _split_near_the_default_cut(symbols: Symbols) -> Callable[[GMap], None]:
     """As _near_the_default_cut, then a split round from no centre: flips to do."""
     def prepare(g: GMap) -> None:
         _near_the_default_cut(g)
@@ -785,10 +787,8 @@ def test_the_face_rules_apply_on_random_gmaps() -> None:
     """The random marks of the property tests do reach the face rules: on a 4×4 triangle
     grid with every second edge marked, each of refine_red, refine_blue, refine_green
     applies (so the properties above are not tested on no match at all)."""
-    from gmrules.engine.mesh.generators import grid
-
     symbols = load_rules("std/refine2d")
-    applied = {r: 0 for r in TRIANGULATE}
+    applied = dict.fromkeys(TRIANGULATE, 0)
     for seed in range(4):
         g = grid(4, 4, tri="alternate")
         rng = np.random.default_rng(seed)
