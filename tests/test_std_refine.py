@@ -528,8 +528,9 @@ def test_refine_blue_cuts_a_triangle_with_two_midpoints_by_its_shorter_diagonal(
 
 # A 4×3 triangle cloth (1 m × 0.75 m), no gravity, no fixed vertex, refined red–green while
 # it runs where `mark_region` says (triangles left of x = 0.35, larger than 0.005 m² at
-# rest: two rounds), or near a cut (std/cut_sqrt3, used first: its flip merges corners and
-# faces).  {uses}, {init}, {force}: the stiffness model's file and rules.
+# rest: two rounds), its edges longer than 0.2 m at rest bisected (mark_strain with
+# strain_max = -1 marks them whatever their strain), or near a cut (std/cut_sqrt3, used
+# first: its flip merges corners and faces).  {uses}, {init}, {force}: the stiffness model's file and rules.
 CLOTH = """gmap 2
 {first}
 {uses}
@@ -538,7 +539,7 @@ use "std/refine2d"
 param thickness = 0.0005, density = 0.3, dt = 0.0005
 param gx = 0, gy = 0, gz = 0
 param vx = 0.0, vy = 0.0, stretch = 1.0
-param refine_min_area = 0.005
+param refine_min_area = 0.005, strain_max = -1.0, refine_min_length = 0.2
 param cut_a = vec3(0.1, 0.4, 0), cut_b = vec3(0.9, 0.35, 0), cut_radius = 0.1
 attribute kick(v: vertex) {{ v.vel = v.vel + vec3(vx, vy, 0) }}
 attribute stretched(v: vertex) {{ v.pos = v.pos * stretch }}
@@ -560,6 +561,7 @@ scene cloth {{
 }}
 """
 MODELS = {
+    "springs": ('use "std/mass_spring"\nparam ea = 20.0', "edge_springs", "spring"),
     "van_gelder": ('use "std/van_gelder"\nparam young = 4.0e4', "van_gelder", "face_spring"),
     "fem_tri": ('use "std/fem_tri"\nparam young = 4.0e4', "tri_rest", "tri_corotational"),
 }
@@ -567,6 +569,7 @@ REFINE = {
     "refine_red": "refine_clear; refine_clear_face; mark_region; red_green_mark; "
                   "red_green_close; red_green_mark\n        apply { red_green_split; "
                   "refine_red; refine_blue; refine_green }\n        red_green_done",
+    "refine_split_tri": "refine_clear; mark_strain\n        apply refine_split_tri",
     "cut_sqrt3_split": "sqrt3_unmark\n        apply { cut_sqrt3_split; cut_sqrt3_flip }",
 }
 CLOTH_MASS = 0.3 * 0.75  # density (kg/m²) × area (m²)
@@ -628,15 +631,16 @@ def test_refining_a_vibrating_cloth_conserves_mass(tmp_path: Path, model: str,
     run_checked(path, refine, _not_inverted, steps=3)
 
 
+@pytest.mark.parametrize("refine", ["refine_red", "refine_split_tri"])
 @pytest.mark.parametrize("model", MODELS)
 def test_red_green_refinement_conserves_the_momentum_of_a_vibrating_cloth(
-        tmp_path: Path, model: str) -> None:
+        tmp_path: Path, model: str, refine: str) -> None:
     """The vibrating cloth, its vertices at different velocities: internal forces cancel,
     and red–green places each midpoint's velocity and mass so that the momentum of each
     old triangle (lumped: a third of its mass at each corner, velocity linear over it) is
     unchanged: |Σ m v| ≤ 1e-12 Σ m|v| after every step."""
-    path = _cloth(tmp_path, model, "refine_red", stretch=1.02)
-    run = assert_conserves(path, "refine_red", "momentum", steps=3)
+    path = _cloth(tmp_path, model, refine, stretch=1.02)
+    run = assert_conserves(path, refine, "momentum", steps=3)
     vel = np.asarray(run.runner.gmap.values("vel"))
     assert np.ptp(vel, axis=0).max() > 1e-3  # the check is not idle
 
@@ -744,8 +748,7 @@ def test_refine2d_rules_on_random_gmaps(rule: str) -> None:
     symbols = load_rules("std/refine2d")
     prepare = _random_marks if rule in ("refine_split_tri", "red_green_split") \
         else _random_midpoints(symbols)
-    check_rule(rule, symbols, dim=2, euler=0 if rule == "cut_sqrt3_flip" else None,
-               max_examples=15, max_cells=10, prepare=prepare)
+    check_rule(rule, symbols, dim=2, max_examples=15, max_cells=10, prepare=prepare)
 
 
 def _near_the_default_cut(g: GMap) -> None:
@@ -766,14 +769,14 @@ def _split_near_the_default_cut(symbols: Symbols) -> Callable[[GMap], None]:
 
 @pytest.mark.parametrize("rule", ["cut_sqrt3_split", "cut_sqrt3_flip"])
 def test_cut_sqrt3_rules_on_random_gmaps(rule: str) -> None:
-    """χ is kept by the flip; the split changes it on a face sewn to itself (random
-    re-sewing: hypothesis found 0 → 1 on a one-quad G-map of 5 edges), so it has no Euler
-    check."""
+    """Validity and batch = sequential only: on randomly re-sewn G-maps both change the
+    Euler characteristic where a face is sewn to itself or two faces share more than an
+    edge (hypothesis found 0 → 1 for the split on a one-quad G-map of 5 edges, 2 → 0 for
+    the flip on 3 faces); on meshes, counts are checked in the tests above."""
     symbols = load_rules("std/cut_sqrt3")
     prepare = _near_the_default_cut if rule == "cut_sqrt3_split" \
         else _split_near_the_default_cut(symbols)
-    check_rule(rule, symbols, dim=2, euler=0 if rule == "cut_sqrt3_flip" else None,
-               max_examples=15, max_cells=10, prepare=prepare)
+    check_rule(rule, symbols, dim=2, max_examples=15, max_cells=10, prepare=prepare)
 
 
 def test_refine_tet_on_random_gmaps() -> None:
