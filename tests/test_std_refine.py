@@ -530,7 +530,8 @@ def test_refine_blue_cuts_a_triangle_with_two_midpoints_by_its_shorter_diagonal(
 # it runs where `mark_region` says (triangles left of x = 0.35, larger than 0.005 m² at
 # rest: two rounds), its edges longer than 0.2 m at rest bisected (mark_strain with
 # strain_max = -1 marks them whatever their strain), or near a cut (std/cut_sqrt3, used
-# first: its flip merges corners and faces).  {uses}, {init}, {force}: the stiffness model's file and rules.
+# first: its flip merges corners and faces).  {uses}, {init}, {force}: the stiffness
+# model's file and rules.
 CLOTH = """gmap 2
 {first}
 {uses}
