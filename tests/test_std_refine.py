@@ -804,3 +804,26 @@ def test_the_face_rules_apply_on_random_gmaps() -> None:
         assert_valid(g)
         assert set(_face_sizes(g).tolist()) == {6}
     assert min(applied.values()) > 0, applied
+
+
+def test_mark_defect_of_a_lifted_centre(tmp_path: Path) -> None:
+    """grid(1, 1, tri="cross"): four isosceles triangles around the centre, lifted by h.
+    Each apex angle is θ = 2 atan(0.5 / √(0.25 + h²)): the centre's defect changes from 0 to
+    2π - 4θ, a corner's from π - π/2 to π - (π - θ) (its two base angles (π - θ)/2), by
+    θ - π/2.  defect_max between the two marks every triangle (each has the centre)."""
+    h = 0.3
+    s = setup(tmp_path, ["mass_spring", "adapt_criteria"], 'grid(1, 1, tri="cross")', 2,
+              "defect_max = 0.3")
+    g = s.gmap
+    run_rule(s, "rest_state", "numpy")
+    rest = np.asarray(g.values("rest"))
+    centre = np.all(np.abs(rest[:, :2] - 0.5) < 1e-12, axis=1)
+    g.set_values("pos", rest + np.where(centre[:, None], [0, 0, h], 0.0))
+    for rule in ("refine_clear_face", "corner_angles", "vertex_defect", "mark_defect"):
+        run_rule(s, rule, "numba")
+    theta = 2 * np.arctan(0.5 / np.sqrt(0.25 + h * h))
+    defect = np.asarray(g.values("angle_defect"))
+    assert abs(defect[centre][0] - abs(2 * np.pi - 4 * theta)) <= 1e-12
+    np.testing.assert_allclose(defect[~centre], abs(theta - np.pi / 2), rtol=0, atol=1e-12)
+    assert abs(theta - np.pi / 2) < 0.3 < abs(2 * np.pi - 4 * theta)
+    assert np.all(_marks(g, "refine_face"))
