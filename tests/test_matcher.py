@@ -86,6 +86,31 @@ def test_injectivity_rejects_a_free_alpha0(std2):
     assert m.matched.sum() == m.count - 2
 
 
+@pytest.mark.parametrize(("files", "rule"), [
+    (("std/topology2d",), "split_edge_tri"), (("std/flip2d",), "edge_flip"),
+    (("std/refine2d",), "refine_red"), (("std/refine2d",), "refine_green"),
+    (("std/refine2d",), "red_green_split")])
+def test_injectivity_by_sorting_the_survivors_equals_the_permutation_check(files, rule,
+                                                                            monkeypatch):
+    """The two injectivity checks of a rule matched at every dart (the permutation one,
+    and the sort of the rows of candidates that passed the arc checks, taken when they are
+    few) reject the same candidates: on quads, on triangles, and on faces with midpoints."""
+    symbols = load_rules(*files)
+    plan = plan_rule(symbols.rules[rule], 2)
+    maps = [grid(3, 2), grid(3, 2, tri="alternate")]
+    mid = grid(3, 2, tri="alternate")
+    mid.add_embedding("refine_edge", "bool", "edge",
+                      values=np.arange(mid.count_cells("edge")) % 3 == 0)
+    apply_rule(mid, "red_green_split", load_rules("std/refine2d"))
+    maps.append(mid)
+    for g in maps:
+        got = []
+        for sparse in (0, 10**9):  # by sorting the survivors always, never
+            monkeypatch.setattr(matcher, "SPARSE_SURVIVORS", sparse)
+            got.append(match_all(g, plan).matched.copy())
+        np.testing.assert_array_equal(got[0], got[1])
+
+
 def test_labels_check_triangles(std2):
     quads = grid(2, 1)
     assert apply_rule(quads, "edge_flip", std2).matches == 0

@@ -122,32 +122,6 @@ def _fail_candidates(matched: np.ndarray, cand: np.ndarray, bad_rows: np.ndarray
     matched[c[c >= 0]] = False
 
 
-def _injective_permutation(darts: dict[str, np.ndarray], names: tuple[str, ...],
-                           cand: np.ndarray) -> np.ndarray | None:
-    """Rows where two nodes of one candidate share a dart, when rows are all darts.
-
-    Each node's darts are then a permutation of the dart range (a composition of
-    involutions), so ``X[e] == Y[e']`` has one solution ``e' = Y^-1[X[e]]``: compare
-    candidates there.
-    """
-    if len(names) < 2:
-        return None
-    n = cand.shape[0]
-    rows = np.arange(n, dtype=np.int32)
-    inverse = {}
-    for name in names[1:]:
-        inv = np.empty(n, dtype=np.int32)
-        inv[darts[name]] = rows
-        inverse[name] = inv
-    bad = None
-    for a, x in enumerate(names):
-        for y in names[a + 1:]:
-            other = inverse[y][darts[x]]
-            fail = cand[other] == cand
-            bad = fail if bad is None else bad | fail
-    return bad & (cand >= 0) if bad is not None else None
-
-
 def _injective_sorted(darts: dict[str, np.ndarray], names: tuple[str, ...], cand: np.ndarray,
                       size: int) -> np.ndarray:
     """Candidates (ids) in which one dart occurs twice, by sorting (candidate, dart) keys."""
@@ -159,14 +133,53 @@ def _injective_sorted(darts: dict[str, np.ndarray], names: tuple[str, ...], cand
     return np.unique(dup // size)
 
 
+SPARSE_SURVIVORS = 8
+"""Once fewer than 1/SPARSE_SURVIVORS of the rows belong to candidates still matched,
+injectivity is decided by sorting those rows only (:func:`_injective_by_dart`)."""
+
+
+def _alive_rows(m: Matching) -> np.ndarray:
+    """bool array (R,): rows of candidates still matched."""
+    alive = m.cand >= 0
+    alive[alive] = m.matched[m.cand[alive]]
+    return alive
+
+
+def _injective_by_dart(m: Matching, names: tuple[str, ...], size: int) -> None:
+    """Unmatch the candidates in which two nodes share a dart, when rows are all darts.
+
+    Each node's darts are then a permutation of the dart range (a composition of
+    involutions), so ``X[e] == Y[e']`` has one solution ``e' = Y^-1[X[e]]``: pairs of nodes
+    are compared there, the hook's pairs first, on the rows of candidates still matched.  As
+    soon as those rows are few, the rest is decided by sorting them: a long walk (a 12-dart
+    face walk, which goes twice round a triangle) fails at one of its first pairs, and the
+    other pairs are not compared on every dart.
+    """
+    n = m.cand.shape[0]
+    rows = np.arange(n, dtype=np.int32)
+    inverse: dict[str, np.ndarray] = {}
+    alive = _alive_rows(m)
+    for a, x in enumerate(names):
+        for y in names[a + 1:]:
+            if np.count_nonzero(alive) * SPARSE_SURVIVORS < n:
+                survivors = np.where(alive, m.cand, -1)
+                m.matched[_injective_sorted(m.darts, names, survivors, size)] = False
+                return
+            if y not in inverse:
+                inverse[y] = np.empty(n, dtype=np.int32)
+                inverse[y][m.darts[y]] = rows
+            fail = alive & (m.cand[inverse[y][m.darts[x]]] == m.cand)
+            if fail.any():
+                _fail_candidates(m.matched, m.cand, np.flatnonzero(fail))
+                alive = _alive_rows(m)
+
+
 def _evaluate_checks(gmap: GMap, plan: RulePlan, m: Matching, skip_hook0: bool) -> None:
     bad = _row_failures(gmap, plan, m.darts, m.nbr, skip_hook0)
     if bad is not None:
         _fail_candidates(m.matched, m.cand, np.flatnonzero(bad))
     if m.by_dart:
-        bad = _injective_permutation(m.darts, plan.left, m.cand)
-        if bad is not None:
-            _fail_candidates(m.matched, m.cand, np.flatnonzero(bad))
+        _injective_by_dart(m, plan.left, gmap.size)
     else:
         m.matched[_injective_sorted(m.darts, plan.left, m.cand, gmap.size)] = False
 
