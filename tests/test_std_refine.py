@@ -5,22 +5,28 @@ computed here by hand, and while scenes run.
 - Criteria against hand values: a uniform stretch (strain ε along x: each edge's
   |L - l0| / l0 from its direction), a strip folded by a known angle φ (the bending angle φ on
   the fold, 0 elsewhere), a strip bent on a cylinder of radius R (κ = α / (2 R sin(α/2)) on
-  the edges along the axis), a uniaxial stress (λ_max = E ε).  Tolerances: 1e-12 on
+  the edges along the axis), a uniaxial stress (λ_max = E ε), a lifted centre vertex (its
+  angle defect 2π - 4θ from the apex angle θ, the corners' θ - π/2).  Tolerances: 1e-12 on
   strains and angles (a few operations on O(1) numbers), 1e-9 · E ε on stresses (as
   tests/test_fracture.py: Jacobi sweeps).
 - Series stiffness: a quad strip of edge springs (k = EA / l0) stretched by ε, its strained
   edges split: every vertex's force is the one before the split (1e-9 · EA ε), the end ones
   EA ε per spring.
 - Red–green: every face a triangle, the G-map valid, the number of triangles the one counted
-  here on the cell list (marked triangles' edges split, one closure pass, a triangle with s
-  split edges gives s + 1), the area conserved to 1e-12, red children a quarter each.
+  here on the cell list (marked triangles' edges split, one pass of Rivara's closure, a
+  triangle with s split edges gives s + 1), the area conserved to 1e-12, red children a
+  quarter each, a two-midpoint triangle cut by its shorter diagonal; four rounds with
+  enough closure passes keep every right isosceles triangle right isosceles (1e-12).
 - Cut-guided √3: only the triangles whose centroid is near the segment are split (counted
   here), the others are untouched, every face a triangle, area conserved, the flips those
   of the interior edges between two split triangles.
-- Scenes (van Gelder and fem_tri cloths, a fem_tet box) refined while they run: after every
+- Scenes (edge-spring, van Gelder and fem_tri cloths, a fem_tet box) refined while they run
+  (refine_split_tri, red–green, cut-guided √3, refine_tet): after every
   step the G-map valid, no NaN, no inverted element; at rest |vel| ≤ 1e-9; mass to 1e-12;
   momentum to 1e-12 of Σ m|v| (translating and vibrating bodies).
-- ``check_rule`` (validity, batch = sequential) on random G-maps for every new rule.
+- ``check_rule`` (validity, batch = sequential, Euler characteristic where it holds) on
+  random G-maps for every new rule, with marks that make it apply; the reference rewriter
+  (tests/test_reference_rewriter.py) covers them too.
 """
 
 from __future__ import annotations
