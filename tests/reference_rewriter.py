@@ -478,6 +478,8 @@ def _dot(a: tuple, b: tuple) -> float:
 #: formulas (two-argument min/max on numbers)
 _CALLS = {"norm": lambda a: math.sqrt(_dot(a, a)), "dot": _dot, "cross": _cross,
           "max": max, "min": min, "abs": abs, "normalize": _normalize,
+          "clamp": lambda x, lo, hi: min(max(x, lo), hi),
+          "vec3": lambda x, y, z: (float(x), float(y), float(z)),
           "flip_quality": lambda *p: _flip_quality(*(np.asarray(x, dtype=float) for x in p))}
 
 _COMPARE = {"==": lambda a, b: a == b, "!=": lambda a, b: a != b, "<": lambda a, b: a < b,

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from tests.reference_rewriter import Dicts, apply_reference, dicts_of
 
 STD = Path(__file__).resolve().parents[1] / "rules" / "std"
-#: examples per rule: 12 rules × this stays well under a minute on a busy 2-core machine
+#: examples per rule: 20 rules × this stays well under a minute on a busy 2-core machine
 EXAMPLES = 30
 
 
@@ -51,7 +51,10 @@ def test_every_std_topological_rule_is_compared() -> None:
             "sqrt3.sqrt3_split", "sqrt3.sqrt3_flip", "topology3d.unsew_volumes",
             "topology3d.remove_volume", "topology3d.split_edge", "topology3d.tet_1to4",
             "topology3d.split_edge_tet", "divide2d.divide_edge", "divide2d.divide_unsew",
-            "divide3d.divide_edge", "divide3d.divide_unsew"} <= names
+            "divide3d.divide_edge", "divide3d.divide_unsew",
+            "refine2d.refine_split_tri", "refine2d.red_green_split", "refine2d.refine_red",
+            "refine2d.refine_blue", "refine2d.refine_green", "cut_sqrt3.cut_sqrt3_split",
+            "cut_sqrt3.cut_sqrt3_flip", "refine3d.refine_tet"} <= names
 
 
 def _randomize(g, rng: np.random.Generator) -> None:
@@ -176,7 +179,9 @@ def test_placements_follow_every_policy_as_the_reference_does(rule: str, data) -
         if name not in g.embeddings:
             g.add_embedding(name, info.type, info.orbit)
     _randomize_all(g, np.random.default_rng(data.draw(st.integers(0, 2**32 - 1), label="seed")))
-    want, applied = apply_reference(dicts_of(g), symbols.rules[rule], policies=_policies(symbols))
+    want, applied = apply_reference(dicts_of(g), symbols.rules[rule],
+                                    params=dict(param_values(symbols)),
+                                    policies=_policies(symbols))
     report = apply_rule(g, rule, symbols)
     assert report.applied == applied
     _assert_same(dicts_of(g), want)
