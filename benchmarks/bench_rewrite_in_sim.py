@@ -186,6 +186,7 @@ def snapshot(r: Runner) -> dict:
     lg = r._last_good
     return {"gmap": r.gmap.copy(), "step": r.step, "t": r.t, "dt": r.dt,
             "warm": copy.deepcopy(r._warm), "guard": copy.deepcopy(r.guard.state),
+            "bound": copy.deepcopy(r._bound.rows) if r._bound is not None else None,
             "lg_copy": lg.copy.copy() if lg.copy is not None else None}
 
 
@@ -193,6 +194,8 @@ def restore(r: Runner, s: dict) -> None:
     r.gmap = r.setup.gmap = s["gmap"].copy()
     r.step, r.t, r.dt = s["step"], s["t"], s["dt"]
     r._warm = copy.deepcopy(s["warm"])
+    if r._bound is not None and s["bound"] is not None:
+        r._bound.rows = copy.deepcopy(s["bound"])
     r.guard.state = copy.deepcopy(s["guard"])
     lg = LastGood(r._last_good.names, r._last_good.whole)
     lg.copy = s["lg_copy"].copy() if s["lg_copy"] is not None else None
@@ -254,13 +257,14 @@ class Phases:
         object.__setattr__(plan, "rerun_init", self._wrap("init re-run",
                                                           type(plan).rerun_init.__get__(plan)))
         r._check_finite = self._wrap("NaN check after apply", r._check_finite)  # type: ignore[method-assign]
-        r.stability_check = self._wrap("stability re-estimate", r.stability_check)  # type: ignore[method-assign]
+        r._stability_after_rewrite = self._wrap("stability re-estimate",  # type: ignore[method-assign]
+                                                r._stability_after_rewrite)
         r._check_energy = self._wrap("energy check", r._check_energy)  # type: ignore[method-assign]
 
     def remove(self) -> None:
         r = self.r
         bridge.apply_topological = self._orig_apply
-        for name in ("_check_finite", "stability_check", "_check_energy"):
+        for name in ("_check_finite", "_stability_after_rewrite", "_check_energy"):
             r.__dict__.pop(name, None)
         r.plan.__dict__.pop("rerun_init", None)
         r._last_good.__dict__.pop("take", None)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from gmrules.engine.run import Runner, RunOptions, explain
 from gmrules.engine.run import options as run_options
+from gmrules.engine.run.items import StepItems
 from gmrules.engine.run.scene import setup_scene
 from gmrules.rules.check import check_text
 from gmrules.rules.parser import parse
@@ -150,9 +151,15 @@ def test_each_rule_is_checked_as_a_single_apply(scene: str, code: str) -> None:
 def test_estimates_after_rewrites_are_at_least_the_gap_apart(tmp_path: Path,
                                                              monkeypatch: pytest.MonkeyPatch
                                                              ) -> None:
-    """Rewrites at steps 0, 1, 2: the estimate of step 0 comes right after the initial one,
-    so it is owed, shared by the three events and made at the end of the run (step 3); with
-    a gap of 2, the events of steps 0 and 2 owe theirs to step 2, then the end."""
+    """Rewrites at steps 0, 1, 2 with no Gershgorin bound: the estimate of step 0 comes
+    right after the initial one, so it is owed, shared by the three events and made at the
+    end of the run (step 3); with a gap of 2, the events of steps 0 and 2 owe theirs to
+    step 2, then the end.  With the bound, which proves dt stable here, every event is
+    bounded at once and no estimate is owed."""
+    bounded = _run(tmp_path, PROGRAM)
+    assert [(s.step, s.bound) for s in bounded.report.stability] == [
+        (0, False), (0, True), (1, True), (2, True)]
+    monkeypatch.setattr(StepItems, "stiffness_bound", lambda self: None)
     default = _run(tmp_path, PROGRAM)
     assert [s.step for s in default.report.stability] == [0, 3]
     monkeypatch.setattr(run_options, "STABILITY_GAP", 2)

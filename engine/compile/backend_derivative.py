@@ -54,7 +54,8 @@ if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel, Topology
     from gmrules.engine.gmap import GMap
 
-__all__ = ["DerivativeProgram", "NoDerivativeError", "scatter_add", "store_cells", "wrt_cells"]
+__all__ = ["DerivativeProgram", "NoDerivativeError", "abs_row_sums", "rows_touching", "scatter_add",
+           "store_cells", "wrt_cells"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -63,6 +64,41 @@ def scatter_add(data: np.ndarray, where: np.ndarray, values: np.ndarray) -> None
     float64 values of where's size): the assembly of blocks into a matrix's data."""
     for j in range(where.size):
         data[where[j]] += values[j]
+
+
+@numba.njit(cache=True, nogil=True)
+def rows_touching(cells: np.ndarray, mask: np.ndarray, out: np.ndarray) -> None:
+    """``out[r] |= any(mask[cells[j, r]] for j)``: the rows (bool (n,)) one of whose cells
+    (int64 (J, n) cell ids) ``mask`` (bool (cells,)) holds."""
+    nj, n = cells.shape
+    for r in range(n):
+        if not out[r]:
+            for j in range(nj):
+                if mask[cells[j, r]]:
+                    out[r] = True
+                    break
+
+
+@numba.njit(cache=True, nogil=True)
+def abs_row_sums(jac: np.ndarray, targets: np.ndarray, reads: np.ndarray, count: np.ndarray,
+                 admit: np.ndarray, out: np.ndarray) -> None:
+    """``out[targets[s, r], a] += Σ_{k, b} count[reads[k, r]] |jac[r, s, a, k, b]|`` for the
+    rows r whose target ``admit`` holds: the absolute row sums of a derivative kernel's
+    blocks (jac float64 (m, S, T, K, M); targets (S, m), reads (K, m) cell ids; count
+    (cells,) and admit (targets,) bool; out float64 (targets, T)), serially, in row order."""
+    m, ns, nt, nk, nm = jac.shape
+    for r in range(m):
+        for s in range(ns):
+            p = targets[s, r]
+            if not admit[p]:
+                continue
+            for a in range(nt):
+                acc = 0.0
+                for k in range(nk):
+                    if count[reads[k, r]]:
+                        for b in range(nm):
+                            acc += abs(jac[r, s, a, k, b])
+                out[p, a] += acc
 
 
 class NoDerivativeError(KernelError):
@@ -244,8 +280,8 @@ class DerivativeProgram:
             if any(isinstance(n, ir.Read | ir.Reduce) and n.emb == wrt for n in ir.walk(h)):
                 raise NoDerivativeError(k.name, f"a hoisted value of {wrt}")
         self.source: str | None = None
-        self._fns: dict[bool, Any] = {}
-        self._sources: dict[bool, str] = {}
+        self._fns: dict[tuple[bool, bool], Any] = {}
+        self._sources: dict[tuple[bool, bool], str] = {}
         self.compile_s = 0.0
         if self.cells:
             self.source = self._generate(True)
@@ -255,8 +291,10 @@ class DerivativeProgram:
         """The item shape of the blocks of one row: (S, T, K, M)."""
         return (len(self.stores), self.sizes[0], len(self.cells), self.sizes[1])
 
-    def _generate(self, parallel: bool) -> str:
-        got = self._sources.get(parallel)
+    def _generate(self, parallel: bool, subset: bool = False) -> str:
+        """The kernel's source; with ``subset``, it takes the rows to run (int64 (m,)) as
+        a last argument and writes row ``rows[row]``'s blocks at ``jac[row]``."""
+        got = self._sources.get((parallel, subset))
         if got is not None:
             return got
         gen = _DerivCodegen(self.ir, self.wrt, self.cells)
@@ -268,10 +306,15 @@ class DerivativeProgram:
         names += ["prm", *(f"v{j}" for j in range(len(lay.embs)))]
         names += [f"h{j}" for j in range(lay.n_hoisted)]
         names.append("jac")
+        loop = ["    for i in prange(n):"]
+        if subset:
+            names.append("rows")
+            loop = ["    for row in prange(rows.shape[0]):", "        i = rows[row]"]
+            body = [ln.replace("jac[i, ", "jac[row, ") for ln in body]
         src = "\n".join([*header(parallel), f"def kernel({', '.join(names)}):",
-                         "    for i in prange(n):", *body, "    return 0", ""])
+                         *loop, *body, "    return 0", ""])
         self.layout = lay
-        self._sources[parallel] = src
+        self._sources[(parallel, subset)] = src
         return src
 
     def _static(self, topo: Topology) -> tuple[Any, ...]:
@@ -285,34 +328,44 @@ class DerivativeProgram:
         return got
 
     def cell_ids(self, topo: Topology) -> tuple[np.ndarray, np.ndarray]:
-        """The written and read cells of every row: int64 (S, n) targets, (K, n) reads."""
-        return store_cells(self.ir, self.target, topo), _ids(self.ir, self.cells, topo)
+        """The written and read cells of every row: int64 (S, n) targets, (K, n) reads
+        (kept with the gathered topology: do not modify them)."""
+        key = ("derivative-cells", id(self))
+        got = topo.cache.get(key)
+        if got is None:
+            got = topo.cache[key] = (store_cells(self.ir, self.target, topo),
+                                     _ids(self.ir, self.cells, topo))
+        return got
 
 
     def run(self, kernel: Kernel, gmap: GMap, params: dict[str, float] | None,
-            out: np.ndarray | None = None) -> np.ndarray:
+            out: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
         """The blocks of every row, float64 (n, S, T, K, M), at the G-map's current values
         (``kernel``: the rule's compiled kernel, whose gathered topology, parameters and
-        hoisted values are used)."""
+        hoisted values are used); with ``rows`` (int64 (m,), row ids), those rows' blocks
+        only, (m, S, T, K, M) in the order of ``rows``."""
         topo, values, prm, hoisted = kernel.inputs(gmap, params)
-        shape = (topo.n, *self.shape)
+        subset = rows is not None
+        shape = (topo.n if rows is None else rows.size, *self.shape)
         if out is None or out.shape != shape:
             out = np.zeros(shape)
         elif self.ir.guard is not None:
             out.fill(0.0)
-        if not self.cells or topo.n == 0:
+        if not self.cells or shape[0] == 0:
             return out
-        args = (*self._static(topo), prm, *(values[e] for e in self.layout.embs), *hoisted,
-                out)
-        parallel = parallel_loops()
-        fn = self._fns.get(parallel)
+        args: tuple[Any, ...] = (*self._static(topo), prm,
+                                 *(values[e] for e in self.layout.embs), *hoisted, out)
+        if rows is not None:
+            args = (*args, np.ascontiguousarray(rows, dtype=np.int64))
+        parallel = parallel_loops() and not subset  # a few rows: no threads to start
+        fn = self._fns.get((parallel, subset))
         if fn is None:
             t0 = time.perf_counter()
-            src = self._generate(parallel)
+            src = self._generate(parallel, subset)
             fn = load_source(src)
             compile_cached(fn, [numba.typeof(a) for a in args], source_path(src), "kernel")
             self.compile_s += time.perf_counter() - t0
-            self._fns[parallel] = fn
+            self._fns[(parallel, subset)] = fn
         fn(*args)
         return out
 

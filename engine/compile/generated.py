@@ -29,8 +29,8 @@ _ALLOWED = frozenset({
     # a fused step (gmrules.engine.compile.fused_step) and the integrator rows it imports
     "step", "bad", "ke", "dt", "integ", "gmrules", "physics", "fused", "symplectic_euler_row",
     "explicit_euler_row",
-    # a derivative kernel's blocks (gmrules.engine.compile.backend_derivative)
-    "jac",
+    # a derivative kernel's blocks (gmrules.engine.compile.backend_derivative), of some rows
+    "jac", "rows", "row",
 })
 _GENERATED = re.compile(
     r"(?:(?:t|c|v|h|ro|ri|o|k|kf|ks|u|w|a|b)[0-9]+|n|mask|prm|j|q|s|s0|s1)(?:_[0-9]+)?")

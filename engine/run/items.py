@@ -43,6 +43,7 @@ from gmrules.engine.run.scene import SceneSetup
 from gmrules.engine.run.scheduler import PlanItem, build_plan, touched_darts
 from gmrules.engine.run.solve import JacobianStep
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
+from gmrules.engine.run.stability_bound import StiffnessBound, stiffness_bound
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules.ir import CLOCK
 
@@ -81,6 +82,8 @@ class StepItems:
         self._timed = True  # this step runs its items one by one
         self._no_match_settled: set[int] = set()  # warned, or known to match
         self._warm = WarmStart()  # the last stability estimate's vectors
+        self._bound: StiffnessBound | None = None  # the Gershgorin bound, once made
+        self._bound_made = False
         self.stability_due: int | None = None  # the step at which a rewrite's estimate is owed
         self._counted_s = 0.0  # time counted in the report by items, s
         self.jacobian_step: JacobianStep | None = None  # a Jacobian-based integrator's
@@ -218,11 +221,24 @@ class StepItems:
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
         self._check_finite(item.name, self.gmap.embeddings)
-        self._stability_after_rewrite()
+        self._stability_after_rewrite(dirty)
 
-    def _stability_after_rewrite(self) -> None:
-        """Re-estimate the stable time step now, or owe it until the last estimate is
+    def _stability_after_rewrite(self, dirty: np.ndarray) -> None:
+        """Bound the stable time step on the rows the rewrite touched (``dirty``: bool
+        (darts,); :mod:`~gmrules.engine.run.stability_bound`); when the bound does not prove
+        dt stable, re-estimate it now, or owe the estimate until the last one is
         :data:`~gmrules.engine.run.options.STABILITY_GAP` steps old (see there)."""
+        bound = self.stiffness_bound()
+        if bound is not None and self.plan.integrator is not None:
+            bound.patch(dirty)
+            est = bound.stability(self.plan.integrator, self.dt, self.step)
+            if est is not None and est.ok:
+                done = self.report.stability
+                if done and done[-1].step == self.step and done[-1].bound:
+                    done.pop()  # one entry per step: the state after its last rewrite
+                done.append(est)
+                self.stability_due = None
+                return
         done = self.report.stability
         last = done[-1].step if done else None
         if last is None or self.step - last >= run_options.STABILITY_GAP:
@@ -296,9 +312,25 @@ class StepItems:
         assert item.kernel is not None
         item.kernel.run(self.gmap, self.kernel_params())
 
-    def stability_check(self, step: int) -> Stability:
+    def stiffness_bound(self) -> StiffnessBound | None:
+        """The Gershgorin bound of a rewriting scene with an explicit integrator (made on
+        first use), or None."""
+        if not self._bound_made:
+            self._bound_made = True
+            integ = self.plan.integrator
+            explicit = integ is not None and not INTEGRATORS[integ].needs_jacobian
+            self._bound = stiffness_bound(self) if explicit and self.plan.has_apply else None
+        return self._bound
+
+    def stability_check(self, step: int, bound: bool = True) -> Stability:
+        """Estimate the stable time step (Lanczos) and warn when dt is above the limit; with
+        ``bound``, also recompute the Gershgorin bound's row sums of a rewriting scene, which
+        later rewrites patch."""
         est = estimate_stability(self.plan, self.gmap, self.params, self.dt,
                                  self._probe, step, self._warm)
+        rows = self.stiffness_bound() if bound else None
+        if rows is not None:
+            rows.compute()
         self.report.stability.append(est)
         if not est.ok:
             self.warn(f"dt = {self.dt:.4g} s is above the stability limit at step {step}: "

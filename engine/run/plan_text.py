@@ -126,7 +126,7 @@ def explain(setup: SceneSetup, options: RunOptions | None = None) -> str:
     runner = Runner(setup, replace(options or RunOptions(), overwrite=True))
     runner.run_init()
     runner.choose_dt()
-    est = runner.stability_check(0)
+    est = runner.stability_check(0, bound=False)
     plan, gmap = runner.plan, runner.gmap
     counts = ", ".join(f"{c} {n}" for n, c in zip(("vertices", "edges", "faces", "volumes"),
                                                   gmap.n_cells().values(), strict=False))

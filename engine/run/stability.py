@@ -60,6 +60,10 @@ class Stability:
         dt: the time step in use, s.
         step: the step at which it was estimated.
         note: why there is no estimate, if so.
+        damping: estimated highest damping rate, 1/s.
+        bound: True when ``omega_max`` and ``damping`` are upper bounds (Gershgorin,
+            :mod:`gmrules.engine.run.stability_bound`), not estimates: ``dt_limit`` is then
+            a lower bound on the limit.
     """
 
     integrator: str | None
@@ -69,6 +73,7 @@ class Stability:
     step: int = 0
     note: str = ""
     damping: float = 0.0
+    bound: bool = False
 
     @property
     def ok(self) -> bool:
@@ -82,9 +87,12 @@ class Stability:
         limit = "none (unconditionally unstable without damping)" if self.dt_limit == 0 \
             else f"{self.dt_limit:.4g} s"
         verdict = "ok" if self.ok else "ABOVE THE LIMIT"
-        damped = f", damping rate ≈ {self.damping:.4g} 1/s" if self.damping > 0 else ""
-        return (f"ω_max ≈ {self.omega_max:.4g} rad/s{damped}, {self.integrator} limit "
-                f"{limit}, dt = {self.dt:.4g} s: {verdict}")
+        rel = "≤" if self.bound else "≈"
+        damped = f", damping rate {rel} {self.damping:.4g} 1/s" if self.damping > 0 else ""
+        how = " (Gershgorin bound)" if self.bound else ""
+        limit = f"≥ {limit}" if self.bound and self.dt_limit != 0 else limit
+        return (f"ω_max {rel} {self.omega_max:.4g} rad/s{damped}{how}, {self.integrator} "
+                f"limit {limit}, dt = {self.dt:.4g} s: {verdict}")
 
 
 @dataclass

@@ -1,0 +1,211 @@
+"""A rigorous upper bound on ω_max and the damping rate, patched on the rows a rewrite touched.
+
+The stable time step of an explicit integrator is limited by ω_max² = λ_max(M⁻¹K),
+K = −∂f/∂x, and by the damping rate c = λ_max(M⁻¹C), C = −∂f/∂v (:mod:`.stability`).
+Restricted to the free vertices (``inv_mass`` w > 0; a fixed vertex neither moves nor
+counts), both matrices are W K and W C with W = diag(w), and by Gershgorin's theorem every
+eigenvalue λ of a matrix B satisfies |λ| ≤ max_r Σ_c |B_rc| (the largest absolute row sum,
+‖B‖_∞).  Row r = 3 i + a of W K is w_i times row r of K, so
+
+    ω_max² ≤ max_{i free, a} w_i G_x[i, a],   c ≤ max_{i free, a} w_i G_v[i, a],
+
+with G[i, a] = Σ_{j free, b} |K_{3i+a, 3j+b}| (N/m; N·s/m for C).  K is the sum of the
+blocks the force rules' derivative kernels write (:mod:`gmrules.engine.compile.
+backend_derivative`: per rule row, store s and read vertex k, a 3×3 block of ∂force/∂pos);
+by the triangle inequality |Σ blocks| ≤ Σ |blocks|, so G is bounded by summing the absolute
+entries of every block into its written vertex's row, reads of fixed vertices left out — no
+matrix is assembled, and blocks that a later ``=`` store overwrites, if any, only make the
+bound larger.  The bound needs no eigenvalue iteration and holds for any force rule whose
+Jacobian is derived without chains (:class:`~gmrules.engine.run.derived_jacobian.
+DerivedJacobian`; with chains, or rules without derivatives, there is no bound and the run
+falls back to the finite-difference Lanczos estimate).  It is looser than the estimate (on
+the tearing cloth at ``-p n=100``, ω bound / ω_max ≈ 1.14, c bound / c ≈ 1.43; the
+symplectic Euler limit for the bounds is 0.71 ms where the estimate's is 0.86 ms, and
+dt = 0.5 ms), so it decides
+only one way: when the integrator's limit for the bounded ω and c is above dt, dt is proven
+stable; otherwise the Lanczos estimate decides.
+
+A rewrite changes only some rows: :meth:`StiffnessBound.patch` recomputes G on the vertices
+written by a force rule's rows that read a dirty dart (the rows the init re-run would run,
+:func:`gmrules.engine.compile.dirty.dirty_rows`) from every row writing them, and takes the
+other vertices' G from the last computation through the darts (a vertex keeps the row sums
+of the old vertex of any of its darts; their rows are unchanged: no dirty row writes them).
+The patch costs the derivative kernels on those rows only.  Like the estimate, the bound is
+one of a state: the untouched rows are those of the last whole computation (made with every
+Lanczos estimate of a scene that rewrites), the touched ones those of now.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from gmrules.engine.compile.backend_derivative import abs_row_sums, rows_touching
+from gmrules.engine.compile.dirty import dirty_rows
+from gmrules.engine.errors import SceneError
+from gmrules.engine.run.derived_jacobian import DerivedJacobian
+from gmrules.engine.run.stability import Stability, inverse_masses
+from gmrules.physics.stability import critical_dt
+
+if TYPE_CHECKING:
+    from gmrules.engine.compile.backend_derivative import DerivativeProgram
+    from gmrules.engine.run.derived_jacobian import RunState, _Part
+
+__all__ = ["BoundRows", "StiffnessBound", "stiffness_bound"]
+
+WRT = ("pos", "vel")
+"""The inputs bounded: ``pos`` (K, for ω_max²) and ``vel`` (C, for the damping rate)."""
+
+
+@dataclass
+class BoundRows:
+    """The row sums of the last computation, to patch from.
+
+    Attributes:
+        labels: int array (darts,): dart -> vertex id when the sums were computed.
+        sums: ``"pos"``/``"vel"`` -> float array (N, 3): G[i, a] = Σ |entries| of row
+            3 i + a of ∂force/∂wrt over the free vertices' columns (N/m, N·s/m).
+    """
+
+    labels: np.ndarray | None = None
+    sums: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class StiffnessBound:
+    """The Gershgorin bound of a run's force items (see the module's docstring).
+
+    Args:
+        state: the run's state (``gmap``, ``params``, ``plan``; ``kernel_params()`` if it
+            has one).
+        jacobian: the derived Jacobian of its force items (not chained).
+    """
+
+    def __init__(self, state: RunState, jacobian: DerivedJacobian) -> None:
+        self.state = state
+        self.jacobian = jacobian
+        self.rows = BoundRows()
+        self._out: dict[int, np.ndarray] = {}  # a program's blocks of every row
+
+    def _params(self) -> dict[str, float]:
+        kp = getattr(self.state, "kernel_params", None)
+        return kp() if callable(kp) else self.state.params
+
+    def _programs(self) -> list[tuple[_Part, DerivativeProgram]]:
+        return [(part, prog) for part in self.jacobian.parts
+                for (target, wrt), prog in part.programs.items()
+                if target == "force" and wrt in WRT and prog.cells]
+
+    def _add(self, out: np.ndarray, part: _Part, prog: DerivativeProgram, free: np.ndarray,
+             rows: np.ndarray | None, only: np.ndarray | None) -> None:
+        """Add |blocks| of ``rows`` (all: None) into ``out`` (N, 3), reads of fixed vertices
+        left out; with ``only`` (bool (N,)), into those written vertices only."""
+        gmap = self.state.gmap
+        key = id(prog)
+        jac = prog.run(part.kernel, gmap, self._params(), self._out.get(key), rows)
+        if rows is None:
+            self._out[key] = jac  # (n, S, T, K, M), reused by the next whole computation
+        targets, reads = prog.cell_ids(part.kernel.topology(gmap))  # (S, n), (K, n)
+        if rows is not None:
+            targets, reads = targets[:, rows], reads[:, rows]
+        admit = np.ones(out.shape[0], dtype=bool) if only is None else only
+        abs_row_sums(jac, np.ascontiguousarray(targets), np.ascontiguousarray(reads), free,
+                     admit, out)
+
+    def compute(self) -> None:
+        """Row sums from every row of every force item, at the current state."""
+        gmap = self.state.gmap
+        n = gmap.count_cells("vertex")
+        free = inverse_masses(gmap) > 0
+        sums = {w: np.zeros((n, 3)) for w in WRT}
+        for part, prog in self._programs():
+            self._add(sums[prog.wrt], part, prog, free, None, None)
+        self.rows = BoundRows(gmap.cell_index("vertex").labels.copy(), sums)
+
+    def patch(self, dirty: np.ndarray) -> None:
+        """Row sums after a rewrite (``dirty``: bool (darts,)): recomputed on the touched
+        vertices, taken from the last computation elsewhere (a whole computation when there
+        is none).  The touched vertices are those with a dirty dart and those a force row
+        writes that reads a dirty dart or a touched vertex."""
+        old = self.rows
+        if old.labels is None:
+            self.compute()
+            return
+        gmap = self.state.gmap
+        index = gmap.cell_index("vertex")
+        n = index.count
+        d = np.flatnonzero(dirty[: index.labels.size])
+        hit = np.zeros(n, dtype=bool)
+        hit[index.labels[d][index.labels[d] >= 0]] = True
+        touched = hit.copy()
+        progs = self._programs()
+        by_kernel: dict[int, list[DerivativeProgram]] = {}
+        for part, prog in progs:
+            by_kernel.setdefault(id(part), []).append(prog)
+        for part, _ in progs:
+            group = by_kernel.pop(id(part), None)
+            if group is None:
+                continue
+            topo = part.kernel.topology(gmap)
+            run = dirty_rows(part.kernel.ir, topo, gmap, dirty[: gmap.size])
+            for prog in group:
+                for cells in prog.cell_ids(topo):
+                    rows_touching(cells, hit, run)
+            touched[group[0].cell_ids(topo)[0][:, run].ravel()] = True
+        # an untouched vertex has the darts it had (none of them was rewritten)
+        reps = index.reps.astype(np.int64)
+        inside = reps < old.labels.size
+        was = np.full(n, -1, dtype=np.int64)
+        was[inside] = old.labels[reps[inside]]
+        keep = ~touched
+        if np.any(keep & (was < 0)):
+            self.compute()
+            return
+        sums = {}
+        for w in WRT:
+            out = np.zeros((n, 3))
+            prev = old.sums.get(w)
+            if prev is not None:
+                out[keep] = prev[was[keep]]
+            sums[w] = out
+        free = inverse_masses(gmap) > 0
+        rows_of: dict[int, np.ndarray] = {}
+        for part, prog in progs:
+            rows = rows_of.get(id(part))
+            if rows is None:
+                targets = prog.cell_ids(part.kernel.topology(gmap))[0]
+                run = np.zeros(targets.shape[1], dtype=bool)
+                rows_touching(targets, touched, run)
+                rows = rows_of[id(part)] = np.flatnonzero(run)
+            if rows.size:
+                self._add(sums[prog.wrt], part, prog, free, rows, touched)
+        self.rows = BoundRows(index.labels.copy(), sums)
+
+    def omega_rate(self) -> tuple[float, float]:
+        """(bound on ω_max in rad/s, bound on the damping rate in 1/s) from the row sums."""
+        w = inverse_masses(self.state.gmap)
+        top = {k: float(np.max(w[:, None] * s, initial=0.0)) for k, s in self.rows.sums.items()}
+        return math.sqrt(top.get("pos", 0.0)), top.get("vel", 0.0)
+
+    def stability(self, integrator: str, dt: float, step: int) -> Stability | None:
+        """The :class:`Stability` of the bound (``bound`` set), or None when its values are
+        not finite."""
+        omega, rate = self.omega_rate()
+        if not (math.isfinite(omega) and math.isfinite(rate)):
+            return None
+        return Stability(integrator, omega, critical_dt(omega, integrator, rate), dt, step,
+                         damping=rate, bound=True)
+
+
+def stiffness_bound(state: RunState) -> StiffnessBound | None:
+    """The bound of a run's force items, or None where there is none: no force item, a rule
+    without a derived Jacobian, or force items that read values computed by earlier ones
+    (chains)."""
+    if not state.plan.force_items:
+        return None
+    try:
+        jac = DerivedJacobian(state)
+    except SceneError:
+        return None
+    return None if jac.chained else StiffnessBound(state, jac)
