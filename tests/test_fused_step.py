@@ -242,11 +242,11 @@ def test_a_fused_step_keeps_the_last_good_state_itself(tmp_path: Path, integrato
     assert np.array_equal(last.point_data["vel"], again.gmap.values("vel"))
 
 
-def test_a_step_that_rewrites_keeps_a_whole_copy() -> None:
-    """With an apply in the step, the last good state is a copy of the G-map: the fused
-    run does not keep it."""
+def test_a_step_that_rewrites_keeps_its_values_in_the_fused_run() -> None:
+    """With an apply in the step, the fused run keeps the kept values too; the G-map is
+    copied at the first step after a topology change (``tests/test_last_good.py``)."""
     path, overrides = CASES["tearing"]
-    assert _run(path, overrides, True, steps=5).fusion.keeping is None
+    assert _run(path, overrides, True, steps=5).fusion.keeping is not None
 
 
 def test_items_after_the_integrator_run_in_the_fused_run(tmp_path: Path) -> None:

@@ -16,9 +16,10 @@ class LastGood:
     ``pos``; ``pos`` and ``vel`` without an output), copied into buffers allocated once.  A
     step that may rewrite the topology keeps a copy of the G-map instead, copied whole when
     the topology changed since the last copy, else only its ``names`` values refreshed (its
-    other embeddings are then those of the last whole copy).  A fused step
-    may keep them itself (the loop that first writes them copies them just before): then
-    :meth:`kept_by` replaces :meth:`take`.
+    other embeddings are then those of the last whole copy).  A fused step may keep the
+    ``names`` values itself (the loop that first writes them copies them just before): then
+    :meth:`kept_by` replaces :meth:`take`, and a rewriting step copies the G-map only at the
+    first step after a topology change (a step where nothing was rewritten copies nothing).
 
     Args:
         names: the embeddings to keep.
@@ -50,7 +51,7 @@ class LastGood:
         """Copy the ``names`` values of ``g`` into the kept copy if it has ``g``'s topology
         (same version, same dart range); False if a whole copy is needed."""
         c = self.copy
-        if c is None or c.version != g.version or c.size != g.size:
+        if c is None or not self._current(g):
             return False
         pairs = [(c.embeddings.get(n), g.values(n)) for n in self.names]
         if any(e is None or e.values.shape != v.shape for e, v in pairs):
@@ -59,14 +60,26 @@ class LastGood:
             np.copyto(e.values, v)  # type: ignore[union-attr]
         return True
 
-    def kept_by(self, program: FusedStep) -> None:
-        """This step's state is the one ``program`` keeps (its ``keep`` is :attr:`names`)."""
+    def kept_by(self, program: FusedStep, g: GMap) -> None:
+        """This step's state is the one ``program`` keeps (its ``keep`` is :attr:`names`);
+        with :attr:`whole`, the kept copy of ``g`` is made again first if the topology
+        changed since it was made (its ``names`` values are then ``program``'s)."""
+        if self.whole and not self._current(g):
+            self.copy = g.copy()
         self._fused = program
+
+    def _current(self, g: GMap) -> bool:
+        """Whether the kept copy has ``g``'s topology (same version, same dart range)."""
+        c = self.copy
+        return c is not None and c.version == g.version and c.size == g.size
 
     def gmap(self, live: GMap) -> GMap:
         """A G-map holding the kept state: a copy of ``live`` (which may hold NaN) with the
         kept values, or the kept whole copy."""
         if self.copy is not None:
+            if self._fused is not None:  # the fused run kept this step's values
+                for name, buf in self._fused.kept.items():
+                    self.copy.set_values(name, buf)
             return self.copy
         g = live.copy()
         buffers = self._fused.kept if self._fused is not None else self.buffers

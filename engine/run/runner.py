@@ -136,7 +136,7 @@ class Runner(StepItems):
         self._timed = segments is None or fusion.pending or \
             (self.step - self.report.start_step) % TIMED_EVERY == 0
         if fusion.keeping is not None and not self._timed:
-            self._last_good.kept_by(fusion.keeping.program)
+            self._last_good.kept_by(fusion.keeping.program, self.gmap)
         else:
             self._last_good.take(self.gmap)
         try:
@@ -159,8 +159,8 @@ class Runner(StepItems):
         self.owed_stability()
 
     def _fuse(self, total: int) -> None:
-        # a step that rewrites the topology keeps a whole copy, never the fused run
-        keep = () if self.plan.has_apply else self._last_good.names
+        # a step that rewrites the topology keeps a whole copy too (see LastGood)
+        keep = self._last_good.names
         self.report.fused += self.fusion.setup(self.opt.fuse, total - self.step, self.plan,
                                                self.gmap, keep)
         if self.fusion.segments is not None:
