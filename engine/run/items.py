@@ -261,6 +261,10 @@ class StepItems:
         node = part.node
         t0 = time.perf_counter()
         selected = self.gmap.values(part.selected_by) if part.selected_by else None
+        if selected is not None and not selected.any() and (
+                part.rule.guard is not None or id(part) in self._no_match_settled):
+            self._count(part.name, 0, t0)  # the `at` selected nothing: nothing to match
+            return None
         rep = bridge.apply_topological(self.gmap, part.rule, self.setup.symbols,
                                        getattr(node, "mode", "all"), getattr(node, "at", None),
                                        self.kernel_params(), selected)
