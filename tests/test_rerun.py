@@ -197,3 +197,30 @@ def test_a_body_at_rest_refined_while_it_runs_stays_at_rest(tmp_path, backend):
     assert np.all(g.values("k") == 100.0)
     np.testing.assert_allclose(g.values("l0"), length, rtol=1e-12, atol=0.0)
     assert abs(float(g.values("mass").sum()) - TOTAL) <= 1e-12 * TOTAL
+
+
+def test_the_reduction_cells_of_a_few_orbits_are_those_of_the_whole_csr() -> None:
+    """``Topology.red_of`` (a re-run's rows only) against ``Topology.red`` (every orbit), on
+    a torn triangle mesh with removed darts: the same cells, in the same order, for random
+    sets of orbits with repeats."""
+    from gmrules.engine.compile.kernels import Topology
+    from gmrules.engine.mesh.generators import grid
+    from gmrules.engine.rewrite.apply import apply_rule, load_rules
+
+    g = grid(4, 3, tri="alternate")
+    rules = load_rules("std/topology2d")
+    face = g.darts_of_orbit(0, "face")
+    sewn = [int(d) for d in face if g.alphas[2][d] != d]
+    assert apply_rule(g, "unsew_faces", rules, "at", at=sewn).applied
+    assert apply_rule(g, "remove_face", rules, "at", at=[0]).applied
+    assert (~g.alive[: g.size]).any()  # dead darts below the high-water mark
+    rng = np.random.default_rng(0)
+    for orbit, cells_of in [((1, 2), (1,)), ((0, 1), (1, 2)), ((1, 2), (0,))]:
+        whole = Topology(g, [], {"n0": g.darts()})
+        off, cells = whole.red(orbit, cells_of)
+        for _ in range(5):
+            at = rng.integers(0, g.count_cells(orbit), size=7)
+            loff, lcells, where = Topology(g, [], {"n0": g.darts()}).red_of(orbit, cells_of, at)
+            for o, w in zip(at, where, strict=True):
+                np.testing.assert_array_equal(lcells[loff[w]: loff[w + 1]],
+                                              cells[off[o]: off[o + 1]])

@@ -88,8 +88,11 @@ class Inputs:
         return split(self.values[emb][cells], type_)
 
     def reduce(self, node: ir.Reduce) -> Comps:
-        off, cells = self.topo.red(node.orbit, self.orbits[node.emb])
         at = self.rows(self.topo.cid(node.path, node.orbit))
+        if self.sel is None:
+            off, cells = self.topo.red(node.orbit, self.orbits[node.emb])
+        else:  # a few rows: the orbits they reduce over only
+            off, cells, at = self.topo.red_of(node.orbit, self.orbits[node.emb], at)
         if node.kind == "count":
             return [np.diff(off)[at]]
         vals = self.values[node.emb][cells]

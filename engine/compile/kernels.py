@@ -162,6 +162,36 @@ class Topology:
             self._red[key] = got
         return got
 
+    def red_of(self, orbit: tuple[int, ...], cells_of: tuple[int, ...], orbits: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`red` for some orbits only (a re-run of a few rows after a rewrite), from
+        the darts of those orbits alone; the whole CSR when it is gathered already.
+
+        Args:
+            orbits: orbit ids (of type ``orbit``), int64 (m,), any order, repeats allowed.
+
+        Returns:
+            ``(offsets int64 (k+1,), cells int64 (pairs,), where int64 (m,))``: the k
+            distinct orbits in ascending order, the cells inside each (ascending, as in
+            :meth:`red`), and the position of each of ``orbits`` among the k.
+        """
+        got = self._red.get((orbit, cells_of))
+        if got is not None:
+            return got[0], got[1], orbits
+        io = self.gmap.cell_index(orbit)
+        ie = self.gmap.cell_index(cells_of)
+        wanted, where = np.unique(orbits, return_inverse=True)
+        mark = np.zeros(io.count + 1, dtype=bool)  # the last slot: dead darts (label -1)
+        mark[wanted] = True
+        darts = np.flatnonzero(mark[io.labels])
+        width = max(ie.count, 1)
+        pairs = np.unique(io.labels[darts].astype(np.int64) * width
+                          + ie.labels[darts].astype(np.int64))
+        owner = np.searchsorted(wanted, pairs // width)
+        off = np.zeros(wanted.size + 1, dtype=np.int64)
+        np.cumsum(np.bincount(owner, minlength=wanted.size), out=off[1:])
+        return off, pairs % width, where.astype(np.int64).ravel()
+
     def write_csr(self, key: object, targets: Sequence[np.ndarray], cells: int
                   ) -> tuple[np.ndarray, np.ndarray]:
         """Contributions grouped by target cell.
