@@ -22,14 +22,16 @@ TIMED_EVERY = 100
 """A fused run times its items one by one on one step in this many (and on its first)."""
 
 STABILITY_GAP = 100
-"""Steps between two estimates of the stable time step made after rewrites.  A rewrite
-re-estimates at once when the last estimate is at least this many steps old; otherwise the
-estimate is owed, and made when it is (the rewrites in between share it), or at the end of
-the run.  An estimate costs tens to hundreds of steps (finite-difference Lanczos products of
-the force items), and tears come in bursts: the tearing cloth tears in 41 of its 2000 steps
-(steps 185 to 637), which share 6 estimates instead of making 41.  The estimate only
-informs (a warning when dt is above the limit); the energy guard stops a run that diverges,
-whenever it does."""
+"""Steps between two estimates of the stable time step made after rewrites, when the
+Gershgorin bound on the touched rows (:mod:`gmrules.engine.run.stability_bound`, made after
+every rewrite) cannot prove dt stable.  Such a rewrite re-estimates at once when the last
+estimate is at least this many steps old; otherwise the estimate is owed, and made when it
+is (the rewrites in between share it), or at the end of the run.  An estimate costs tens to
+hundreds of steps (finite-difference Lanczos products of the force items), and tears come in
+bursts.  On the shipped tearing cloth the bound proves dt at each of its 41 tearing steps
+(steps 185 to 637), so no estimate follows the first.  The estimate only informs (a warning
+when dt is above the limit); the energy guard stops a run that diverges, whenever it
+does."""
 
 
 @dataclass

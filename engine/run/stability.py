@@ -6,7 +6,9 @@ damping rate of the step's force items by power iteration on finite-difference p
 ``force``), and compares the time step with the integrator's limit
 (:func:`gmrules.physics.stability.critical_dt`).  The runner redoes it after every
 topological change, starting from the previous estimate's vectors mapped to the new vertices
-(:class:`WarmStart`, a Lanczos iteration: :func:`gmrules.physics.stability.lanczos`).
+(:class:`WarmStart`, a Lanczos iteration: :func:`gmrules.physics.stability.lanczos`), when
+the Gershgorin bound of :mod:`gmrules.engine.run.stability_bound` on the rows the rewrite
+touched does not prove the time step stable.
 """
 
 from __future__ import annotations
