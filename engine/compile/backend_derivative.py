@@ -54,8 +54,8 @@ if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel, Topology
     from gmrules.engine.gmap import GMap
 
-__all__ = ["DerivativeProgram", "NoDerivativeError", "abs_row_sums", "rows_touching", "scatter_add",
-           "store_cells", "wrt_cells"]
+__all__ = ["DERIVATIVE_ERRORS", "DerivativeProgram", "NoDerivativeError", "abs_row_sums",
+           "rows_touching", "scatter_add", "store_cells", "wrt_cells"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -99,6 +99,10 @@ def abs_row_sums(jac: np.ndarray, targets: np.ndarray, reads: np.ndarray, count:
                         for b in range(nm):
                             acc += abs(jac[r, s, a, k, b])
                 out[p, a] += acc
+
+
+DERIVATIVE_ERRORS: tuple[type[Exception], ...] = (KernelError, numba.core.errors.NumbaError)
+"""What generating or compiling a derivative kernel may raise."""
 
 
 class NoDerivativeError(KernelError):

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from gmrules.engine.compile.backend_derivative import DERIVATIVE_ERRORS
 from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.errors import DivergenceError
 from gmrules.engine.run import bridge
@@ -228,17 +229,14 @@ class StepItems:
         (darts,); :mod:`~gmrules.engine.run.stability_bound`); when the bound does not prove
         dt stable, re-estimate it now, or owe the estimate until the last one is
         :data:`~gmrules.engine.run.options.STABILITY_GAP` steps old (see there)."""
-        bound = self.stiffness_bound()
-        if bound is not None and self.plan.integrator is not None:
-            bound.patch(dirty)
-            est = bound.stability(self.plan.integrator, self.dt, self.step)
-            if est is not None and est.ok:
-                done = self.report.stability
-                if done and done[-1].step == self.step and done[-1].bound:
-                    done.pop()  # one entry per step: the state after its last rewrite
-                done.append(est)
-                self.stability_due = None
-                return
+        est = self._bounded(dirty)
+        if est is not None and est.ok:
+            done = self.report.stability
+            if done and done[-1].step == self.step and done[-1].bound:
+                done.pop()  # one entry per step: the state after its last rewrite
+            done.append(est)
+            self.stability_due = None
+            return
         done = self.report.stability
         last = done[-1].step if done else None
         if last is None or self.step - last >= run_options.STABILITY_GAP:
@@ -246,6 +244,19 @@ class StepItems:
             self.stability_check(self.step)
         elif self.stability_due is None:
             self.stability_due = last + run_options.STABILITY_GAP
+
+    def _bounded(self, dirty: np.ndarray) -> Stability | None:
+        """The Gershgorin bound patched after a rewrite (``dirty``: bool (darts,)), or None
+        (no bound, or a derivative kernel that does not compile: then none from now on)."""
+        bound = self.stiffness_bound()
+        if bound is None or self.plan.integrator is None:
+            return None
+        try:
+            bound.patch(dirty)
+        except DERIVATIVE_ERRORS:
+            self._bound = None
+            return None
+        return bound.stability(self.plan.integrator, self.dt, self.step)
 
     def owed_stability(self, final: bool = False) -> None:
         """Make the estimate a rewrite owes, when it is due (or, with ``final``, at all)."""
@@ -334,7 +345,10 @@ class StepItems:
                                  self._probe, step, self._warm)
         rows = self.stiffness_bound() if bound else None
         if rows is not None:
-            rows.compute()
+            try:
+                rows.compute()
+            except DERIVATIVE_ERRORS:  # a derivative kernel that does not compile: no bound
+                self._bound = None
         self.report.stability.append(est)
         if not est.ok:
             self.warn(f"dt = {self.dt:.4g} s is above the stability limit at step {step}: "

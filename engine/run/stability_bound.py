@@ -42,7 +42,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from gmrules.engine.compile.backend_derivative import abs_row_sums, rows_touching
+from gmrules.engine.compile.backend_derivative import (
+    DERIVATIVE_ERRORS,
+    abs_row_sums,
+    rows_touching,
+)
 from gmrules.engine.compile.dirty import dirty_rows
 from gmrules.engine.errors import SceneError
 from gmrules.engine.run.derived_jacobian import DerivedJacobian
@@ -206,6 +210,6 @@ def stiffness_bound(state: RunState) -> StiffnessBound | None:
         return None
     try:
         jac = DerivedJacobian(state)
-    except SceneError:
+    except (SceneError, *DERIVATIVE_ERRORS):
         return None
     return None if jac.chained else StiffnessBound(state, jac)
