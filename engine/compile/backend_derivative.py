@@ -334,7 +334,7 @@ class DerivativeProgram:
     def cell_ids(self, topo: Topology) -> tuple[np.ndarray, np.ndarray]:
         """The written and read cells of every row: int64 (S, n) targets, (K, n) reads
         (kept with the gathered topology: do not modify them)."""
-        key = ("derivative-cells", id(self))
+        key = ("derivative-cells", id(self.ir), self.target, self.stores, tuple(self.cells))
         got = topo.cache.get(key)
         if got is None:
             got = topo.cache[key] = (store_cells(self.ir, self.target, topo),

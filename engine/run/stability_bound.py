@@ -153,9 +153,12 @@ class StiffnessBound:
                 continue
             topo = part.kernel.topology(gmap)
             run = dirty_rows(part.kernel.ir, topo, gmap, dirty[: gmap.size])
+            seen: set[int] = set()
             for prog in group:
-                for cells in prog.cell_ids(topo):
-                    rows_touching(cells, hit, run)
+                for cells in prog.cell_ids(topo):  # shared by the programs of one kernel
+                    if id(cells) not in seen:
+                        seen.add(id(cells))
+                        rows_touching(cells, hit, run)
             touched[group[0].cell_ids(topo)[0][:, run].ravel()] = True
         # an untouched vertex has the darts it had (none of them was rewritten)
         reps = index.reps.astype(np.int64)
