@@ -37,76 +37,42 @@ Run:  python benchmarks/bench_rewrite_in_sim.py [--n 100] [--fraction 0.01] [--p
 
 Not a test: pytest never collects it (it lives outside ``tests/``).
 
-Output (lines wrapped and fused-loop lists cut; 2-core machine shared with another user's
-job, so noisy: the medians and per-repetition ratios count, not the extremes).
+Output (lines wrapped, fused-loop lists and the cProfile cut; 2-core machine shared with
+other users' test suites, load average 4.0-4.5: the medians and per-repetition ratios count,
+not the extremes).
 
-``python benchmarks/bench_rewrite_in_sim.py`` (2 numba threads, the runner's choice for
-120 000 darts), load average 1.72 at the start, 2.03 at the end, 2026-12-15 09:47 UTC::
+``python benchmarks/bench_rewrite_in_sim.py --pairs 15 --repeat 5 --settle 200 --threads 1``,
+2026-12-15 15:59 UTC (the baseline, the same command on commit f6fb706 just before: idle
+apply 1.154× [0.864, 2.357]; plain step 1.08 ms, tear step 631.77 ms, 512.9×, stability
+re-estimate 509.11 ms, init re-run 82.59 ms, apply 31.97 ms, the step after it 10.68 ms)::
 
-    tearing cloth at n=100: 20000 triangles, 10201 vertices, 30200 edges, 120000 darts
-      without apply: skipped ['spring_strain']   (same two fused loops in both)
-    1. idle apply: with / without `apply unsew_faces at ...` (nothing tears),
-       21 interleaved pairs of 20-step blocks:
-       2.965x [2.457, 3.759]  -> FAILS the 1.15x bound
-       (step without apply: 0.43 ms)
-       alone (medians): apply unsew_faces, `at` on every dart, 0 matches: 0.666 ms;
-       spring_strain (unfused): 0.076 ms; last-good refresh of the G-map copy: 0.013 ms
-    2. a batch that tears 1 % of the edges (302 of 30200) after 400 steps (0.200 s of
-       sagging): tear_strain = 0.18984
-       edges torn per batch: [302], vertices split off: [332]; 15 repetitions
-       plain step 4.61 ms [1.29, 20.62]; tear step 856.26 ms [548.36, 1419.27];
-       the step after it 5.41 ms
-       tear step / plain step: 182.633x [38.564, 828.044]
-       whole tear (tear step + the next step's excess) / plain step:
-       182.780x [37.819, 831.333]  -> FAILS the 3-step bound
-       tear step less its stability re-estimate / plain step: 9.959x [2.148, 35.509]
-       breakdown of the tear step (medians, ms and share of the tear step):
-         last-good take                               0.05 ms    0.0 %
-         apply (at, match, rewrite, transfer)         9.58 ms    1.1 %
-         init re-run                                 29.96 ms    3.5 %
-         NaN check after apply                        0.41 ms    0.0 %
-         stability re-estimate                      812.79 ms   94.9 %
-         energy check                                 0.01 ms    0.0 %
-         the rest (forces, integration, strains)      3.45 ms    0.4 %
-       cProfile of one tear step (ncalls, tottime, cumtime s; the lines that matter):
-          1  0.000  0.755  engine/run/stability.py:134(estimate_stability)
-          2  0.037  0.748  physics/stability.py:141(lanczos)
-         40  0.009  0.609  physics/stability.py:220(matvec)
-         80  0.001  0.600  engine/run/stability.py:167(force_fn)
-         80  0.265  0.265  (generated force kernel 1)
-         80  0.209  0.209  (generated force kernel 2)
-         80  0.103  0.103  (generated force kernel 3)
-          1  0.000  0.031  engine/run/scheduler.py:200(rerun_init)
+    1. idle apply: 1.033× [0.759, 1.839]  -> meets the 1.15× bound
+       (step without apply: 0.93 ms)
+       alone: apply unsew_faces (0 matches) 0.003 ms; spring_strain 0.194 ms; last-good
+       refresh 0.032 ms (no longer made by a fused step: the fused run keeps pos, vel)
+    2. 302 edges torn, 332 vertices split off; 5 repetitions
+       plain step 0.88 ms [0.88, 0.94]; tear step 26.36 ms [25.99, 26.72];
+       the step after it 5.14 ms
+       tear step / plain step: 29.543× [28.320, 30.105]
+       whole tear / plain step: 34.153× [33.447, 35.292]  -> FAILS the 3-step bound
+       tear step less its stability re-estimate / plain step: 23.480× [22.861, 24.369]
+       breakdown: last-good take 0.00 ms; apply (at, match, rewrite, transfer) 10.74 ms
+       (40.8 %); init re-run 7.47 ms (28.3 %); NaN check 0.33 ms; stability re-estimate
+       5.15 ms (19.5 %: the Gershgorin bound patched on the touched rows, which proves
+       dt = 0.5 ms stable, so no Lanczos run); energy check 0.01 ms; the rest 2.65 ms
 
-``python benchmarks/bench_rewrite_in_sim.py --threads 1``, load 2.22 at the start, 2.03 at
-the end, 09:47 UTC::
+The same without ``--threads 1`` (2 numba threads), same time: idle apply 0.988× [0.573,
+2.932] (baseline 1.010× [0.401, 7.831]); tear step 54.35 ms (baseline 4060 ms, of which 3988
+ms Lanczos); the plain step read 24 ms in that run, so its ratios (2.26×, "meets") are the
+load's, not the code's: two spinning numba threads on two busy cores.
 
-    1. idle apply: 2.261x [1.789, 32.332]  -> FAILS the 1.15x bound
-       (step without apply: 0.79 ms)
-       alone: apply 0.697 ms; spring_strain 0.195 ms; last-good refresh 0.013 ms
-    2. 302 edges torn, 332 vertices split off; 15 repetitions
-       plain step 1.78 ms [1.64, 2.14]; tear step 167.83 ms [163.16, 206.58];
-       the step after it 4.01 ms
-       tear step / plain step: 96.052x [81.771, 111.418]
-       whole tear / plain step: 97.366x [82.679, 112.612]  -> FAILS the 3-step bound
-       tear step less its stability re-estimate / plain step: 23.081x [18.897, 32.061]
-       breakdown: last-good take 0.05 ms; apply 9.63 ms (5.7 %); init re-run 29.26 ms
-       (17.4 %); NaN check 0.43 ms; stability re-estimate 126.65 ms (75.5 %); energy
-       check 0.01 ms; the rest 1.81 ms (1.1 %); force_fn: 80 calls, 0.078 s
-
-``--quick`` at load 1.04 (200 steps of sagging, 3 repetitions): idle apply 3.159x [2.319,
-3.793]; plain step 1.19 ms [1.15, 1.25], tear step 672 ms; tear / plain 566.6x [554.9,
-655.6]; less the stability re-estimate 41.5x [36.0, 50.6].  The 2-thread ratios move with
-the other job's load, mostly through the plain step (1.2 ms quiet, up to 20 ms busy).
-
-What dominates the tear: the stability re-estimate after the rewrite (two Lanczos runs,
-``pos`` and ``vel``, 20 products each, each product two evaluations of the three force
-kernels, unfused: 240 kernel calls): 76 % of the tear step on 1 thread, 95 % on 2, where a
-force evaluation of the probes (``force_fn``) takes ~7.5 ms against ~1 ms on 1 thread (not
-investigated here).  Without it the tear step is still ~10-23 plain steps: the init re-run
-(numpy back end on the touched rows, ~30 ms) and the apply (~10 ms).  The idle apply's
-extra time is its ``at`` evaluated on every dart (0.5-0.7 ms, more than the whole bare
-step's ~0.4 ms on 2 threads) and the unfused ``spring_strain`` (0.07-0.2 ms).
+What the tear costs now: the apply (the rewrite's embedding transfer and the G-map's cell
+indexes recomputed for the new topology, ~4 ms each in the profile), the init re-run (numpy
+back end on the touched rows; its reductions now gather the cells of the touched orbits
+only, ``Topology.red_of``), the bound (~5 ms: the force kernels' topology and the derivative
+kernels' cell ids gathered again for the new topology, and scans of their rows; still ~6
+plain steps, not the 1 the issue asks), and in the next step the whole G-map copy of the
+last good state and the fused step's arguments gathered again.
 """
 
 from __future__ import annotations
