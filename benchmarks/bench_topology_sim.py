@@ -22,6 +22,24 @@ Run:  python benchmarks/bench_topology_sim.py [--size 25,10,20] [--fraction 0.01
 
 Not a test: pytest never collects it (it lives outside ``tests/``).  The cut-sweep half of the
 issue's benchmark waits for the cutting rules (issue 12 §3).
+
+``python benchmarks/bench_topology_sim.py --repeat 3 --settle 10`` (2 threads, load average
+2.2–2.8 from other users' test suites, 2026-12-15 16:01 and 16:04 UTC; the baseline is the
+same command on commit f6fb706; the plain step is 3–4 times the 20.4 ms of a quiet machine,
+so compare the milliseconds)::
+
+                                  before (f6fb706)      after
+    plain step                    84.10 ms              67.70 ms
+    fracture step                 1995.59 ms            423.46 ms
+    the step after it             307.89 ms             250.19 ms
+    fracture step / plain step    23.728× [20.6, 24.2]  7.078× [6.26, 8.30]
+    whole event / plain step      26.389× [23.3, 26.8]  10.264× [8.95, 10.8]  (fails 3)
+    stability re-estimate         1467.32 ms (Lanczos)  8.08 ms (the Gershgorin bound)
+    init re-run                   103.93 ms             17.10 ms
+    apply                         124.61 ms             123.94 ms
+    the rest (the step's items    295.24 ms             270.35 ms
+      run one by one after the
+      topology changed)
 """
 
 from __future__ import annotations
