@@ -29,6 +29,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from gmrules.engine.compile.backend_derivative import DERIVATIVE_ERRORS
 from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.errors import DivergenceError
 from gmrules.engine.run import bridge
@@ -45,6 +46,7 @@ from gmrules.engine.run.scene import SceneSetup
 from gmrules.engine.run.scheduler import PlanItem, build_plan, touched_darts
 from gmrules.engine.run.solve import JacobianStep
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
+from gmrules.engine.run.stability_bound import StiffnessBound, stiffness_bound
 from gmrules.physics.integrators import INTEGRATORS
 from gmrules.rules.ir import CLOCK
 
@@ -83,6 +85,8 @@ class StepItems:
         self._timed = True  # this step runs its items one by one
         self._no_match_settled: set[int] = set()  # warned, or known to match
         self._warm = WarmStart()  # the last stability estimate's vectors
+        self._bound: StiffnessBound | None = None  # the Gershgorin bound, once made
+        self._bound_made = False
         self.stability_due: int | None = None  # the step at which a rewrite's estimate is owed
         self._counted_s = 0.0  # time counted in the report by items, s
         self.jacobian_step: JacobianStep | None = None  # a Jacobian-based integrator's
@@ -223,7 +227,7 @@ class StepItems:
             st.rows, st.calls = rows, st.calls + 1
         give_back(self.gmap, before, dirty)
         self._check_finite(item.name, self.gmap.embeddings)
-        self._stability_after_rewrite()
+        self._stability_after_rewrite(dirty)
 
     def _may_rewrite(self, item: PlanItem) -> bool:
         """False when every rule of the event has an ``at`` the step tested and it holds
@@ -231,9 +235,19 @@ class StepItems:
         return any(p.selected_by is None or bool(self.gmap.values(p.selected_by).any())
                    for p in item.applies)
 
-    def _stability_after_rewrite(self) -> None:
-        """Re-estimate the stable time step now, or owe it until the last estimate is
+    def _stability_after_rewrite(self, dirty: np.ndarray) -> None:
+        """Bound the stable time step on the rows the rewrite touched (``dirty``: bool
+        (darts,); :mod:`~gmrules.engine.run.stability_bound`); when the bound does not prove
+        dt stable, re-estimate it now, or owe the estimate until the last one is
         :data:`~gmrules.engine.run.options.STABILITY_GAP` steps old (see there)."""
+        est = self._bounded(dirty)
+        if est is not None and est.ok:
+            done = self.report.stability
+            if done and done[-1].step == self.step and done[-1].bound:
+                done.pop()  # one entry per step: the state after its last rewrite
+            done.append(est)
+            self.stability_due = None
+            return
         done = self.report.stability
         last = done[-1].step if done else None
         if last is None or self.step - last >= run_options.STABILITY_GAP:
@@ -241,6 +255,19 @@ class StepItems:
             self.stability_check(self.step)
         elif self.stability_due is None:
             self.stability_due = last + run_options.STABILITY_GAP
+
+    def _bounded(self, dirty: np.ndarray) -> Stability | None:
+        """The Gershgorin bound patched after a rewrite (``dirty``: bool (darts,)), or None
+        (no bound, or a derivative kernel that does not compile: then none from now on)."""
+        bound = self.stiffness_bound()
+        if bound is None or self.plan.integrator is None:
+            return None
+        try:
+            bound.patch(dirty)
+        except DERIVATIVE_ERRORS:
+            self._bound = None
+            return None
+        return bound.stability(self.plan.integrator, self.dt, self.step)
 
     def owed_stability(self, final: bool = False) -> None:
         """Make the estimate a rewrite owes, when it is due (or, with ``final``, at all)."""
@@ -256,6 +283,10 @@ class StepItems:
         node = part.node
         t0 = time.perf_counter()
         selected = self.gmap.values(part.selected_by) if part.selected_by else None
+        if selected is not None and not selected.any() and (
+                part.rule.guard is not None or id(part) in self._no_match_settled):
+            self._count(part.name, 0, t0)  # the `at` selected nothing: nothing to match
+            return None
         rep = bridge.apply_topological(self.gmap, part.rule, self.setup.symbols,
                                        getattr(node, "mode", "all"), getattr(node, "at", None),
                                        self.kernel_params(), selected)
@@ -307,9 +338,28 @@ class StepItems:
         assert item.kernel is not None
         item.kernel.run(self.gmap, self.kernel_params())
 
-    def stability_check(self, step: int) -> Stability:
+    def stiffness_bound(self) -> StiffnessBound | None:
+        """The Gershgorin bound of a rewriting scene with an explicit integrator (made on
+        first use), or None."""
+        if not self._bound_made:
+            self._bound_made = True
+            integ = self.plan.integrator
+            explicit = integ is not None and not INTEGRATORS[integ].needs_jacobian
+            self._bound = stiffness_bound(self) if explicit and self.plan.has_apply else None
+        return self._bound
+
+    def stability_check(self, step: int, bound: bool = True) -> Stability:
+        """Estimate the stable time step (Lanczos) and warn when dt is above the limit; with
+        ``bound``, also recompute the Gershgorin bound's row sums of a rewriting scene, which
+        later rewrites patch."""
         est = estimate_stability(self.plan, self.gmap, self.params, self.dt,
                                  self._probe, step, self._warm)
+        rows = self.stiffness_bound() if bound else None
+        if rows is not None:
+            try:
+                rows.compute()
+            except DERIVATIVE_ERRORS:  # a derivative kernel that does not compile: no bound
+                self._bound = None
         self.report.stability.append(est)
         if not est.ok:
             self.warn(f"dt = {self.dt:.4g} s is above the stability limit at step {step}: "

@@ -6,7 +6,9 @@ damping rate of the step's force items by power iteration on finite-difference p
 ``force``), and compares the time step with the integrator's limit
 (:func:`gmrules.physics.stability.critical_dt`).  The runner redoes it after every
 topological change, starting from the previous estimate's vectors mapped to the new vertices
-(:class:`WarmStart`, a Lanczos iteration: :func:`gmrules.physics.stability.lanczos`).
+(:class:`WarmStart`, a Lanczos iteration: :func:`gmrules.physics.stability.lanczos`), when
+the Gershgorin bound of :mod:`gmrules.engine.run.stability_bound` on the rows the rewrite
+touched does not prove the time step stable.
 """
 
 from __future__ import annotations
@@ -60,6 +62,10 @@ class Stability:
         dt: the time step in use, s.
         step: the step at which it was estimated.
         note: why there is no estimate, if so.
+        damping: estimated highest damping rate, 1/s.
+        bound: True when ``omega_max`` and ``damping`` are upper bounds (Gershgorin,
+            :mod:`gmrules.engine.run.stability_bound`), not estimates: ``dt_limit`` is then
+            a lower bound on the limit.
     """
 
     integrator: str | None
@@ -69,6 +75,7 @@ class Stability:
     step: int = 0
     note: str = ""
     damping: float = 0.0
+    bound: bool = False
 
     @property
     def ok(self) -> bool:
@@ -82,9 +89,12 @@ class Stability:
         limit = "none (unconditionally unstable without damping)" if self.dt_limit == 0 \
             else f"{self.dt_limit:.4g} s"
         verdict = "ok" if self.ok else "ABOVE THE LIMIT"
-        damped = f", damping rate ≈ {self.damping:.4g} 1/s" if self.damping > 0 else ""
-        return (f"ω_max ≈ {self.omega_max:.4g} rad/s{damped}, {self.integrator} limit "
-                f"{limit}, dt = {self.dt:.4g} s: {verdict}")
+        rel = "≤" if self.bound else "≈"
+        damped = f", damping rate {rel} {self.damping:.4g} 1/s" if self.damping > 0 else ""
+        how = " (Gershgorin bound)" if self.bound else ""
+        limit = f"≥ {limit}" if self.bound and self.dt_limit != 0 else limit
+        return (f"ω_max {rel} {self.omega_max:.4g} rad/s{damped}{how}, {self.integrator} "
+                f"limit {limit}, dt = {self.dt:.4g} s: {verdict}")
 
 
 @dataclass
