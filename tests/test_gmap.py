@@ -556,3 +556,23 @@ def test_dead_darts_are_ignored_by_validity():
     alphas = np.array([[1, 0, 0], [0, 1, 1]], dtype=np.int32)    # dart 2 is garbage
     g = GMap.from_alphas(alphas, alive=np.array([True, True, False]))
     assert g.is_valid(raise_=True)
+
+
+def test_a_tight_copy_has_no_spare_capacity_and_the_same_state() -> None:
+    """``copy(tight=True)`` (what a rewriting run keeps as its last good state) copies the
+    darts below the high-water mark only, and is the same G-map: alphas, alive darts, cells,
+    embeddings; it grows again when darts are added."""
+    from gmrules.engine.mesh.generators import grid
+
+    g = grid(3, 2, tri="alternate")
+    g.add_embedding("m", "float", "vertex", values=np.arange(g.count_cells("vertex"), 0, -1.0))
+    g.add_darts(5)  # a high-water mark past the mesh, and spare capacity after doubling
+    assert g.capacity > g.size
+    c = g.copy(tight=True)
+    assert c.capacity == c.size == g.size
+    assert np.array_equal(c.alphas, g.alphas) and np.array_equal(c.alive, g.alive)
+    assert c.n_cells() == g.n_cells()
+    assert np.array_equal(c.values("m"), g.values("m"))
+    new = c.add_darts(3)
+    assert c.capacity >= c.size == g.size + 3 and np.all(c.alive[new])
+    assert g.size == c.size - 3  # the original is untouched

@@ -83,14 +83,22 @@ class GMap:
         g._alive[: g._size] = True if alive is None else np.asarray(alive, dtype=bool)
         return g
 
-    def copy(self) -> GMap:
-        """A deep copy (topology, indexes and embeddings)."""
-        g = GMap(self.dim, capacity=self.capacity)
-        g._alpha = self._alpha.copy()
-        g._alive = self._alive.copy()
+    def copy(self, tight: bool = False) -> GMap:
+        """A deep copy (topology, indexes and embeddings).
+
+        Args:
+            tight: copy only the darts below the high-water mark :attr:`size`, not the
+                spare capacity (the copy grows again if darts are added to it); its cell
+                indexes are then built again when asked for.
+        """
+        n = max(self._size, 1) if tight else self.capacity
+        g = GMap.__new__(GMap)
+        g.dim = self.dim
+        g._alpha = self._alpha[:, :n].copy()
+        g._alive = self._alive[:n].copy()
         g._size = self._size
         g.version = self.version
-        g._indexes = dict(self._indexes)
+        g._indexes = {} if tight else dict(self._indexes)
         g.memory_budget = self.memory_budget
         g.embeddings = {
             k: Embedding(e.name, e.type, e.orbit, e.default, e.values.copy(), e.labels, e.version)

@@ -14,7 +14,8 @@ class LastGood:
 
     Only what the last good frame writes is kept: ``names`` (the output's embeddings and
     ``pos``; ``pos`` and ``vel`` without an output), copied into buffers allocated once.  A
-    step that may rewrite the topology keeps a copy of the G-map instead, copied whole when
+    step that may rewrite the topology keeps a copy of the G-map instead (its darts below the
+    high-water mark only, not the spare capacity a growing mesh keeps), copied whole when
     the topology changed since the last copy, else only its ``names`` values refreshed (its
     other embeddings are then those of the last whole copy).  A fused step may keep the
     ``names`` values itself (the loop that first writes them copies them just before): then
@@ -38,7 +39,7 @@ class LastGood:
         self._fused = None
         if self.whole:
             if not self._refresh(g):
-                self.copy = g.copy()
+                self.copy = g.copy(tight=True)
             return
         for name in self.names:
             values = g.values(name)
@@ -65,7 +66,7 @@ class LastGood:
         with :attr:`whole`, the kept copy of ``g`` is made again first if the topology
         changed since it was made (its ``names`` values are then ``program``'s)."""
         if self.whole and not self._current(g):
-            self.copy = g.copy()
+            self.copy = g.copy(tight=True)
         self._fused = program
 
     def _current(self, g: GMap) -> bool:
