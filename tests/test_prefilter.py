@@ -233,3 +233,47 @@ def test_a_topology_change_forgets_the_failed_candidates(symbols,
     calls.clear()
     apply_rule(g, "unsew_faces", symbols, "at", at)
     assert len(calls) == 1  # matched again: the version moved
+
+
+def _adaptive_state(tmp_path: Path, prefilter: bool, monkeypatch, fuse: bool):
+    monkeypatch.setattr(apply_mod, "PREFILTER", prefilter)
+    setup = setup_scene(EXAMPLES / "adaptive_cloth.rules",
+                        overrides={"n": 8, "adapt_every": 20})
+    runner = Runner(setup, RunOptions(out_dir=tmp_path / f"a{prefilter}{fuse}", steps=700,
+                                      fuse=fuse))
+    report = runner.run()
+    return runner, report
+
+
+@pytest.mark.parametrize("fuse", [False, True], ids=["unfused", "fused"])
+def test_every_at_of_a_program_is_tested_in_the_step(tmp_path: Path, monkeypatch,
+                                                     fuse: bool) -> None:
+    """``apply { collapse_edge_tri at …; …; refine_edge_tri at … }``: each of the four
+    ``at`` is a kernel of the step (the k-th writes ``at:<rule>#k``), evaluated before the
+    program; once a collapse has rewritten the G-map, the later rules evaluate theirs on the
+    G-map it left.  Same collapses and splits, same state, bit for bit, as evaluating every
+    ``at`` in the rewriter; and the idle steps make no rewriter call."""
+    from gmrules.engine.run import bridge
+
+    calls: list[str] = []
+    real = bridge.apply_topological
+
+    def counted(gmap, rule, *a, **k):
+        calls.append(rule.name)
+        return real(gmap, rule, *a, **k)
+
+    monkeypatch.setattr(bridge, "apply_topological", counted)
+    on, rep_on = _adaptive_state(tmp_path, True, monkeypatch, fuse)
+    tested = len(calls)
+    calls.clear()
+    off, rep_off = _adaptive_state(tmp_path, False, monkeypatch, False)
+    hidden = [f"{AT_PREFIX}collapse_edge_tri", f"{AT_PREFIX}collapse_edge_tri_boundary#1",
+              f"{AT_PREFIX}collapse_edge_tri_mixed#2", f"{AT_PREFIX}refine_edge_tri#3"]
+    assert sorted(on.gmap.embeddings) == sorted([*off.gmap.embeddings, *hidden])
+    for rule in ("collapse_edge_tri", "collapse_edge_tri_mixed", "refine_edge_tri"):
+        assert rep_on.rules[rule].applied == rep_off.rules[rule].applied > 0, rule
+    np.testing.assert_array_equal(on.gmap.alphas, off.gmap.alphas)
+    for name in off.gmap.embeddings:
+        np.testing.assert_array_equal(on.gmap.values(name), off.gmap.values(name))
+    assert len(calls) == 4 * 700  # without the tests: every rule, every step
+    assert tested <= 4 * 700 / 20  # with them: only on the adapting steps (every 20th)

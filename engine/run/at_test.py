@@ -16,8 +16,11 @@ fused with the kernels before it (``spring_strain`` and the test run as one loop
 edges in the tearing cloth), so a step where nothing tears pays one comparison per
 candidate, inside the fused step, and no Python evaluation of ``EXPR``.
 
-Only the first rule of ``apply { r1; r2 }`` is tested this way: the later ones see the
-G-map the earlier ones left, so their ``at`` is evaluated when they run.
+In ``apply { r1 at A; r2 at B }`` every such ``at`` is tested this way, before the program,
+on the G-map as the step leaves it: r2's selection holds as long as r1 rewrote nothing
+(an idle program then costs its tests only); once a rule of the program has rewritten the
+G-map, the later ones evaluate their ``at`` when they run, on the G-map the earlier ones
+left.  The k-th test of a program (k ≥ 1) writes ``at:<rule>#k``.
 """
 
 from __future__ import annotations
@@ -57,10 +60,12 @@ class AtTest:
             gmap.add_embedding(self.embedding, "bool", self.orbit, False)
 
 
-def at_test(node: ast.Apply, rule: ast.Rule, symbols: Symbols) -> AtTest | None:
-    """The ``at`` test of ``apply rule at EXPR``, or None when ``EXPR`` is not one value
-    per candidate (see the module docstring), the rule has several hooks, or the rewriter's
-    pre-filter is off (:data:`gmrules.engine.rewrite.apply.PREFILTER`)."""
+def at_test(node: ast.Apply, rule: ast.Rule, symbols: Symbols, part: int = 0
+            ) -> AtTest | None:
+    """The ``at`` test of ``apply rule at EXPR`` (the ``part``-th rule of its program), or
+    None when ``EXPR`` is not one value per candidate (see the module docstring), the rule
+    has several hooks, or the rewriter's pre-filter is off
+    (:data:`gmrules.engine.rewrite.apply.PREFILTER`)."""
     at = node.at
     if not rewrite_apply.PREFILTER or not isinstance(at, ast.Expr) or len(rule.hooks) != 1:
         return None
@@ -73,10 +78,11 @@ def at_test(node: ast.Apply, rule: ast.Rule, symbols: Symbols) -> AtTest | None:
     reads = expr_reads(at, embs.keys() | {"fixed"})
     if any(n not in embs or not set(orbit) <= set(embs[n].orbit) for n in reads):
         return None
-    name = f"{AT_PREFIX}{rule.name}"
+    suffix = f"#{part}" if part else ""
+    name = f"{AT_PREFIX}{rule.name}{suffix}"
     decl = ast.EmbeddingDecl(name, "bool", ast.OrbitLit(orbit), span=node.span)
     info = EmbeddingInfo(name, "bool", orbit, None, decl)
     body = (ast.Assign(ast.Attr(ast.Name(hook), name), "=", at, span=node.span),)
-    test = ast.AttributeRule(f"{rule.name}: at", hook, ast.OrbitLit(orbit), body,
+    test = ast.AttributeRule(f"{rule.name}: at{suffix}", hook, ast.OrbitLit(orbit), body,
                              span=node.span)
     return AtTest(test, name, orbit, replace(symbols, embeddings={**embs, name: info}))

@@ -212,7 +212,7 @@ class StepItems:
         before = momentum(self.gmap) if self._may_rewrite(item) \
             and not sets_velocity(p.rule for p in item.applies) else None
         for part in item.applies:
-            touched = self._apply_one(part)
+            touched = self._apply_one(part, tested=dirty is None)
             if touched is None:
                 continue
             mask = touched_darts(self.gmap, touched)
@@ -276,13 +276,15 @@ class StepItems:
             self.stability_due = None
             self.stability_check(self.step)
 
-    def _apply_one(self, part: PlanItem) -> Any:
+    def _apply_one(self, part: PlanItem, tested: bool = True) -> Any:
         """Apply one rule and count it; the cells it touched (orbit type -> cell ids), or
-        None when it rewrote nothing."""
+        None when it rewrote nothing.  ``tested``: the step's test of its ``at`` holds for
+        the G-map as it is (no earlier rule of the program rewrote it)."""
         assert part.rule is not None
         node = part.node
         t0 = time.perf_counter()
-        selected = self.gmap.values(part.selected_by) if part.selected_by else None
+        selected = self.gmap.values(part.selected_by) if part.selected_by and tested \
+            else None
         if selected is not None and not selected.any() and (
                 part.rule.guard is not None or id(part) in self._no_match_settled):
             self._count(part.name, 0, t0)  # the `at` selected nothing: nothing to match

@@ -76,7 +76,7 @@ class PlanItem:
         force: True for the force items the integrator re-runs at its stages.
         parts: for ``apply { r1; r2 }`` (a program), one ``apply`` item per rule, in order;
             empty for a single ``apply``, which is its own one part (:attr:`applies`).
-        selected_by: for an ``apply`` (or a program's first part) whose ``at`` a kernel of
+        selected_by: for an ``apply`` (or a program's part) whose ``at`` a kernel of
             the step tests (:mod:`gmrules.engine.run.at_test`), the hidden ``bool``
             embedding holding the result; None otherwise.
         at_test: this item is such a test (it runs just before its ``apply``, and is never
@@ -434,18 +434,18 @@ def _with_at_tests(step: list[PlanItem], symbols: Symbols, gmap: GMap) -> list[P
     :mod:`gmrules.engine.run.at_test`) just before it; items renumbered in order."""
     out: list[PlanItem] = []
     for item in step:
-        first = item.applies[0] if item.applies else None
-        test = at_test(first.node, first.rule, symbols) \
-            if first is not None and isinstance(first.node, ast.Apply) and first.rule else None
-        if test is not None:
-            assert first is not None
+        for k, part in enumerate(item.applies):
+            test = at_test(part.node, part.rule, symbols, k) \
+                if isinstance(part.node, ast.Apply) and part.rule else None
+            if test is None:
+                continue
             test.add_to(gmap)
             low = bridge.lower_item(test.rule, test.symbols)
             out.append(PlanItem("step", 0, "rule", low.name, item.node, low.reads, low.writes,
                                 lowered=low, at_test=True))
-            first.selected_by = test.embedding
-            first.reads = first.reads | {test.embedding}
-            if first is not item:
+            part.selected_by = test.embedding
+            part.reads = part.reads | {test.embedding}
+            if part is not item:
                 item.reads = item.reads | {test.embedding}
         out.append(item)
     for k, item in enumerate(out):
