@@ -61,7 +61,7 @@ from gmrules.rules.reads import expr_reads, reads_only_own
 from gmrules.rules.symbols import Symbols
 
 __all__ = ["ApplyReport", "apply_named", "apply_rule", "left_matches", "load_rules",
-           "prepare_embeddings"]
+           "prepare_embeddings", "selection_may_match"]
 
 MODES = ("all", "once", "at")
 
@@ -249,6 +249,14 @@ def _not_known_unmatched(gmap: GMap, plan: RulePlan, chosen: np.ndarray) -> np.n
             hit[2].shape != chosen.shape:
         return chosen
     return chosen & ~hit[2]
+
+
+def selection_may_match(gmap: GMap, rule: ast.Rule, selected: np.ndarray) -> bool:
+    """Whether :func:`apply_rule` with this ``selected`` (bool (C,), see there) could
+    match anything: some selected candidate is not known to fail at this topology version.
+    False means the call would return at once with nothing applied."""
+    plan = cached_plan(rule, gmap.dim)
+    return bool(_not_known_unmatched(gmap, plan, np.asarray(selected, dtype=bool)).any())
 
 
 def _remember_unmatched(gmap: GMap, plan: RulePlan, failed: np.ndarray) -> None:

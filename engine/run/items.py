@@ -32,6 +32,7 @@ import numpy as np
 from gmrules.engine.compile.backend_derivative import DERIVATIVE_ERRORS
 from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.errors import DivergenceError
+from gmrules.engine.rewrite.apply import selection_may_match
 from gmrules.engine.run import bridge
 from gmrules.engine.run import options as run_options
 from gmrules.engine.run.fusing import Fusion
@@ -230,10 +231,14 @@ class StepItems:
         self._stability_after_rewrite(dirty)
 
     def _may_rewrite(self, item: PlanItem) -> bool:
-        """False when every rule of the event has an ``at`` the step tested and it holds
-        nowhere (so nothing will be rewritten)."""
-        return any(p.selected_by is None or bool(self.gmap.values(p.selected_by).any())
+        """False when every rule of the event has an ``at`` the step tested, and it holds
+        nowhere or only on candidates known not to match (so nothing will be rewritten)."""
+        return any(p.selected_by is None or self._may_match(p, self.gmap.values(p.selected_by))
                    for p in item.applies)
+
+    def _may_match(self, part: PlanItem, selected: np.ndarray) -> bool:
+        assert part.rule is not None
+        return bool(selected.any()) and selection_may_match(self.gmap, part.rule, selected)
 
     def _stability_after_rewrite(self, dirty: np.ndarray) -> None:
         """Bound the stable time step on the rows the rewrite touched (``dirty``: bool
@@ -285,9 +290,10 @@ class StepItems:
         t0 = time.perf_counter()
         selected = self.gmap.values(part.selected_by) if part.selected_by and tested \
             else None
-        if selected is not None and not selected.any() and (
-                part.rule.guard is not None or id(part) in self._no_match_settled):
-            self._count(part.name, 0, t0)  # the `at` selected nothing: nothing to match
+        if selected is not None and (part.rule.guard is not None
+                                     or id(part) in self._no_match_settled) \
+                and not self._may_match(part, selected):
+            self._count(part.name, 0, t0)  # nothing selected that could match
             return None
         rep = bridge.apply_topological(self.gmap, part.rule, self.setup.symbols,
                                        getattr(node, "mode", "all"), getattr(node, "at", None),
