@@ -277,3 +277,31 @@ def test_every_at_of_a_program_is_tested_in_the_step(tmp_path: Path, monkeypatch
         np.testing.assert_array_equal(on.gmap.values(name), off.gmap.values(name))
     assert len(calls) == 4 * 700  # without the tests: every rule, every step
     assert tested <= 4 * 700 / 20  # with them: only on the adapting steps (every 20th)
+
+
+def test_a_selection_of_known_failures_makes_no_rewriter_call(tmp_path: Path,
+                                                              monkeypatch) -> None:
+    """The tearing cloth: once an edge has torn it stays over-stretched, so `at` selects it
+    at every later step, but it cannot match again until the topology changes.  The step
+    then calls the rewriter only when a selected candidate is new (at most once per tear
+    and per step after one), not at every step whose `at` selects something."""
+    from gmrules.engine.run import bridge
+
+    calls: list[int] = []
+    selecting: list[int] = []
+    real = bridge.apply_topological
+
+    def counted(gmap, rule, *a, **k):
+        calls.append(1)
+        return real(gmap, rule, *a, **k)
+
+    monkeypatch.setattr(bridge, "apply_topological", counted)
+    setup = setup_scene(EXAMPLES / "tearing_cloth.rules")
+    runner = Runner(setup, RunOptions(out_dir=tmp_path, steps=1000, fuse=False,
+                                      progress=lambda done, total: selecting.append(
+                                          int(runner.gmap.values(f"{AT_PREFIX}unsew_faces")
+                                              .any()))))
+    report = runner.run()
+    torn = report.rules["unsew_faces"].applied
+    assert torn > 0 and sum(selecting) > 200
+    assert len(calls) <= 3 * torn < sum(selecting)
