@@ -14,13 +14,16 @@ from gmrules.testing.rules import (
     check_rule,
 )
 from gmrules.testing.strategies import relabel
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 FILES = {"std/topology2d": 2, "std/flip2d": 2, "std/topology3d": 3, "std/sqrt3": 2}
 # Euler changes that hold on any G-map (a barycentric split only preserves it on closed
-# cells, which random G-maps with unsewn faces need not have: see test_std_topology).
-EULER = {"split_edge": 0, "edge_flip": 0, "sqrt3_flip": 0, "split_edge_tet": 0}
+# cells, which random G-maps with unsewn faces need not have: see test_std_topology; nor
+# does split_edge_tet, whose new faces and volumes need not be distinct cells where a
+# random G-map sews a volume to itself: hypothesis found χ going from −1 to 0; its counts
+# per split edge hold on tet meshes, where test_divide checks them).
+EULER = {"split_edge": 0, "edge_flip": 0, "sqrt3_flip": 0}
 
 
 @pytest.fixture(scope="module")
@@ -44,12 +47,23 @@ def test_std_rule_on_random_gmaps(programs, path, name):
 def test_overlapping_matches_on_shuffled_grids(w, h, kind, seed, name):
     """Triangle grids with shuffled dart numbers: many overlapping candidates, in every
     order, exercise the greedy selection."""
+    assume(not (name == "edge_flip" and kind == "cross" and w == h == 1))  # next test
     symbols = load_rules("std/topology2d", "std/flip2d")
     g = grid(w, h, tri=kind)
     g = relabel(g, np.random.default_rng(seed).permutation(g.darts()))
     report = assert_batch_equals_sequential(name, g, symbols)
     assert report.applied > 0
     assert_keeps_valid(name, g, symbols)
+
+
+def test_no_flip_makes_a_zero_area_triangle():
+    """One square cut by both diagonals: its interior edges join the centre to a corner, and
+    the centre lies on the other diagonal of every two triangles beside such an edge, so a
+    flip would make a triangle of zero area: flip_quality refuses them all.  Two squares
+    side by side have one edge between them whose quadrilateral (a rhombus) flips."""
+    symbols = load_rules("std/flip2d")
+    assert apply_rule(grid(1, 1, tri="cross"), "edge_flip", symbols).applied == 0
+    assert apply_rule(grid(2, 1, tri="cross"), "edge_flip", symbols).applied == 1
 
 
 @settings(max_examples=10, deadline=None)
