@@ -27,12 +27,21 @@ import numpy as np
 from gmrules.engine.errors import InvalidGMapError, SewError
 from gmrules.engine.gmap.budget import MemoryBudget
 from gmrules.engine.gmap.embedding import Embedding, coerce_default
-from gmrules.engine.gmap.orbits import CellIndex, compute_cell_index, normalize_orbit
+from gmrules.engine.gmap.orbits import (
+    CellIndex,
+    compute_cell_index,
+    normalize_orbit,
+    update_cell_index,
+)
 from gmrules.engine.gmap.validity import first_violation
 
 __all__ = ["CELL_ORBITS", "GMap"]
 
 DartLike = int | np.integer | np.ndarray | Iterable[int]
+
+KEPT_CHANGES = 8
+"""How many rewrites' changed darts a G-map keeps (an index older than that is computed
+again)."""
 
 CELL_NAMES = ("vertex", "edge", "face", "volume")
 
@@ -66,6 +75,9 @@ class GMap:
         self._size = 0
         self.version = 0
         self._indexes: dict[tuple[int, ...], CellIndex] = {}
+        #: version v -> the darts whose links changed from v to v + 1 (a rewrite's, the
+        #: last few; cell indexes of an earlier version are updated from them)
+        self._changes: dict[int, np.ndarray] = {}
         self.embeddings: dict[str, Embedding] = {}
         #: the memory limit of rewrites on this G-map (set by the mesh loaders from
         #: ``--max-memory``; the default is the available memory)
@@ -91,6 +103,7 @@ class GMap:
         g._size = self._size
         g.version = self.version
         g._indexes = dict(self._indexes)
+        g._changes = dict(self._changes)
         g.memory_budget = self.memory_budget
         g.embeddings = {
             k: Embedding(e.name, e.type, e.orbit, e.default, e.values.copy(), e.labels, e.version)
@@ -136,6 +149,15 @@ class GMap:
         return np.flatnonzero(self.alive).astype(np.int32)
 
     def _touch(self) -> None:
+        self.version += 1
+
+    def rewritten(self, changed: np.ndarray) -> None:
+        """Bump the topology version after a change of the links of ``changed`` darts (int
+        array: every dart whose alphas changed, created or removed), so that each cell
+        index is then updated from the one before (:func:`~.orbits.update_cell_index`)
+        instead of computed again."""
+        self._changes[self.version] = np.asarray(changed, dtype=np.int64).ravel()
+        self._changes.pop(self.version - KEPT_CHANGES, None)
         self.version += 1
 
     # ------------------------------------------------------------------ dart storage
@@ -304,9 +326,21 @@ class GMap:
         key = self.orbit_type(orbit)
         idx = self._indexes.get(key)
         if idx is None or idx.version != self.version:
-            idx = compute_cell_index(self._alpha, self._alive, self._size, key, self.version)
+            idx = self._updated(idx) if idx is not None else None
+            if idx is None:
+                idx = compute_cell_index(self._alpha, self._alive, self._size, key,
+                                         self.version)
             self._indexes[key] = idx
         return idx
+
+    def _updated(self, old: CellIndex) -> CellIndex | None:
+        """``old`` updated through the changes recorded since its version, or None."""
+        parts = [self._changes.get(v) for v in range(old.version, self.version)]
+        if not parts or any(p is None for p in parts):
+            return None
+        changed = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        return update_cell_index(self._alpha, self._alive, self._size, old, changed,
+                                 self.version)
 
     def one_dart_per_cell(self, orbit: str | Iterable[int]) -> np.ndarray:
         """The representative (smallest) dart of every cell, int32 array (cells,)."""

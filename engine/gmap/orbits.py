@@ -6,7 +6,10 @@ cell index of a type labels every alive dart with the id of its orbit.  Ids are 
 representative dart.  Dead darts get ``-1``.
 
 The labelling is a union-find over the alpha links of the type, compiled with numba
-(cached on disk), so it costs O(darts × |type|) with no Python loop.
+(cached on disk), so it costs O(darts × |type|) with no Python loop.  After a rewrite that
+names the darts whose links changed, :func:`update_cell_index` gives the same index from the
+one before: only the cells that hold a changed dart are labelled again, the others keep
+their darts and representative and are only renumbered (one pass over the darts).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from gmrules.engine.gmap import numba_start
 
 numba_start.start()  # before any numba function is loaded
 
-__all__ = ["CellIndex", "compute_cell_index", "normalize_orbit"]
+__all__ = ["CellIndex", "compute_cell_index", "normalize_orbit", "update_cell_index"]
 
 
 def normalize_orbit(orbit: tuple[int, ...] | list[int], dim: int) -> tuple[int, ...]:
@@ -133,3 +136,99 @@ def compute_cell_index(
     orb = np.asarray(orbit, dtype=np.int64)
     labels, reps = _label_orbits(alpha, alive, orb, size)
     return CellIndex(orbit=orbit, labels=labels, reps=reps, version=version)
+
+
+@nb.njit(cache=True)
+def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
+                     old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray):
+    """:func:`_label_orbits` from the labels before a change: the cells holding a dart of
+    ``changed`` (and new darts) are labelled again, the others keep their darts and only
+    get their new ids.  Returns ``ok = False`` when a link leaves the re-labelled darts or
+    a removed dart's cell is kept (``changed`` misses a dart)."""
+    n_old = old_labels.shape[0]
+    n_cells = old_reps.shape[0]
+    labels = np.full(alpha.shape[1], -1, dtype=np.int32)
+    hit = np.zeros(n_cells + 1, dtype=np.bool_)  # the last slot: darts without a cell
+    hit[n_cells] = True
+    for x in changed:
+        if x < n_old and old_labels[x] >= 0:
+            hit[old_labels[x]] = True
+    redo = np.zeros(size, dtype=np.bool_)
+    todo = np.empty(size, dtype=np.int32)
+    m = 0
+    for d in range(size):
+        lab = old_labels[d] if d < n_old else -1
+        if alive[d]:
+            if hit[lab]:
+                redo[d] = True
+                todo[m] = d
+                m += 1
+        elif lab >= 0 and not hit[lab]:
+            return labels, old_reps, False
+    parent = np.empty(size, dtype=np.int32)
+    for k in range(m):
+        parent[todo[k]] = todo[k]
+    for k in range(m):
+        d = todo[k]
+        for j in range(orbit.shape[0]):
+            e = alpha[orbit[j], d]
+            if e == d:
+                continue
+            if not redo[e]:
+                return labels, old_reps, False
+            rd = _find(parent, d)
+            re = _find(parent, e)
+            if rd < re:  # the root is always the smallest dart of its set
+                parent[re] = rd
+            elif re < rd:
+                parent[rd] = re
+    # ids in the order of representatives: kept cells' and new roots', merged
+    remap = np.full(n_cells + 1, -1, dtype=np.int32)
+    reps = np.empty(n_cells + m, dtype=np.int32)
+    count = 0
+    c = 0
+    for k in range(m + 1):
+        root = todo[k] if k < m else size
+        if k < m and parent[root] != root:
+            continue
+        while c < n_cells and old_reps[c] < root:
+            if not hit[c]:
+                remap[c] = count
+                reps[count] = old_reps[c]
+                count += 1
+            c += 1
+        if k < m:
+            labels[root] = count
+            reps[count] = root
+            count += 1
+    for k in range(m):
+        d = todo[k]
+        labels[d] = labels[_find(parent, d)]
+    for d in range(min(size, n_old)):
+        if alive[d] and not redo[d]:
+            labels[d] = remap[old_labels[d]]
+    return labels, reps[:count].copy(), True
+
+
+def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: CellIndex,
+                      changed: np.ndarray, version: int) -> CellIndex | None:
+    """The cell index after a change of the links of ``changed`` darts, from ``old``: equal
+    to :func:`compute_cell_index` (ids, labels and representatives), cost one pass over the
+    darts plus the union-find of the cells that hold a changed dart.
+
+    Args:
+        alpha, alive, size: as in :func:`compute_cell_index`, after the change.
+        old: the index before it (of the same orbit type).
+        changed: int array of every dart whose links changed, created or removed.
+        version: topology version stored in the result.
+
+    Returns:
+        the index, or None when a link leaves the re-labelled cells (``changed`` was not
+        complete: the caller computes the index from scratch).
+    """
+    orb = np.asarray(old.orbit, dtype=np.int64)
+    labels, reps, ok = _relabel_changed(alpha, alive, orb, size, old.labels, old.reps,
+                                        np.asarray(changed, dtype=np.int64).ravel())
+    if not ok:
+        return None
+    return CellIndex(orbit=old.orbit, labels=labels, reps=reps, version=version)

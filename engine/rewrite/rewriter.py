@@ -11,7 +11,8 @@ Given the rows of the taken matches (:class:`~gmrules.engine.rewrite.matcher.Tak
 3. frees the implicit links a preserved node loses (a label position that becomes ``_``);
 4. writes the right labels (``alpha[lj, X] = X[row of alpha_old[tj, e]]``) and the right
    explicit arcs (loops free the alpha), skipping links that are the same on both sides;
-5. bumps the G-map's topology version once.
+5. bumps the G-map's topology version once, naming the darts whose links changed (the
+   matched, new, removed and freed ones: :meth:`GMap.rewritten`).
 
 Alphas of preserved nodes that the rule does not mention are left as they are.  All writes
 go straight into ``GMap._alpha``.  Frees come before links, so a dart that loses a link to
@@ -136,7 +137,7 @@ def rewrite_topology(gmap: GMap, plan: RulePlan, taken: Taken) -> Rewrite:
         if x != y:
             alpha[i][darts[y]] = darts[x]
     gmap._size = old_size + n_new
-    gmap.version += 1
+    gmap.rewritten(np.concatenate([*darts.values(), deleted, freed]))
     return Rewrite(old_size, base, n_new, darts, deleted, freed)
 
 
@@ -162,25 +163,48 @@ def _majority(old: np.ndarray, new: np.ndarray, cells: np.ndarray, old_size: int
     return pairs[first, 0], pairs[first, 1]
 
 
-def _transfer(emb: Embedding, index: CellIndex, rw: Rewrite) -> np.ndarray:
-    """The values of ``emb`` on ``index`` (see the module docstring), no expressions yet."""
-    old = emb.labels
+@dataclass(frozen=True)
+class _Sources:
+    """Where the values of one orbit type's new cells come from (shared by every embedding
+    on that orbit type with the same labels before the rewrite).
+
+    Attributes:
+        take: int64 (cells,): the old cell whose value each new cell copies (0 if none).
+        fresh: bool (cells,): new cells without an old dart (they get the default).
+        cells: int64 (k,): new cells whose old darts come from several old cells.
+        olds: int64 (k,): the old cell each of them copies (the majority's).
+    """
+
+    take: np.ndarray
+    fresh: np.ndarray
+    cells: np.ndarray
+    olds: np.ndarray
+
+
+def _sources(old: np.ndarray, index: CellIndex, rw: Rewrite, probe: np.ndarray) -> _Sources:
+    """The :class:`_Sources` of ``index``'s cells from the labels ``old`` of before
+    (``probe``: the darts the rewrite matched, created or freed, int64)."""
     new = index.labels
     reps = index.reps.astype(np.int64)
     src = np.full(reps.shape[0], -1, dtype=np.int64)
     inside = reps < old.shape[0]
     src[inside] = old[reps[inside]]  # the smallest dart of a cell is old if it has old darts
     has = src >= 0
-    values = emb.values[np.where(has, src, 0)] if emb.values.shape[0] else \
-        emb.blank(index.count)
-    values[~has] = emb.default
-    probe = np.concatenate([*(rw.darts[n] for n in rw.darts), rw.freed]).astype(np.int64)
     probe = probe[(probe < rw.old_size)]
     probe = probe[(old[probe] >= 0) & (new[probe] >= 0)]
     mixed = probe[old[probe] != src[new[probe]]]
+    cells = olds = np.zeros(0, dtype=np.int64)
     if mixed.size:
         cells, olds = _majority(old, new, np.unique(new[mixed]), rw.old_size)
-        values[cells] = emb.values[olds]
+    return _Sources(np.where(has, src, 0), ~has, cells, olds)
+
+
+def _transfer(emb: Embedding, index: CellIndex, sources: _Sources) -> np.ndarray:
+    """The values of ``emb`` on ``index`` (see the module docstring), no expressions yet."""
+    values = emb.values[sources.take] if emb.values.shape[0] else emb.blank(index.count)
+    values[sources.fresh] = emb.default
+    if sources.cells.size:
+        values[sources.cells] = emb.values[sources.olds]
     return values
 
 
@@ -219,9 +243,15 @@ def update_embeddings(gmap: GMap, rw: Rewrite,
         placed: the same, for the values the rule's placements give (written on cells of
             new darts only, before ``assigned``, so that an explicit expression wins).
     """
+    probe = np.concatenate([*(rw.darts[n] for n in rw.darts), rw.freed]).astype(np.int64)
+    shared: dict[tuple[int, int], tuple[np.ndarray, _Sources]] = {}
     for name, emb in gmap.embeddings.items():
         index = gmap.cell_index(emb.orbit)
-        values = _transfer(emb, index, rw)
+        key = (id(emb.labels), id(index))
+        got = shared.get(key)
+        if got is None or got[0] is not emb.labels:
+            got = shared[key] = (emb.labels, _sources(emb.labels, index, rw, probe))
+        values = _transfer(emb, index, got[1])
         for node, target, vals in placed:
             if target == name:
                 _write(values, index, rw.darts[node], vals, rw.old_size)
