@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from gmrules.engine.compile import dirty as _dirty
 from gmrules.engine.compile.backend_numpy import Inputs, NumpyEvaluator, run_numpy
+from gmrules.engine.compile.grouping import group_by_cell
 from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.embedding import TYPE_SHAPES
 from gmrules.rules import ir
@@ -95,6 +96,21 @@ def _bump(a: np.ndarray) -> None:
 
 # ------------------------------------------------------------------------ topology
 
+_SHARED: weakref.WeakKeyDictionary[GMap, tuple[int, dict[object, Any]]] = \
+    weakref.WeakKeyDictionary()
+
+
+def shared_paths(gmap: GMap, orbit: Sequence[int]) -> dict[object, np.ndarray]:
+    """The dart paths and cell ids gathered from the representatives of ``orbit``'s cells
+    at the G-map's current topology version, shared by every kernel over that orbit type
+    (each gathers them once per version otherwise): path alphas -> darts int64 (rows,),
+    ``("cid", path alphas, orbit type)`` -> cell ids int64 (rows,).  Read only."""
+    got = _SHARED.get(gmap)
+    if got is None or got[0] != gmap.version:
+        got = _SHARED[gmap] = (gmap.version, {})
+    return got[1].setdefault(tuple(orbit), {})
+
+
 class Topology:
     """Everything a kernel needs that only changes with the topology, gathered lazily.
 
@@ -110,17 +126,24 @@ class Topology:
     """
 
     def __init__(self, gmap: GMap, paths: Sequence[ir.Path], roots: Mapping[str, np.ndarray],
-                 n: int | None = None) -> None:
+                 n: int | None = None, shared: dict[object, np.ndarray] | None = None) -> None:
         self.gmap = gmap
         self.version = gmap.version
         arrays = {k: np.asarray(v, dtype=np.int64).ravel() for k, v in roots.items()}
         self.n = n if n is not None else (next(iter(arrays.values())).size if arrays else 1)
         alpha = gmap.alphas
         self.darts: list[np.ndarray] = []
+        self._shared = shared
+        self._keys = [tuple(p.alphas) for p in paths]
         for p in paths:
             d = arrays[p.root]
-            for a in p.alphas:
-                d = alpha[a, d].astype(np.int64)
+            for k, a in enumerate(p.alphas):
+                got = shared.get(p.alphas[:k + 1]) if shared is not None else None
+                if got is None:
+                    got = alpha[a, d].astype(np.int64)
+                    if shared is not None:
+                        shared[p.alphas[:k + 1]] = got
+                d = got
             self.darts.append(d)
         self._cid: dict[tuple[int, tuple[int, ...]], np.ndarray] = {}
         self._red: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[np.ndarray, np.ndarray]] = {}
@@ -133,8 +156,14 @@ class Topology:
         key = (path, orbit)
         got = self._cid.get(key)
         if got is None:
-            labels = self.gmap.cell_index(orbit).labels
-            got = labels[self.darts[path]].astype(np.int64)
+            shared = self._shared
+            common = ("cid", self._keys[path], orbit)
+            got = shared.get(common) if shared is not None else None
+            if got is None:
+                labels = self.gmap.cell_index(orbit).labels
+                got = labels[self.darts[path]].astype(np.int64)
+                if shared is not None:
+                    shared[common] = got
             self._cid[key] = got
         return got
 
@@ -206,10 +235,7 @@ class Topology:
         got = self._wcsr.get(key)
         if got is None:
             tgt = np.concatenate(list(targets)) if targets else np.zeros(0, np.int64)
-            slots = np.argsort(tgt, kind="stable").astype(np.int64)
-            off = np.zeros(cells + 1, dtype=np.int64)
-            np.cumsum(np.bincount(tgt, minlength=cells), out=off[1:])
-            got = (off, slots)
+            got = group_by_cell(tgt, cells)
             self._wcsr[key] = got
         return got
 
@@ -357,7 +383,8 @@ class Kernel:
                 raise KernelError(f"the rule is for a {self.ir.dim}-G-map, not a {gmap.dim}-G-map",
                                   self.ir.name, "dimension")
             reps = gmap.cell_index(self.ir.orbit).reps
-            self._topo = Topology(gmap, self.ir.paths, {self.ir.var: reps})
+            self._topo = Topology(gmap, self.ir.paths, {self.ir.var: reps},
+                                  shared=shared_paths(gmap, self.ir.orbit))
         return self._topo
 
     def _values(self, gmap: GMap) -> dict[str, np.ndarray]:
