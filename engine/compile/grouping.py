@@ -1,8 +1,10 @@
-"""Rows grouped by the cell they reach: a counting sort, O(rows + cells).
+"""Grouping by cell with counting sorts, O(items + cells), no comparison sort of them all.
 
-The same offsets and slots as ``np.argsort(targets, kind="stable")`` with a ``bincount``
-(the slots of one cell ascending), without the comparison sort: after a topology change
-every kernel that writes with ``+=`` groups its contributions again.
+:func:`group_by_cell`: the same offsets and slots as ``np.argsort(targets, kind="stable")``
+with a ``bincount`` (the slots of one cell ascending): after a topology change every kernel
+that writes with ``+=`` groups its contributions again.  :func:`distinct_cells`: the same
+CSR as ``np.unique`` of (orbit, cell) pairs: the cells inside each orbit, which the
+reductions of a kernel gather again after a topology change.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from gmrules.engine.gmap import numba_start
 
 numba_start.start()  # before any numba function is loaded
 
-__all__ = ["group_by_cell"]
+__all__ = ["distinct_cells", "group_by_cell"]
 
 
 @nb.njit(cache=True)
@@ -50,3 +52,59 @@ def group_by_cell(targets: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarr
     if tgt.size and (tgt.min() < 0 or tgt.max() >= cells):
         raise ValueError(f"a target cell outside 0..{cells - 1}")
     return _group(tgt, int(cells))
+
+
+@nb.njit(cache=True)
+def _distinct(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    start = np.zeros(owners + 1, dtype=np.int64)
+    for o in owner:
+        start[o + 1] += 1
+    for o in range(owners):
+        start[o + 1] += start[o]
+    fill = start[:-1].copy()
+    order = np.empty(owner.shape[0], dtype=np.int64)
+    for i in range(owner.shape[0]):
+        order[fill[owner[i]]] = i
+        fill[owner[i]] += 1
+    seen = np.full(cells, -1, dtype=np.int64)
+    off = np.zeros(owners + 1, dtype=np.int64)
+    out = np.empty(owner.shape[0], dtype=np.int64)
+    m = 0
+    for o in range(owners):
+        first = m
+        for k in range(start[o], start[o + 1]):
+            c = cell[order[k]]
+            if seen[c] != o:
+                seen[c] = o
+                out[m] = c
+                m += 1
+        out[first:m].sort()
+        off[o + 1] = m
+    return off, out[:m].copy()
+
+
+def distinct_cells(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct cells of each owner.
+
+    Args:
+        owner: int array (items,), each item's owner in ``0..owners-1``.
+        cell: int array (items,), each item's cell in ``0..cells-1``.
+        owners, cells: how many there are.
+
+    Returns:
+        ``(offsets int64 (owners+1,), cells int64 (pairs,))``: the distinct cells of owner
+        ``o`` are ``cells[offsets[o]:offsets[o+1]]``, ascending.
+
+    Raises:
+        ValueError: an owner or a cell out of range, or arrays of different lengths.
+    """
+    own = np.ascontiguousarray(owner, dtype=np.int64).ravel()
+    got = np.ascontiguousarray(cell, dtype=np.int64).ravel()
+    if own.shape != got.shape:
+        raise ValueError("owner and cell arrays of different lengths")
+    for a, n in ((own, owners), (got, cells)):
+        if a.size and (a.min() < 0 or a.max() >= n):
+            raise ValueError(f"an index outside 0..{n - 1}")
+    return _distinct(own, got, int(owners), int(cells))

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from gmrules.engine.compile import dirty as _dirty
 from gmrules.engine.compile.backend_numpy import Inputs, NumpyEvaluator, run_numpy
-from gmrules.engine.compile.grouping import group_by_cell
+from gmrules.engine.compile.grouping import distinct_cells, group_by_cell
 from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.embedding import TYPE_SHAPES
 from gmrules.rules import ir
@@ -180,14 +180,8 @@ class Topology:
         if got is None:
             io = self.gmap.cell_index(orbit)
             ie = self.gmap.cell_index(cells_of)
-            alive = np.flatnonzero(io.labels >= 0)
-            lo = io.labels[alive].astype(np.int64)
-            le = ie.labels[alive].astype(np.int64)
-            pairs = np.unique(lo * max(ie.count, 1) + le)
-            owner = pairs // max(ie.count, 1)
-            off = np.zeros(io.count + 1, dtype=np.int64)
-            np.cumsum(np.bincount(owner, minlength=io.count), out=off[1:])
-            got = (off, pairs % max(ie.count, 1))
+            alive = io.labels >= 0
+            got = distinct_cells(io.labels[alive], ie.labels[alive], io.count, ie.count)
             self._red[key] = got
         return got
 
