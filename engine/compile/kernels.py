@@ -118,6 +118,10 @@ class Topology:
         gmap: the G-map (held while this object lives).
         paths: the kernel's dart paths.
         roots: darts of each root variable, int arrays (rows,).
+        n: number of rows (default: the roots' length).
+        shared: the paths and cell ids of every kernel over the same cells at this version
+            (:func:`shared_paths`): taken from there, and added to it; None: this object's
+            own.
 
     Attributes:
         n: number of rows.
