@@ -153,30 +153,42 @@ def test_updated_indexes_equal_fresh_ones_after_cuts(
     assert updates
 
 
-TEAR = {"n": 6.0, "tear_strain": 0.05, "dt": 0.005}
+SCENES = {  # a few steps of each, with events in them
+    "tearing_cloth": ({"n": 6.0, "tear_strain": 0.05, "dt": 0.005}, 30, "unsew_faces"),
+    "fracturing_beam": ({"toughness": 1e-3, "ramp": 0.01}, 30, "fracture_split"),
+    "cut_plate": ({}, 130, "cut_separate"),
+    "adaptive_cloth": ({"n": 8.0}, 250, "refine_edge_tri"),
+}
 
 
-def _final(tmp_path: Path, backend: str, fresh: bool, monkeypatch: pytest.MonkeyPatch
-           ) -> Runner:
+def _final(tmp_path: Path, scene: str, backend: str, fresh: bool,
+           monkeypatch: pytest.MonkeyPatch) -> Runner:
+    over, steps, _ = SCENES[scene]
     with monkeypatch.context() as m:
         if fresh:
             m.setattr(GMap, "_updated", lambda self, old: None)
-        runner = Runner(setup_scene(EXAMPLES / "tearing_cloth.rules", overrides=TEAR),
-                        RunOptions(steps=30, backend=backend,
+        runner = Runner(setup_scene(EXAMPLES / f"{scene}.rules", overrides=over),
+                        RunOptions(steps=steps, backend=backend,
                                    out_dir=tmp_path / f"{backend}{fresh}"))
         runner.run()
     return runner
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_a_tearing_run_that_updates_equals_one_that_recomputes(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, backend: str) -> None:
-    updated = _final(tmp_path, backend, False, monkeypatch)
-    fresh = _final(tmp_path, backend, True, monkeypatch)
-    assert updated.report.rules["unsew_faces"].applied > 0
+@pytest.mark.parametrize("scene", sorted(SCENES))
+def test_a_run_that_updates_equals_one_that_recomputes(
+        updates: list[tuple[int, ...]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        scene: str, backend: str) -> None:
+    """Tears, fractures, cuts and splits: the same G-map, embeddings and cell indexes, bit
+    for bit, whether the indexes were updated after each rewrite or computed again."""
+    updated = _final(tmp_path, scene, backend, False, monkeypatch)
+    assert updates  # each compared with the index from scratch by the fixture
+    fresh = _final(tmp_path, scene, backend, True, monkeypatch)
+    assert updated.report.rules[SCENES[scene][2]].applied > 0
     a, b = updated.gmap, fresh.gmap
     assert np.array_equal(a.alphas, b.alphas) and np.array_equal(a.alive, b.alive)
+    assert a.embeddings.keys() == b.embeddings.keys()
     for name, emb in a.embeddings.items():
         assert np.array_equal(emb.values, b.embedding(name).values), name
-    for orbit in _orbits(2):
+    for orbit in _orbits(a.dim):
         assert _same(a.cell_index(orbit), b.cell_index(orbit))
