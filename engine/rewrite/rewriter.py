@@ -173,12 +173,14 @@ class _Sources:
         fresh: bool (cells,): new cells without an old dart (they get the default).
         cells: int64 (k,): new cells whose old darts come from several old cells.
         olds: int64 (k,): the old cell each of them copies (the majority's).
+        same: the cells ``0..same-1`` copy the old cells of the same ids (a block copy).
     """
 
     take: np.ndarray
     fresh: np.ndarray
     cells: np.ndarray
     olds: np.ndarray
+    same: int
 
 
 def _sources(old: np.ndarray, index: CellIndex, rw: Rewrite, probe: np.ndarray) -> _Sources:
@@ -196,12 +198,20 @@ def _sources(old: np.ndarray, index: CellIndex, rw: Rewrite, probe: np.ndarray) 
     cells = olds = np.zeros(0, dtype=np.int64)
     if mixed.size:
         cells, olds = _majority(old, new, np.unique(new[mixed]), rw.old_size)
-    return _Sources(np.where(has, src, 0), ~has, cells, olds)
+    take = np.where(has, src, 0)
+    moved = np.flatnonzero((take != np.arange(take.shape[0])) | ~has)
+    return _Sources(take, ~has, cells, olds, int(moved[0]) if moved.size else take.shape[0])
 
 
 def _transfer(emb: Embedding, index: CellIndex, sources: _Sources) -> np.ndarray:
     """The values of ``emb`` on ``index`` (see the module docstring), no expressions yet."""
-    values = emb.values[sources.take] if emb.values.shape[0] else emb.blank(index.count)
+    if not emb.values.shape[0]:
+        values = emb.blank(index.count)
+    else:
+        same = sources.same
+        values = np.empty((index.count, *emb.values.shape[1:]), dtype=emb.values.dtype)
+        values[:same] = emb.values[:same]
+        values[same:] = emb.values[sources.take[same:]]
     values[sources.fresh] = emb.default
     if sources.cells.size:
         values[sources.cells] = emb.values[sources.olds]
