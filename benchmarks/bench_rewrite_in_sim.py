@@ -66,6 +66,38 @@ The same without ``--threads 1`` (2 numba threads), same time: idle apply 0.988�
 ms Lanczos); the plain step read 24 ms in that run, so its ratios (2.26×, "meets") are the
 load's, not the code's: two spinning numba threads on two busy cores.
 
+After the patching of commit b2779d8..adc6ac5 (cell indexes updated from the one before
+on the cells that hold a changed dart, embeddings on one orbit type sharing their transfer
+sources and copying unmoved cells as a block, ``+=`` contributions and reduction CSRs
+grouped by counting sorts, gathered paths shared by the kernels of one orbit type), the
+same command, interleaved with the baseline (commit 92cf364, from a clone) on the same
+machine, 2026-12-15 16:43 UTC, load average 0.7-0.9 (a second pair ran while the load
+rose, its plain step 1.38 ms; its ratios are the load's)::
+
+                                  before (92cf364)      after
+    plain step                    0.89 ms               0.88 ms
+    tear step                     24.73 ms              21.54 ms
+    the step after it             4.98 ms               3.48 ms
+    tear step / plain step        28.3× [27.1, 28.9]    24.3× [23.4, 27.9]
+    whole tear / plain step       33.1× [31.5, 34.8]    27.3× [26.2, 30.9]  (fails 3)
+    apply (at, match, rewrite,    10.32 ms              7.07 ms
+      transfer)
+    init re-run                   7.16 ms               7.84 ms
+    stability re-estimate         4.16 ms               3.69 ms
+    idle apply                    1.045×                1.037×
+
+Left in the tear step (cProfile, ms of a ~21 ms step): the cell indexes updated, 0.4 ms per
+orbit type (two passes over the 120 000 darts: every cell id after the first changed cell
+moves, since ids follow the smallest dart); the transfer sources and values, ~2 ms; the
+init re-run, ~7.5 ms (numpy back end on the touched rows: per-operation overhead, and the
+kernels' topology, cell ids and reduction CSRs gathered for the new topology, O(rows) each);
+the bound, ~3.7 ms (the derivative kernels' cell ids and rows touching the dirty darts);
+the touched darts, ~1.4 ms (one gather over the darts per orbit type).  In the next step:
+the fused step's arguments gathered again (~1.3 ms) and the last good state's whole copy
+(~0.8 ms).  Each is one or a few O(darts) passes; reaching 3 plain steps needs cell ids that
+stay stable through a rewrite (new ids appended), so that gathered rows are patched instead
+of gathered again.
+
 What the tear costs now: the apply (the rewrite's embedding transfer and the G-map's cell
 indexes recomputed for the new topology, ~4 ms each in the profile), the init re-run (numpy
 back end on the touched rows; its reductions now gather the cells of the touched orbits

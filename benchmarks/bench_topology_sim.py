@@ -52,6 +52,37 @@ UTC; the baseline is the same command on commit f6fb706; the plain step is 3–4
     the rest (the step's items    295.24 ms             270.35 ms
       run one by one after the
       topology changed)
+
+After the patching of commits b2779d8..adc6ac5 (cell indexes updated after a rewrite, the
+reductions' orbit → cell CSRs and the ``+=`` groupings by counting sorts, gathered paths
+shared by the kernels of one orbit type, the embedding transfer shared per orbit type and
+copying unmoved cells as a block), the same commands interleaved with the baseline
+(commit 92cf364, from a clone), 2026-12-15 16:44 UTC, load average 1.0-1.3, two runs each
+for the fracture (the median of the medians shown)::
+
+                                  before (92cf364)      after
+    fracture: plain step          21.4 ms               22.7 ms
+    fracture step                 381.3 ms              192.6 ms
+    the step after it             197.8 ms              109.9 ms
+    fracture step / plain step    17.4×, 18.0×          8.1×, 8.5×
+    whole event / plain step      25.2×, 26.3×          11.8×, 12.3×  (fails 3)
+    apply                         127.5, 124.9 ms       48.7, 46.1 ms
+    init re-run                   19.2, 18.5 ms         19.7, 18.6 ms
+    the rest (the step's items)   222.5, 224.9 ms       118.1, 112.5 ms
+    cut: plain step               1.46 ms               1.41 ms
+    cut step                      19.84 ms              12.38 ms
+    the step after it             3.64 ms               2.57 ms
+    cut step / plain step         13.6×                 8.7×
+    whole event / plain step      14.9×                 9.6×  (fails 3)
+    apply                         13.12 ms              6.30 ms
+
+"The rest" of the fracture step is not the step's items run one by one: they run fused, but
+its fused function gathers its arguments again because the state was just restored into a
+new G-map copy (this half times the event with no step before it; ``lead=0``).  With one
+plain step first the fracture step is ~108 ms against ~234 ms (a cProfile of one event).
+The step after the event still gathers the fused arguments for the new topology, ~80 ms at
+2 threads: the hoisted invariants evaluated again on every row (~25 ms), the reductions'
+CSRs (~35 ms, now by counting sort) and the cell ids of every path.
 """
 
 from __future__ import annotations
