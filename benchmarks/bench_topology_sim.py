@@ -82,7 +82,7 @@ new G-map copy (this half times the event with no step before it; ``lead=0``).  
 plain step first the fracture step is ~108 ms against ~234 ms (a cProfile of one event).
 The step after the event still gathers the fused arguments for the new topology, ~80 ms at
 2 threads: the hoisted invariants evaluated again on every row (~25 ms), the reductions'
-CSRs (~35 ms, now by counting sort) and the cell ids of every path.
+CSRs (~40 ms, now by counting sort) and the cell ids of every path.
 """
 
 from __future__ import annotations
