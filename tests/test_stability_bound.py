@@ -47,38 +47,12 @@ scene cloth {
 """
 
 TETS = """gmap 3
-use "std/mass_spring"
+use "std/fem_tet"
 use "std/mass3d"
 use "std/topology3d"
 param young = 1e5, poisson = 0.3, dt = 1e-5, density = 1000
-embedding dminv : mat3 on volume new default
-embedding vol : float on volume new default
 embedding pick : float on PICK = 0
 
-attribute tet_rest(t: volume) {
-    let x0 = t.rest
-    let dm = transpose(mat3(t.a0.rest - x0, t.a1.a0.rest - x0, t.a2.a1.a0.rest - x0))
-    t.dminv = inv(dm)
-    t.vol = abs(det(dm)) / 6
-}
-
-attribute tet_linear(t: volume) {
-    let x0 = t.pos
-    let ds = transpose(mat3(t.a0.pos - x0, t.a1.a0.pos - x0, t.a2.a1.a0.pos - x0))
-    let F = mul(ds, t.dminv)
-    let eps = (F + transpose(F)) / 2 - I3
-    let mu = young / (2 * (1 + poisson))
-    let lam = young * poisson / ((1 + poisson) * (1 - 2 * poisson))
-    let P = 2 * mu * eps + lam * trace(eps) * I3
-    let H = -t.vol * mul(P, transpose(t.dminv))
-    let h0 = mul(H, vec3(1, 0, 0))
-    let h1 = mul(H, vec3(0, 1, 0))
-    let h2 = mul(H, vec3(0, 0, 1))
-    t.a0.force += h0
-    t.a1.a0.force += h1
-    t.a2.a1.a0.force += h2
-    t.force -= h0 + h1 + h2
-}
 scene box {
     mesh box(2, 2, 1, size=(0.2, 0.2, 0.1), kind="tet")
     init { rest_state; tet_rest; corner_mass; lump_mass }
