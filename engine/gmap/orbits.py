@@ -90,6 +90,17 @@ def _find(parent: np.ndarray, x: int) -> int:
 
 
 @nb.njit(cache=True)
+def _union(parent: np.ndarray, d: int, e: int) -> None:
+    """Join the sets of darts d and e; the root is always the smallest dart of its set."""
+    rd = _find(parent, d)
+    re = _find(parent, e)
+    if rd < re:
+        parent[re] = rd
+    elif re < rd:
+        parent[rd] = re
+
+
+@nb.njit(cache=True)
 def _label_orbits(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int):
     parent = np.arange(size, dtype=np.int32)
     for d in range(size):
@@ -99,12 +110,7 @@ def _label_orbits(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size:
             e = alpha[orbit[k], d]
             if e == d:
                 continue
-            rd = _find(parent, d)
-            re = _find(parent, e)
-            if rd < re:  # the root is always the smallest dart of its set
-                parent[re] = rd
-            elif re < rd:
-                parent[rd] = re
+            _union(parent, d, e)
     labels = np.full(alpha.shape[1], -1, dtype=np.int32)
     count = 0
     for d in range(size):
@@ -176,12 +182,7 @@ def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, si
                 continue
             if not redo[e]:
                 return labels, old_reps, False
-            rd = _find(parent, d)
-            re = _find(parent, e)
-            if rd < re:  # the root is always the smallest dart of its set
-                parent[re] = rd
-            elif re < rd:
-                parent[rd] = re
+            _union(parent, d, e)
     # ids in the order of representatives: kept cells' and new roots', merged
     remap = np.full(n_cells + 1, -1, dtype=np.int32)
     reps = np.empty(n_cells + m, dtype=np.int32)
