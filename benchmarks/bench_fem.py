@@ -29,13 +29,16 @@ tet), clamped at x = 0, E = 1e7 Pa, ν = 0.3, ρ = 1000 kg/m³, gravity -9.81 m/
    beam: Newton iterations, linear solves, the linear solver and the time (median of
    ``--implicit-repeat`` steps after the run's first, each from rest), broken down as in 2;
    with ``--implicit-direct`` also with every linear solve direct (``integrate
-   implicit_euler(direct_max=10000000)``; by default CG above 1000 free dofs).
+   implicit_euler(direct_max=10000000)``; by default CG above 1000 free dofs), with
+   ``--implicit-jacobi`` also with CG preconditioned by Jacobi only, alternated twice with
+   the default (Jacobi, then IC(0) once Jacobi needs more than ``JACOBI_ITERS``).
 
 The machine is shared: the load average is printed before and after.
 
 Run:  python benchmarks/bench_fem.py [--beams 25x10x20,50x20x20] [--static-beams B,...]
       [--threads N] [--pairs 15] [--block 10] [--repeat 5] [--implicit-repeat 3]
-      [--implicit-direct] [--skip explicit,static,implicit] [--quick]   (--quick: one small beam)
+      [--implicit-direct] [--implicit-jacobi] [--skip explicit,static,implicit]
+      [--quick]   (--quick: one small beam)
       GMRULES_CACHE=/path keeps the compiled kernels between runs (the first compile of
       the derivative kernels takes 10–60 s).
 
@@ -360,6 +363,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--implicit-repeat", type=int, default=3, help="implicit steps timed")
     p.add_argument("--implicit-direct", action="store_true",
                    help="also the implicit step with every solve direct (direct_max=1e7)")
+    p.add_argument("--implicit-jacobi", action="store_true",
+                   help="also the implicit step with CG preconditioned by Jacobi only, "
+                        "alternated twice with the default (Jacobi, then IC(0))")
     p.add_argument("--check-steps", type=int, default=100)
     p.add_argument("--implicit-factor", type=float, default=1000.0)
     p.add_argument("--threads", type=int, default=0,
@@ -413,11 +419,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"\n3. one implicit Euler step (tet_corotational) from rest on "
                   f"box({'x'.join(map(str, dims))}), dt = {args.implicit_factor * limit:.3g} s"
                   f" ({args.implicit_factor:g}× the explicit limit {limit:.3g} s):")
-            variants = ["implicit_euler"] + (["implicit_euler(direct_max=10000000)"]
-                                             if args.implicit_direct else [])
-            for integ in variants:
-                m = implicit(folder, dims, limit, args, threads, integ)  # type: ignore[arg-type]
-                print(f"  integrate {integ}: solver (first step) {m['first']}; max "
+            variants = [("implicit_euler", False)]
+            if args.implicit_jacobi:
+                variants = [("implicit_euler", False), ("implicit_euler", True)] * 2
+            if args.implicit_direct:
+                variants.append(("implicit_euler(direct_max=10000000)", False))
+            for integ, jacobi in variants:
+                saved = solvers.JACOBI_ITERS
+                solvers.JACOBI_ITERS = solvers.CG_MAXITER if jacobi else saved
+                try:
+                    m = implicit(folder, dims, limit, args, threads,  # type: ignore[arg-type]
+                                 integ)
+                finally:
+                    solvers.JACOBI_ITERS = saved
+                label = f"{integ}, Jacobi only" if jacobi else integ
+                print(f"  integrate {label}: solver (first step) {m['first']}; max "
                       f"displacement {m['disp']:.3e} m")
                 print(f"    median of {args.implicit_repeat}: {m['total']:.3f} s (min "
                       f"{m['min']:.3f}; derived Jacobian {m['jacobian']:.3f} s in "
