@@ -6,6 +6,7 @@ computes them again after each rewrite."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,6 +21,7 @@ from gmrules.engine.rewrite.apply import apply_rule, load_rules
 from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.runner import Runner
 from gmrules.engine.run.scene import setup_scene
+from gmrules.rules import ast
 from gmrules.testing.rules import check_rule
 from test_cut import _random_cut_data
 from test_fracture import _random_fracture_data
@@ -137,8 +139,19 @@ CASES = [(p, n, d, f) for p, d, f in RULES for n in load_rules(p).rules
 def test_updated_indexes_equal_fresh_ones_on_random_gmaps(
         updates: list[tuple[int, ...]], path: str, name: str, dim: int, prepare: object) -> None:
     kwargs = {"prepare": prepare} if prepare is not None else {}
-    check_rule(name, load_rules(path), dim=dim, max_examples=8, max_cells=8, **kwargs)
+    check_rule(name, _any_flip(load_rules(path)), dim=dim, max_examples=8, max_cells=8,
+               **kwargs)
     assert updates  # the embeddings' indexes were updated after each rewrite
+
+
+def _any_flip(symbols):
+    """The program with ``flip_min`` (the flips' quality guard, when it declares it) below
+    any flip_quality, so that the flips of random G-maps, whose positions are random, are
+    made: what is tested here is the indexes after a rewrite, not the guard."""
+    if "flip_min" not in symbols.params:
+        return symbols
+    low = ast.Param("flip_min", ast.Num(-1e300, "-1e300"))
+    return dataclasses.replace(symbols, params={**symbols.params, "flip_min": low})
 
 
 @pytest.mark.parametrize(("name", "dim"), [("std/cut2d", 2), ("std/cut3d", 3)])
