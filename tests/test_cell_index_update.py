@@ -187,8 +187,14 @@ def _final(tmp_path: Path, scene: str, backend: str, fresh: bool,
     return runner
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
-@pytest.mark.parametrize("scene", sorted(SCENES))
+# the cut plate on numba is the slowest pair of runs (about 40 s cold on 2 busy cores): its
+# numpy twin stays in the default run
+RUNS = [pytest.param(scene, backend, marks=pytest.mark.slow)
+        if (scene, backend) == ("cut_plate", "numba") else (scene, backend)
+        for scene in sorted(SCENES) for backend in ("numba", "numpy")]
+
+
+@pytest.mark.parametrize(("scene", "backend"), RUNS)
 def test_a_run_that_updates_equals_one_that_recomputes(
         updates: list[tuple[int, ...]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         scene: str, backend: str) -> None:
