@@ -14,12 +14,11 @@ to 1e-12 of the displacement.
 from __future__ import annotations
 
 import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
+from bench_modules import bench_module
 from fem_reference import lame, tet_forces
 from gmrules.engine.mesh.generators import box_cells
 
@@ -27,17 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 E, NU = 1.0e6, 0.3
 SIZE = (0.6, 0.45, 0.3)
 H = 0.15  # the box's hex edge (m)
-
-
-def _bench(name: str) -> ModuleType:
-    """A module of ``benchmarks/`` (not a package)."""
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +36,7 @@ def box() -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_numpy_forces_match_the_qr_reference(box) -> None:
-    hand = _bench("hand_fem")
+    hand = bench_module("hand_fem")
     rest, tets = box
     x = rest + np.random.default_rng(3).normal(scale=0.1 * H, size=rest.shape)
     dminv, vol = hand.rest_data(rest, tets)
@@ -59,7 +47,7 @@ def test_numpy_forces_match_the_qr_reference(box) -> None:
 
 
 def test_numpy_forces_vanish_under_a_rigid_rotation(box) -> None:
-    hand = _bench("hand_fem")
+    hand = bench_module("hand_fem")
     rest, tets = box
     c, s = np.cos(0.7), np.sin(0.7)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ \
@@ -71,7 +59,7 @@ def test_numpy_forces_vanish_under_a_rigid_rotation(box) -> None:
 
 
 def test_numpy_step_is_symplectic_euler(box) -> None:
-    hand = _bench("hand_fem")
+    hand = bench_module("hand_fem")
     rest, tets = box
     rng = np.random.default_rng(5)
     x = rest + rng.normal(scale=0.05 * H, size=rest.shape)
@@ -98,10 +86,10 @@ PEERS = [pytest.param(name, marks=pytest.mark.skipif(
 @pytest.mark.slow
 @pytest.mark.parametrize("peer", PEERS)
 def test_peer_cloth_and_beam_step_like_the_numpy_references(peer: str, box) -> None:
-    mod = _bench(peer)
+    mod = bench_module(peer)
     if hasattr(mod, "init"):
         mod.init(1)
-    ref = _bench("cloth_reference")
+    ref = bench_module("cloth_reference")
     h = 0.1
     grid = np.stack(np.meshgrid(np.arange(6) * h, np.arange(5) * h, indexing="ij"), -1)
     pos = np.concatenate([grid.reshape(-1, 2), np.zeros((30, 1))], axis=1)
@@ -116,7 +104,7 @@ def test_peer_cloth_and_beam_step_like_the_numpy_references(peer: str, box) -> N
     assert disp > 1e-4
     assert np.abs(peer_cloth.positions() - model.x).max() <= 1e-12 * disp
 
-    hand = _bench("hand_fem")
+    hand = bench_module("hand_fem")
     rest, tets = box
     dminv, vol = hand.rest_data(rest, tets)
     mass, fixed = np.full(rest.shape[0], 0.5), rest[:, 0] < 1e-9

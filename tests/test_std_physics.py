@@ -9,13 +9,12 @@ or from grid coordinates, and are matched to G-map vertices by position.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_modules import bench_module
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.generators import grid_cells
 from gmrules.engine.run import bridge
@@ -32,18 +31,6 @@ from gmrules.physics.springs import eval_springs
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ("numba", "numpy")
 RTOL = 1e-12
-
-
-def _reference_module():
-    """``benchmarks/cloth_reference.py`` (benchmarks is not a package)."""
-    name = "cloth_reference"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -260,7 +247,7 @@ def test_edge_spring_vs_eval_springs(tmp_path: Path, backend: str) -> None:
     setup.gmap.set_values("vel", v)
     setup.gmap.set_values("force", np.zeros_like(x))
     _run(setup, ["spring"], backend)
-    i, j = _reference_module().provot_springs(rest, 0.1)["stretch"]
+    i, j = bench_module("cloth_reference").provot_springs(rest, 0.1)["stretch"]
     want = eval_springs(x, v, i, j, 120.0, np.linalg.norm(rest[j] - rest[i], axis=1), 0.3)
     got = np.asarray(setup.gmap.values("force"))
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12 * np.abs(want).max())
@@ -271,7 +258,7 @@ def test_provot_forces_vs_reference(tmp_path: Path, backend: str) -> None:
     """``spring + shear + bend`` on a perturbed grid equal the numpy Provot reference (springs
     found from grid coordinates): every stretch, shear and bend spring is there exactly once.
     Internal forces sum to zero."""
-    ref = _reference_module()
+    ref = bench_module("cloth_reference")
     hsp, kd = 0.1, 0.2
     setup = _provot_setup(tmp_path, 6, 5, hsp, kd)
     _run(setup, ["rest_state", "edge_springs_constant", "corner_mass", "lump_mass"], backend)
@@ -310,7 +297,7 @@ def test_strain_limit_reduces_overstretch(tmp_path: Path, backend: str) -> None:
     x = rest.copy()
     x[:, 1] = 0.4 - 1.4 * (0.4 - rest[:, 1])  # 40 % stretch along y, top row fixed
     g.set_values("pos", x)
-    i, j = _reference_module().provot_springs(rest, 0.1)["stretch"]
+    i, j = bench_module("cloth_reference").provot_springs(rest, 0.1)["stretch"]
     l0 = np.linalg.norm(rest[j] - rest[i], axis=1)
 
     def strain(p: np.ndarray) -> np.ndarray:
@@ -443,7 +430,7 @@ def test_strain_limit_corrects_velocities(tmp_path: Path, backend: str,
     v = rng.standard_normal(rest.shape)
     for name, val in (("fixed", fixed), ("mass", m), ("pos", x), ("vel", v)):
         g.set_values(name, val)
-    i, j = _reference_module().provot_springs(rest, 0.1)["stretch"]
+    i, j = bench_module("cloth_reference").provot_springs(rest, 0.1)["stretch"]
     l0 = np.linalg.norm(rest[j] - rest[i], axis=1)
     over = np.linalg.norm(x[j] - x[i], axis=1) > 1.1 * l0
     assert over.sum() > 10 and (~over).sum() > 10  # both kinds of edges are exercised

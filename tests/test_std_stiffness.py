@@ -10,32 +10,19 @@ parsed and compared with the same closed forms, so that neither can drift.
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pytest
+from bench_modules import bench_module
 from gmrules.engine.mesh.generators import box_cells, grid_cells
 from gmrules.engine.run import bridge
 from gmrules.engine.run.scene import SceneSetup, setup_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 E, NU, T = 1000.0, 0.3, 1.0e-3  # Pa, -, m (the std files' defaults are overridden below)
-
-
-def _table():
-    """``benchmarks/stiffness_table.py`` (benchmarks is not a package)."""
-    name = "stiffness_table"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
 
 
 def _setup(tmp_path: Path, lib: str, mesh: str, dim: int = 2) -> SceneSetup:
@@ -248,7 +235,7 @@ def test_measured_cells_match_closed_forms(formula: int, lattice: str, case: str
                                            nu: float) -> None:
     """The table's measurement on small patches (numpy back end) equals the closed forms:
     Bravais lattices with element-owned springs are exact at any size."""
-    st = _table()
+    st = bench_module("stiffness_table")
     lat = getattr(st, lattice)
     e_eff, nu_eff = st.measure(st.FORMULAS[formula], lat, 3 if lat.dim == 3 else 6, nu,
                                backend="numpy")
@@ -260,7 +247,7 @@ def test_measured_cells_match_closed_forms(formula: int, lattice: str, case: str
 def test_alternating_diagonals_and_provot_are_approximate() -> None:
     """Alternating diagonals stiffen van Gelder's lattice by ~19 % (ν_eff ≈ 0.2); Provot's
     edge-owned springs approach the infinite-lattice 1.553 ks, 0.294 from above."""
-    st = _table()
+    st = bench_module("stiffness_table")
     e, v = st.measure(st.FORMULAS[0], st.ALTERNATE, 8, 0.3, backend="numpy")
     assert 1.15 < e < 1.25 and 0.15 < v < 0.25
     e, v = st.measure(st.PROVOT, st.SQUARES, 8, 0.0, backend="numpy")
