@@ -14,7 +14,6 @@ to 1e-12 of the displacement.
 from __future__ import annotations
 
 import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +21,6 @@ from bench_modules import bench_module
 from fem_reference import lame, tet_forces
 from gmrules.engine.mesh.generators import box_cells
 
-ROOT = Path(__file__).resolve().parents[1]
 E, NU = 1.0e6, 0.3
 SIZE = (0.6, 0.45, 0.3)
 H = 0.15  # the box's hex edge (m)

@@ -28,7 +28,6 @@ from gmrules.physics.mass import (
 from gmrules.physics.materials import flechon_quad, van_gelder_triangle
 from gmrules.physics.springs import eval_springs
 
-ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ("numba", "numpy")
 RTOL = 1e-12
 
