@@ -57,16 +57,7 @@ def group_by_cell(targets: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarr
 @nb.njit(cache=True)
 def _distinct(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int
               ) -> tuple[np.ndarray, np.ndarray]:
-    start = np.zeros(owners + 1, dtype=np.int64)
-    for o in owner:
-        start[o + 1] += 1
-    for o in range(owners):
-        start[o + 1] += start[o]
-    fill = start[:-1].copy()
-    order = np.empty(owner.shape[0], dtype=np.int64)
-    for i in range(owner.shape[0]):
-        order[fill[owner[i]]] = i
-        fill[owner[i]] += 1
+    start, order = _group(owner, owners)
     seen = np.full(cells, -1, dtype=np.int64)
     off = np.zeros(owners + 1, dtype=np.int64)
     out = np.empty(owner.shape[0], dtype=np.int64)
