@@ -210,10 +210,15 @@ class StepItems:
         before left; then the init items re-run once on the union of the touched cells, and
         the stable time step is estimated again."""
         dirty: np.ndarray | None = None
-        before = momentum(self.gmap) if self._may_rewrite(item) \
-            and not sets_velocity(p.rule for p in item.applies) else None
+        snap = not sets_velocity(p.rule for p in item.applies)
+        before = None  # the momentum before the first rewrite: taken only if one may come
         for part in item.applies:
-            touched = self._apply_one(part, tested=dirty is None)
+            tested = dirty is None
+            if self._skipped(part, tested):
+                continue
+            if snap and tested and before is None:
+                before = momentum(self.gmap)
+            touched = self._apply_one(part, tested)
             if touched is None:
                 continue
             mask = touched_darts(self.gmap, touched)
@@ -230,15 +235,20 @@ class StepItems:
         self._check_finite(item.name, self.gmap.embeddings)
         self._stability_after_rewrite(dirty)
 
-    def _may_rewrite(self, item: PlanItem) -> bool:
-        """False when every rule of the event has an ``at`` the step tested, and it holds
-        nowhere or only on candidates known not to match (so nothing will be rewritten)."""
-        return any(p.selected_by is None or self._may_match(p, self.gmap.values(p.selected_by))
-                   for p in item.applies)
-
-    def _may_match(self, part: PlanItem, selected: np.ndarray) -> bool:
+    def _skipped(self, part: PlanItem, tested: bool) -> bool:
+        """Count the rule as called and True when the step's test of its ``at`` (valid:
+        ``tested``) selected nothing, or only candidates known not to match at this
+        topology, so that the rewriter would do nothing (once the rule's "matched nothing"
+        check is settled: :meth:`_warn_no_match`)."""
         assert part.rule is not None
-        return bool(selected.any()) and selection_may_match(self.gmap, part.rule, selected)
+        if not (part.selected_by and tested) or (
+                part.rule.guard is None and id(part) not in self._no_match_settled):
+            return False
+        selected = self.gmap.values(part.selected_by)
+        if selected.any() and selection_may_match(self.gmap, part.rule, selected):
+            return False
+        self._count(part.name, 0, time.perf_counter())
+        return True
 
     def _stability_after_rewrite(self, dirty: np.ndarray) -> None:
         """Bound the stable time step on the rows the rewrite touched (``dirty``: bool
@@ -290,11 +300,6 @@ class StepItems:
         t0 = time.perf_counter()
         selected = self.gmap.values(part.selected_by) if part.selected_by and tested \
             else None
-        if selected is not None and (part.rule.guard is not None
-                                     or id(part) in self._no_match_settled) \
-                and not self._may_match(part, selected):
-            self._count(part.name, 0, t0)  # nothing selected that could match
-            return None
         rep = bridge.apply_topological(self.gmap, part.rule, self.setup.symbols,
                                        getattr(node, "mode", "all"), getattr(node, "at", None),
                                        self.kernel_params(), selected)
