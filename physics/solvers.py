@@ -36,7 +36,7 @@ import numpy.typing as npt
 from gmrules.physics.ichol import ichol0
 
 __all__ = ["DIRECT_MAX", "MAXITER", "TOL", "Linearisation", "SolveError", "SolveStats",
-           "Solver", "System", "backward_euler", "free_dofs", "linear_solve", "linear_solver",
+           "Solver", "System", "backward_euler", "free_dofs", "linear_solver",
            "static_solve"]
 
 ArrayF = npt.NDArray[np.float64]
@@ -244,12 +244,6 @@ def linear_solver(a: Any, stats: SolveStats, direct_max: int = DIRECT_MAX) -> So
         factor = _factor(a, stats)
         return lambda b, atol: factor(b)
     return _Iterative(a, stats, _jacobi(a))
-
-
-def linear_solve(a: Any, b: ArrayF, stats: SolveStats, direct_max: int = DIRECT_MAX,
-                 atol: float = 0.0) -> ArrayF:
-    """Solve ``a x = b`` once with :func:`linear_solver`."""
-    return linear_solver(a, stats, direct_max)(b, atol)
 
 
 def _size(x: ArrayF) -> float:
