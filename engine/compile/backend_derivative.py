@@ -51,10 +51,11 @@ from gmrules.rules.derivatives import CallRule, NotDifferentiable, Tangent, call
 
 if TYPE_CHECKING:
     from gmrules.engine.compile.kernels import Kernel, Topology
+    from gmrules.engine.compile.topology import RowsTopology
     from gmrules.engine.gmap import GMap
 
 __all__ = ["DERIVATIVE_ERRORS", "DerivativeProgram", "NoDerivativeError", "abs_row_sums",
-           "rows_touching", "scatter_add", "store_cells", "wrt_cells"]
+           "scatter_add", "store_cells", "wrt_cells"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -63,19 +64,6 @@ def scatter_add(data: np.ndarray, where: np.ndarray, values: np.ndarray) -> None
     float64 values of where's size): the assembly of blocks into a matrix's data."""
     for j in range(where.size):
         data[where[j]] += values[j]
-
-
-@numba.njit(cache=True, nogil=True)
-def rows_touching(cells: np.ndarray, mask: np.ndarray, out: np.ndarray) -> None:
-    """``out[r] |= any(mask[cells[j, r]] for j)``: the rows (bool (n,)) one of whose cells
-    (int64 (J, n) cell ids) ``mask`` (bool (cells,)) holds."""
-    nj, n = cells.shape
-    for r in range(n):
-        if not out[r]:
-            for j in range(nj):
-                if mask[cells[j, r]]:
-                    out[r] = True
-                    break
 
 
 @numba.njit(cache=True, nogil=True)
@@ -347,14 +335,26 @@ class DerivativeProgram:
                                      _ids(self.ir, self.cells, topo))
         return got
 
+    def cell_ids_at(self, topo: Topology, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`cell_ids` at some rows only (row ids, int64 (m,), gathered in ``topo``):
+        int64 (S, m) targets, (K, m) reads."""
+        return (store_cells(self.ir, self.target, topo, rows),
+                _ids(self.ir, self.cells, topo, rows))
+
 
     def run(self, kernel: Kernel, gmap: GMap, params: dict[str, float] | None,
-            out: np.ndarray | None = None, rows: np.ndarray | None = None) -> np.ndarray:
+            out: np.ndarray | None = None, rows: np.ndarray | None = None,
+            topo: RowsTopology | None = None) -> np.ndarray:
         """The blocks of every row, float64 (n, S, T, K, M), at the G-map's current values
         (``kernel``: the rule's compiled kernel, whose gathered topology, parameters and
         hoisted values are used); with ``rows`` (int64 (m,), row ids), those rows' blocks
-        only, (m, S, T, K, M) in the order of ``rows``."""
-        topo, values, prm, hoisted = kernel.inputs(gmap, params)
+        only, (m, S, T, K, M) in the order of ``rows``, from the topology gathered at
+        those rows alone (``topo``, a :class:`~.topology.RowsTopology` holding them, or
+        gathered here)."""
+        if rows is None:
+            topo, values, prm, hoisted = kernel.inputs(gmap, params)
+        else:
+            topo, values, prm, hoisted = kernel.inputs_at(gmap, rows, params, topo)
         subset = rows is not None
         shape = (topo.n if rows is None else rows.size, *self.shape)
         if out is None or out.shape != shape:
@@ -379,18 +379,24 @@ class DerivativeProgram:
         return out
 
 
-def _ids(k: ir.KernelIR, cells: list[tuple[int, tuple[int, ...]]], topo: Topology
-         ) -> np.ndarray:
-    """The cell ids of (path, orbit) pairs for every row, int64 (len(cells), n)."""
-    rows = np.arange(topo.n, dtype=np.int64)
-    out = np.empty((len(cells), topo.n), dtype=np.int64)
+def _ids(k: ir.KernelIR, cells: list[tuple[int, tuple[int, ...]]], topo: Topology,
+         rows: np.ndarray | None = None) -> np.ndarray:
+    """The cell ids of (path, orbit) pairs for every row, int64 (len(cells), n); with
+    ``rows`` (row ids, int64 (m,)), at those rows only, (len(cells), m)."""
+    at = np.arange(topo.n, dtype=np.int64) if rows is None else rows
+    out = np.empty((len(cells), at.size), dtype=np.int64)
     for j, (path, orbit) in enumerate(cells):
-        out[j] = rows if is_row_cell(k, path, orbit) else topo.cid(path, orbit)
+        if is_row_cell(k, path, orbit):
+            out[j] = at
+        else:
+            cid = topo.cid(path, orbit)
+            out[j] = cid if rows is None else cid[rows]
     return out
 
 
-def store_cells(k: ir.KernelIR, target: str, topo: Topology) -> np.ndarray:
+def store_cells(k: ir.KernelIR, target: str, topo: Topology, rows: np.ndarray | None = None
+                ) -> np.ndarray:
     """The cell each row's stores into embedding ``target`` write, in store order, int64
-    (S, n)."""
+    (S, n); with ``rows``, (S, m) at those rows only."""
     orbit = k.emb_type(target)[1]
-    return _ids(k, [(w.path, orbit) for w in k.stores if w.emb == target], topo)
+    return _ids(k, [(w.path, orbit) for w in k.stores if w.emb == target], topo, rows)

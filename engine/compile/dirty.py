@@ -16,22 +16,22 @@ reads).  For one kernel:
   scheduler gives the reset cells that item's value first, re-running its rows that write
   them with only those writes admitted (:func:`plan_into`).
 
-Everything is vectorised over darts, rows and cells (boolean masks and fancy indexing).
+The rows are found from the dirty darts (:mod:`.reach`) and gathered alone
+(:class:`~.topology.RowsTopology`): a re-run costs the rows it runs, not the mesh.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
+from gmrules.engine.compile.reach import orbit_closure, rows_ending_at, rows_holding
+from gmrules.engine.compile.topology import RowsTopology, reductions
 from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap.sets import union
 from gmrules.rules import ir
 
-if TYPE_CHECKING:
-    from gmrules.engine.compile.kernels import Topology
-
-__all__ = ["ACCUMULATE", "Rerun", "cell_mask", "dirty_rows", "plan_into", "plan_rerun",
+__all__ = ["ACCUMULATE", "Rerun", "dirty_rows", "plan_into", "plan_rerun", "writers",
            "written_cells"]
 
 ACCUMULATE = frozenset({"+=", "-=", "min=", "max="})
@@ -48,69 +48,63 @@ class Rerun:
             (target cells,): the target cells an accumulating store may write.
         reset: embedding name -> bool array (cells,): the cells to reset to the default
             before running.
+        topo: the kernel's topology gathered at ``rows``.
     """
 
     rows: np.ndarray
     admit: list[np.ndarray | None]
     reset: dict[str, np.ndarray]
+    topo: RowsTopology
 
 
-def cell_mask(gmap: GMap, orbit: tuple[int, ...], dirty: np.ndarray) -> np.ndarray:
-    """Cells of type ``orbit`` that hold a dirty dart: bool array (cells,).
-
-    Args:
-        dirty: bool array (gmap.size,) over darts.
-    """
-    index = gmap.cell_index(orbit)
-    labels = index.labels[: dirty.size][dirty]
-    mark = np.zeros(index.count, dtype=bool)
-    mark[labels[labels >= 0]] = True
-    return mark
-
-
-def _reductions(kernel: ir.KernelIR) -> set[tuple[int, tuple[int, ...]]]:
-    """(path, orbit) of every reduction the kernel evaluates."""
-    roots = [*kernel.lets, *(w.value for w in kernel.stores), *kernel.hoisted]
-    if kernel.guard is not None:
-        roots.append(kernel.guard)
-    return {(n.path, n.orbit) for r in roots for n in ir.walk(r) if isinstance(n, ir.Reduce)}
+def dirty_rows(kernel: ir.KernelIR, gmap: GMap, darts: np.ndarray) -> np.ndarray:
+    """The rows that read one of the dirty ``darts`` (alive darts, int array; see the module
+    docstring), found from the darts (:mod:`.reach`): ascending int64 row ids."""
+    orbit = kernel.orbit
+    parts = [rows_holding(gmap, orbit, darts)]
+    parts += [rows_ending_at(gmap, orbit, p.alphas, darts) for p in kernel.paths if p.alphas]
+    for path, red in reductions(kernel):
+        held = orbit_closure(gmap, darts, red)
+        parts.append(rows_ending_at(gmap, orbit, kernel.paths[path].alphas, held))
+    return union(*parts)
 
 
-def dirty_rows(kernel: ir.KernelIR, topo: Topology, gmap: GMap, dirty: np.ndarray
-               ) -> np.ndarray:
-    """Bool array (rows,): the rows that read a dirty dart (see the module docstring)."""
-    rows = cell_mask(gmap, kernel.orbit, dirty)
-    for darts in topo.darts:
-        rows |= dirty[darts]
-    for path, orbit in sorted(_reductions(kernel)):
-        rows |= cell_mask(gmap, orbit, dirty)[topo.cid(path, orbit)]
-    return rows
+def writers(kernel: ir.KernelIR, gmap: GMap, stores: list[ir.Write], orbit: tuple[int, ...],
+             darts: np.ndarray) -> np.ndarray:
+    """The rows whose ``stores`` (into one embedding of type ``orbit``) land in the cells
+    holding ``darts`` (int array): int64 row ids, with repeats."""
+    held = orbit_closure(gmap, darts, orbit)
+    parts = [rows_ending_at(gmap, kernel.orbit, kernel.paths[w.path].alphas, held)
+             for w in stores]
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
 
 
-def plan_rerun(kernel: ir.KernelIR, topo: Topology, gmap: GMap,
-               orbits: dict[str, tuple[int, ...]], dirty: np.ndarray) -> Rerun:
+def plan_rerun(kernel: ir.KernelIR, gmap: GMap, orbits: dict[str, tuple[int, ...]],
+               darts: np.ndarray) -> Rerun:
     """The rows to run, the admitted targets and the cells to reset (module docstring).
 
     Args:
         kernel: the kernel's IR.
-        topo: its gathered :class:`~gmrules.engine.compile.kernels.Topology`.
         orbits: embedding name -> orbit type.
-        dirty: bool array (gmap.size,) over darts.
+        darts: the dirty darts, int array (alive darts).
     """
-    run = dirty_rows(kernel, topo, gmap, dirty)
+    rows = dirty_rows(kernel, gmap, darts)
+    topo = RowsTopology(gmap, kernel, rows)
     acc = [w for w in kernel.stores if w.op in ACCUMULATE]
     rebuilt: dict[str, np.ndarray] = {}
-    for w in acc:
-        target = topo.cid(w.path, orbits[w.emb])
-        mark = rebuilt.setdefault(w.emb, np.zeros(gmap.cell_index(orbits[w.emb]).count, bool))
-        mark[target[run]] = True
-    for w in acc:
-        run |= rebuilt[w.emb][topo.cid(w.path, orbits[w.emb])]
+    for name in dict.fromkeys(w.emb for w in acc):
+        orbit = orbits[name]
+        into = [w for w in acc if w.emb == name]
+        mark = rebuilt[name] = np.zeros(gmap.cell_index(orbit).count, dtype=bool)
+        for w in into:
+            mark[topo.cid(w.path, orbit)[rows]] = True
+        seeds = np.concatenate([topo.darts[w.path][rows] for w in into])
+        topo.fill(writers(kernel, gmap, into, orbit, seeds))
     admit = [rebuilt[w.emb] if w.op in ACCUMULATE else None for w in kernel.stores]
-    return Rerun(np.flatnonzero(run), admit, rebuilt)
+    return Rerun(topo.rows, admit, rebuilt, topo)
 
 
-def plan_into(kernel: ir.KernelIR, topo: Topology, orbits: dict[str, tuple[int, ...]],
+def plan_into(kernel: ir.KernelIR, gmap: GMap, orbits: dict[str, tuple[int, ...]],
               name: str, cells: np.ndarray) -> Rerun:
     """The rows whose writes into embedding ``name`` land in ``cells``, with only those
     writes admitted (every other store is blocked: its values are already current).
@@ -118,24 +112,24 @@ def plan_into(kernel: ir.KernelIR, topo: Topology, orbits: dict[str, tuple[int, 
     Args:
         cells: bool array (cells of ``name``'s orbit,): the cells to rewrite.
     """
-    run = np.zeros(topo.n, dtype=bool)
-    admit: list[np.ndarray | None] = []
-    for w in kernel.stores:
-        if w.emb == name:
-            run |= cells[topo.cid(w.path, orbits[name])]
-            admit.append(cells)
-        else:
-            admit.append(np.zeros(topo.gmap.cell_index(orbits[w.emb]).count, dtype=bool))
-    return Rerun(np.flatnonzero(run), admit, {})
+    orbit = orbits[name]
+    reps = gmap.cell_index(orbit).reps[np.flatnonzero(cells)]
+    into = [w for w in kernel.stores if w.emb == name]
+    topo = RowsTopology(gmap, kernel, writers(kernel, gmap, into, orbit, reps))
+    admit: list[np.ndarray | None] = [
+        cells if w.emb == name
+        else np.zeros(gmap.cell_index(orbits[w.emb]).count, dtype=bool)
+        for w in kernel.stores]
+    return Rerun(topo.rows, admit, {}, topo)
 
 
-def written_cells(kernel: ir.KernelIR, topo: Topology, orbits: dict[str, tuple[int, ...]],
-                  plan: Rerun) -> list[tuple[str, tuple[int, ...], np.ndarray]]:
-    """(embedding, orbit type, cell ids, repeats allowed) each store of a re-run wrote
-    (the items that read the embedding next re-run there)."""
+def written_cells(kernel: ir.KernelIR, orbits: dict[str, tuple[int, ...]], plan: Rerun
+                  ) -> list[tuple[str, tuple[int, ...], np.ndarray]]:
+    """(embedding, orbit type, cell ids) each store of a re-run wrote (the items that read
+    the embedding next re-run there)."""
     out = []
     for w, admit in zip(kernel.stores, plan.admit, strict=True):
-        cells = topo.cid(w.path, orbits[w.emb])[plan.rows]
+        cells = plan.topo.cid(w.path, orbits[w.emb])[plan.rows]
         if admit is not None:
             cells = cells[admit[cells]]
         out.append((w.emb, orbits[w.emb], cells))

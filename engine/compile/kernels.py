@@ -30,9 +30,10 @@ from typing import Any
 import numpy as np
 from gmrules.engine.compile import dirty as _dirty
 from gmrules.engine.compile.backend_numpy import Inputs, NumpyEvaluator, run_numpy
-from gmrules.engine.compile.grouping import distinct_cells, group_by_cell
+from gmrules.engine.compile.topology import RowsTopology, Topology, shared_paths
 from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.embedding import TYPE_SHAPES
+from gmrules.engine.gmap.sets import distinct
 from gmrules.rules import ir
 from gmrules.rules.compile import hoist
 from gmrules.rules.errors import GmrulesError
@@ -92,161 +93,6 @@ def _bump(a: np.ndarray) -> None:
         for key in [k for k, (ref, _) in _GENERATIONS.items() if ref() is None]:
             del _GENERATIONS[key]
         _PRUNE_AT[0] = max(1024, 2 * len(_GENERATIONS))
-
-
-# ------------------------------------------------------------------------ topology
-
-_SHARED: weakref.WeakKeyDictionary[GMap, tuple[int, dict[object, Any]]] = \
-    weakref.WeakKeyDictionary()
-
-
-def shared_paths(gmap: GMap, orbit: Sequence[int]) -> dict[object, np.ndarray]:
-    """The dart paths and cell ids gathered from the representatives of ``orbit``'s cells
-    at the G-map's current topology version, shared by every kernel over that orbit type
-    (each gathers them once per version otherwise): path alphas -> darts int64 (rows,),
-    ``("cid", path alphas, orbit type)`` -> cell ids int64 (rows,).  Read only."""
-    got = _SHARED.get(gmap)
-    if got is None or got[0] != gmap.version:
-        got = _SHARED[gmap] = (gmap.version, {})
-    return got[1].setdefault(tuple(orbit), {})
-
-
-class Topology:
-    """Everything a kernel needs that only changes with the topology, gathered lazily.
-
-    Args:
-        gmap: the G-map (held while this object lives).
-        paths: the kernel's dart paths.
-        roots: darts of each root variable, int arrays (rows,).
-        n: number of rows (default: the roots' length).
-        shared: the paths and cell ids of every kernel over the same cells at this version
-            (:func:`shared_paths`): taken from there, and added to it; None: this object's
-            own.
-
-    Attributes:
-        n: number of rows.
-        version: the G-map topology version gathered at.
-        darts: int64 array (rows,) per path.
-    """
-
-    def __init__(self, gmap: GMap, paths: Sequence[ir.Path], roots: Mapping[str, np.ndarray],
-                 n: int | None = None, shared: dict[object, np.ndarray] | None = None) -> None:
-        self.gmap = gmap
-        self.version = gmap.version
-        arrays = {k: np.asarray(v, dtype=np.int64).ravel() for k, v in roots.items()}
-        self.n = n if n is not None else (next(iter(arrays.values())).size if arrays else 1)
-        alpha = gmap.alphas
-        self.darts: list[np.ndarray] = []
-        self._shared = shared
-        self._keys = [tuple(p.alphas) for p in paths]
-        for p in paths:
-            d = arrays[p.root]
-            for k, a in enumerate(p.alphas):
-                got = shared.get(p.alphas[:k + 1]) if shared is not None else None
-                if got is None:
-                    got = alpha[a, d].astype(np.int64)
-                    if shared is not None:
-                        shared[p.alphas[:k + 1]] = got
-                d = got
-            self.darts.append(d)
-        self._cid: dict[tuple[int, tuple[int, ...]], np.ndarray] = {}
-        self._red: dict[tuple[tuple[int, ...], tuple[int, ...]], tuple[np.ndarray, np.ndarray]] = {}
-        self._wcsr: dict[object, tuple[np.ndarray, np.ndarray]] = {}
-        self._scratch: dict[object, np.ndarray] = {}
-        self.cache: dict[object, Any] = {}
-
-    def cid(self, path: int, orbit: tuple[int, ...]) -> np.ndarray:
-        """Cell id (of orbit type ``orbit``) of each row's dart of ``path``, int64 (rows,)."""
-        key = (path, orbit)
-        got = self._cid.get(key)
-        if got is None:
-            shared = self._shared
-            common = ("cid", self._keys[path], orbit)
-            got = shared.get(common) if shared is not None else None
-            if got is None:
-                labels = self.gmap.cell_index(orbit).labels
-                got = labels[self.darts[path]].astype(np.int64)
-                if shared is not None:
-                    shared[common] = got
-            self._cid[key] = got
-        return got
-
-    def red(self, orbit: tuple[int, ...], cells_of: tuple[int, ...]) -> tuple[np.ndarray,
-                                                                               np.ndarray]:
-        """The distinct cells of type ``cells_of`` inside each orbit of type ``orbit``.
-
-        Returns:
-            ``(offsets int64 (orbits+1,), cells int64 (pairs,))``: the cells inside orbit
-            ``o`` are ``cells[offsets[o]:offsets[o+1]]``, ascending.
-        """
-        key = (orbit, cells_of)
-        got = self._red.get(key)
-        if got is None:
-            io = self.gmap.cell_index(orbit)
-            ie = self.gmap.cell_index(cells_of)
-            alive = io.labels >= 0
-            got = distinct_cells(io.labels[alive], ie.labels[alive], io.count, ie.count)
-            self._red[key] = got
-        return got
-
-    def red_of(self, orbit: tuple[int, ...], cells_of: tuple[int, ...], orbits: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`red` for some orbits only (a re-run of a few rows after a rewrite), from
-        the darts of those orbits alone; the whole CSR when it is gathered already.
-
-        Args:
-            orbits: orbit ids (of type ``orbit``), int64 (m,), any order, repeats allowed.
-
-        Returns:
-            ``(offsets int64 (k+1,), cells int64 (pairs,), where int64 (m,))``: the k
-            distinct orbits in ascending order, the cells inside each (ascending, as in
-            :meth:`red`), and the position of each of ``orbits`` among the k.
-        """
-        got = self._red.get((orbit, cells_of))
-        if got is not None:
-            return got[0], got[1], orbits
-        io = self.gmap.cell_index(orbit)
-        ie = self.gmap.cell_index(cells_of)
-        wanted, where = np.unique(orbits, return_inverse=True)
-        mark = np.zeros(io.count + 1, dtype=bool)  # the last slot: dead darts (label -1)
-        mark[wanted] = True
-        darts = np.flatnonzero(mark[io.labels])
-        width = max(ie.count, 1)
-        pairs = np.unique(io.labels[darts].astype(np.int64) * width
-                          + ie.labels[darts].astype(np.int64))
-        owner = np.searchsorted(wanted, pairs // width)
-        off = np.zeros(wanted.size + 1, dtype=np.int64)
-        np.cumsum(np.bincount(owner, minlength=wanted.size), out=off[1:])
-        return off, pairs % width, where.astype(np.int64).ravel()
-
-    def write_csr(self, key: object, targets: Sequence[np.ndarray], cells: int
-                  ) -> tuple[np.ndarray, np.ndarray]:
-        """Contributions grouped by target cell.
-
-        Slot ``k * rows + r`` is row r's contribution from store k; ``targets[k]`` gives the
-        target cell of each row for store k.
-
-        Returns:
-            ``(offsets int64 (cells+1,), slots int64 (k*rows,))``: the slots of cell ``c``
-            are ``slots[offsets[c]:offsets[c+1]]``, ascending (the deterministic order).
-        """
-        got = self._wcsr.get(key)
-        if got is None:
-            tgt = np.concatenate(list(targets)) if targets else np.zeros(0, np.int64)
-            got = group_by_cell(tgt, cells)
-            self._wcsr[key] = got
-        return got
-
-    def scratch(self, key: object, shape: tuple[int, ...], dtype: Any) -> np.ndarray:
-        """A buffer reused across calls at this topology version."""
-        got = self._scratch.get(key)
-        if got is None or got.shape != shape or got.dtype != dtype:
-            got = np.empty(shape, dtype=dtype)
-            self._scratch[key] = got
-        return got
-
-    def matches(self, gmap: GMap) -> bool:
-        return gmap is self.gmap and gmap.version == self.version
 
 
 # -------------------------------------------------------------------------- helpers
@@ -431,9 +277,32 @@ class Kernel:
         prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
         return topo, values, prm, self._hoisted_values(topo, values, prm)
 
+    def inputs_at(self, gmap: GMap, rows: np.ndarray, params: Mapping[str, float] | None = None,
+                  topo: RowsTopology | None = None
+                  ) -> tuple[RowsTopology, dict[str, np.ndarray], np.ndarray, list[np.ndarray]]:
+        """:meth:`inputs` gathered at some rows only (``rows``: row ids, int array; ``topo``:
+        a :class:`~.topology.RowsTopology` holding them already): the per-row arrays,
+        hoisted values included, hold values at those rows only."""
+        if topo is None:
+            topo = RowsTopology(gmap, self.ir, rows)
+        values = self._values(gmap)
+        prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
+        hoisted: list[np.ndarray] = []
+        if self.ir.hoisted:
+            sel = topo.rows
+            ev = NumpyEvaluator(Inputs(topo, values, self._orbits, prm, hoisted, sel),
+                                self.ir.lets)
+            for node in self.ir.hoisted:
+                at = ev.value(node)
+                full = np.empty((topo.n, *at.shape[1:]), dtype=at.dtype)
+                full[sel] = at
+                hoisted.append(full)
+        return topo, values, prm, hoisted
+
     def run(self, gmap: GMap, params: Mapping[str, float] | None = None,
             rows: np.ndarray | None = None,
-            admit: Sequence[np.ndarray | None] | None = None) -> KernelStats:
+            admit: Sequence[np.ndarray | None] | None = None,
+            topo: RowsTopology | None = None) -> KernelStats:
         """Run the rule once on every row (synchronously: a row's reads of its own cells
         after an ``=`` see the written value, every other read the state before the rule).
 
@@ -445,22 +314,29 @@ class Kernel:
                 with numba to round-off.
             admit: with ``rows``, per store None or a bool array (target cells,): the
                 target cells that store may write (see :mod:`.dirty`).
+            topo: with ``rows``, the topology gathered at exactly those rows, if the
+                caller has it (gathered here otherwise: the run costs its rows only).
         """
         t0 = time.perf_counter()
-        topo, values, prm, hoisted = self.inputs(gmap, params)
         nonfinite = None
         if rows is not None:
             sel = np.asarray(rows, dtype=np.int64).ravel()
             if sel.size > 1 and not (sel[1:] > sel[:-1]).all():  # already ascending: as is
-                sel = np.unique(sel)
-            if sel.size and (sel[0] < 0 or sel[-1] >= topo.n):
-                raise KernelError(f"rows outside 0..{topo.n - 1}", self.ir.name, "rows")
+                sel = distinct(sel)
+            n = gmap.count_cells(self.ir.orbit)
+            if sel.size and (sel[0] < 0 or sel[-1] >= n):
+                raise KernelError(f"rows outside 0..{n - 1}", self.ir.name, "rows")
+            if topo is None or not np.array_equal(topo.rows, sel):
+                topo = None
+            topo, values, prm, hoisted = self.inputs_at(gmap, sel, params, topo)
             count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted, sel, admit)
-        elif self._program is None:
-            count = run_numpy(self.ir, topo, values, self._orbits, prm, hoisted)
         else:
-            count = self._program.run(self, topo, values, prm, hoisted)
-            nonfinite = self._program.nonfinite
+            whole, values, prm, hoisted = self.inputs(gmap, params)
+            if self._program is None:
+                count = run_numpy(self.ir, whole, values, self._orbits, prm, hoisted)
+            else:
+                count = self._program.run(self, whole, values, prm, hoisted)
+                nonfinite = self._program.nonfinite
         for name in self._writes:
             _bump(values[name])
         return KernelStats(count, (time.perf_counter() - t0) * 1e3, nonfinite)
@@ -473,15 +349,14 @@ class Kernel:
         (:mod:`.dirty`).
 
         Args:
-            dirty: bool array (gmap.size,) over darts.
+            dirty: the dirty darts, int array (alive darts).
             reset: called with (embedding, bool array (cells,)) after the cells to rebuild
                 are set to the default (the scheduler restores an earlier item's value).
 
         Returns:
             the run's stats, and (embedding, orbit type, cell ids) written by each store.
         """
-        topo = self.topology(gmap)
-        plan = _dirty.plan_rerun(self.ir, topo, gmap, self._orbits, dirty)
+        plan = _dirty.plan_rerun(self.ir, gmap, self._orbits, dirty)
         if plan.rows.size == 0:
             return KernelStats(0, 0.0, None), []
         for name, cells in plan.reset.items():
@@ -489,17 +364,17 @@ class Kernel:
             emb.values[cells] = emb.default
             if reset is not None:
                 reset(name, cells)
-        stats = self.run(gmap, params, plan.rows, plan.admit)
-        return stats, _dirty.written_cells(self.ir, topo, self._orbits, plan)
+        stats = self.run(gmap, params, plan.rows, plan.admit, plan.topo)
+        return stats, _dirty.written_cells(self.ir, self._orbits, plan)
 
     def run_into(self, gmap: GMap, params: Mapping[str, float] | None, name: str,
                  cells: np.ndarray) -> KernelStats:
         """Run the rows whose writes into embedding ``name`` land in ``cells`` (bool array
         (cells,)), only those writes admitted (:func:`.dirty.plan_into`)."""
-        plan = _dirty.plan_into(self.ir, self.topology(gmap), self._orbits, name, cells)
+        plan = _dirty.plan_into(self.ir, gmap, self._orbits, name, cells)
         if plan.rows.size == 0:
             return KernelStats(0, 0.0, None)
-        return self.run(gmap, params, plan.rows, plan.admit)
+        return self.run(gmap, params, plan.rows, plan.admit, plan.topo)
 
 
 def build_kernel(ir: KernelIR, backend: str = "numba",

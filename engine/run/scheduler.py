@@ -35,8 +35,10 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+from gmrules.engine.compile.reach import orbit_closure
 from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap.sets import union
 from gmrules.engine.run import bridge
 from gmrules.engine.run.at_test import at_test
 from gmrules.engine.run.scene import FIXED, SceneSetup
@@ -235,9 +237,9 @@ class Plan:
         Returns:
             init item name -> rows run.
         """
-        topo = touched_darts(gmap, touched)
+        base = np.flatnonzero(touched_darts(gmap, touched))
         out: dict[str, int] = {}
-        if not topo.any():
+        if not base.size:
             return out
         wrote = _Written(gmap)
         derived = [i for i in self.init if i.kernel is not None and self.rerun_reason(i) is None]
@@ -245,7 +247,7 @@ class Plan:
             assert item.kernel is not None
             restart = partial(_restart, derived[:k], gmap, params)
             out[item.name], written = item.kernel.run_dirty(
-                gmap, params, wrote.dirty(topo, item.reads), restart)
+                gmap, params, wrote.dirty(base, item.reads), restart)
             for name, orbit, cells in written:
                 wrote.add(name, orbit, cells)
         return out
@@ -261,30 +263,24 @@ def _restart(before: list[PlanItem], gmap: GMap, params: dict[str, float], name:
 
 
 class _Written:
-    """The cells that re-run items wrote, per embedding, and their darts (bool masks)."""
+    """The darts of the cells that re-run items wrote, per embedding."""
 
     def __init__(self, gmap: GMap) -> None:
         self.gmap = gmap
-        self.cells: dict[str, tuple[Any, np.ndarray]] = {}  # name -> (orbit, mask (cells+1,))
-        self.darts: dict[str, np.ndarray] = {}  # name -> mask (gmap.size,), while current
+        self.darts: dict[str, list[np.ndarray]] = {}  # name -> darts of its written cells
 
     def add(self, name: str, orbit: Any, cells: np.ndarray) -> None:
-        if name not in self.cells:
-            count = self.gmap.cell_index(orbit).count
-            self.cells[name] = (orbit, np.zeros(count + 1, dtype=bool))  # last slot: label -1
-        self.cells[name][1][cells] = True
-        self.darts.pop(name, None)
+        index = self.gmap.cell_index(orbit)
+        cells = np.asarray(cells, dtype=np.int64)
+        seeds = index.reps[cells[cells >= 0]]
+        self.darts.setdefault(name, []).append(orbit_closure(self.gmap, seeds,
+                                                             self.gmap.orbit_type(orbit)))
 
-    def dirty(self, topo: np.ndarray, reads: Iterable[str]) -> np.ndarray:
-        """Bool array (gmap.size,): ``topo`` and the darts of the cells written into the
-        embeddings ``reads``."""
-        out = topo
-        for name in sorted(set(reads) & self.cells.keys()):
-            if name not in self.darts:
-                orbit, mark = self.cells[name]
-                self.darts[name] = mark[self.gmap.cell_index(orbit).labels[: self.gmap.size]]
-            out = out | self.darts[name]
-        return out
+    def dirty(self, base: np.ndarray, reads: Iterable[str]) -> np.ndarray:
+        """Ascending int64 darts: ``base`` (ascending) and the darts of the cells written
+        into the embeddings ``reads``."""
+        extra = [d for name in sorted(set(reads) & self.darts.keys()) for d in self.darts[name]]
+        return union(base, *extra) if extra else base
 
 
 def touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]] | np.ndarray
@@ -304,16 +300,9 @@ def touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]] | np.ndarray
         ids = np.asarray(list(cells) if not isinstance(cells, np.ndarray) else cells,
                          dtype=np.int64)
         if ids.size:
-            dirty |= _cell_darts(gmap, orbit, ids)
+            key = gmap.orbit_type(orbit)
+            dirty[orbit_closure(gmap, gmap.cell_index(key).reps[ids], key)] = True
     return dirty
-
-
-def _cell_darts(gmap: GMap, orbit: Any, cells: np.ndarray) -> np.ndarray:
-    """Bool array (gmap.size,): the darts of the given cells of type ``orbit``."""
-    index = gmap.cell_index(orbit)
-    mark = np.zeros(index.count + 1, dtype=bool)  # the last slot: dead darts (label -1)
-    mark[cells] = True
-    return mark[index.labels[: gmap.size]]
 
 
 # ------------------------------------------------------------------------ classification

@@ -42,12 +42,10 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from gmrules.engine.compile.backend_derivative import (
-    DERIVATIVE_ERRORS,
-    abs_row_sums,
-    rows_touching,
-)
-from gmrules.engine.compile.dirty import dirty_rows
+from gmrules.engine.compile.backend_derivative import DERIVATIVE_ERRORS, abs_row_sums
+from gmrules.engine.compile.dirty import dirty_rows, writers
+from gmrules.engine.compile.reach import orbit_closure
+from gmrules.engine.compile.topology import RowsTopology
 from gmrules.engine.errors import SceneError
 from gmrules.engine.run.derived_jacobian import DerivedJacobian
 from gmrules.engine.run.stability import Stability, inverse_masses
@@ -102,17 +100,19 @@ class StiffnessBound:
                 if target == "force" and wrt in WRT and prog.cells]
 
     def _add(self, out: np.ndarray, part: _Part, prog: DerivativeProgram, free: np.ndarray,
-             rows: np.ndarray | None, only: np.ndarray | None) -> None:
-        """Add |blocks| of ``rows`` (all: None) into ``out`` (N, 3), reads of fixed vertices
-        left out; with ``only`` (bool (N,)), into those written vertices only."""
+             rows: RowsTopology | None, only: np.ndarray | None) -> None:
+        """Add |blocks| of the rows gathered in ``rows`` (every row: None) into ``out``
+        (N, 3), reads of fixed vertices left out; with ``only`` (bool (N,)), into those
+        written vertices only."""
         gmap = self.state.gmap
-        key = id(prog)
-        jac = prog.run(part.kernel, gmap, self._params(), self._out.get(key), rows)
         if rows is None:
+            key = id(prog)
+            jac = prog.run(part.kernel, gmap, self._params(), self._out.get(key))
             self._out[key] = jac  # (n, S, T, K, M), reused by the next whole computation
-        targets, reads = prog.cell_ids(part.kernel.topology(gmap))  # (S, n), (K, n)
-        if rows is not None:
-            targets, reads = targets[:, rows], reads[:, rows]
+            targets, reads = prog.cell_ids(part.kernel.topology(gmap))  # (S, n), (K, n)
+        else:
+            jac = prog.run(part.kernel, gmap, self._params(), None, rows.rows, rows)
+            targets, reads = prog.cell_ids_at(rows, rows.rows)
         admit = np.ones(out.shape[0], dtype=bool) if only is None else only
         abs_row_sums(jac, np.ascontiguousarray(targets), np.ascontiguousarray(reads), free,
                      admit, out)
@@ -131,35 +131,29 @@ class StiffnessBound:
         """Row sums after a rewrite (``dirty``: bool (darts,)): recomputed on the touched
         vertices, taken from the last computation elsewhere (a whole computation when there
         is none).  The touched vertices are those with a dirty dart and those a force row
-        writes that reads a dirty dart or a touched vertex."""
+        writes that reads a dirty dart or a touched vertex.  The rows are found from the
+        dirty darts (:func:`~gmrules.engine.compile.dirty.dirty_rows`,
+        :func:`~gmrules.engine.compile.dirty.writers`) and gathered alone: the patch costs
+        the touched region, not the mesh."""
         old = self.rows
         if old.labels is None:
             self.compute()
             return
         gmap = self.state.gmap
         index = gmap.cell_index("vertex")
+        vertex = gmap.orbit_type("vertex")
         n = index.count
-        d = np.flatnonzero(dirty[: index.labels.size])
-        hit = np.zeros(n, dtype=bool)
-        hit[index.labels[d][index.labels[d] >= 0]] = True
-        touched = hit.copy()
-        progs = self._programs()
-        by_kernel: dict[int, list[DerivativeProgram]] = {}
-        for part, prog in progs:
-            by_kernel.setdefault(id(part), []).append(prog)
-        for part, _ in progs:
-            group = by_kernel.pop(id(part), None)
-            if group is None:
-                continue
-            topo = part.kernel.topology(gmap)
-            run = dirty_rows(part.kernel.ir, topo, gmap, dirty[: gmap.size])
-            seen: set[int] = set()
-            for prog in group:
-                for cells in prog.cell_ids(topo):  # shared by the programs of one kernel
-                    if id(cells) not in seen:
-                        seen.add(id(cells))
-                        rows_touching(cells, hit, run)
-            touched[group[0].cell_ids(topo)[0][:, run].ravel()] = True
+        m = min(dirty.size, gmap.size)
+        held = orbit_closure(gmap, np.flatnonzero(dirty[:m] & gmap.alive[:m]), vertex)
+        touched = np.zeros(n, dtype=bool)
+        touched[index.labels[held]] = True
+        groups: dict[int, tuple[_Part, list[DerivativeProgram]]] = {}
+        for part, prog in self._programs():
+            groups.setdefault(id(part), (part, []))[1].append(prog)
+        for part, progs in groups.values():  # rows reading a touched vertex's dart
+            run = dirty_rows(part.kernel.ir, gmap, held)
+            topo = RowsTopology(gmap, part.kernel.ir, run)
+            touched[progs[0].cell_ids_at(topo, topo.rows)[0].ravel()] = True
         # an untouched vertex has the darts it had (none of them was rewritten)
         reps = index.reps.astype(np.int64)
         inside = reps < old.labels.size
@@ -169,24 +163,21 @@ class StiffnessBound:
         if np.any(keep & (was < 0)):
             self.compute()
             return
+        src = np.where(keep, was, 0)
         sums = {}
         for w in WRT:
-            out = np.zeros((n, 3))
             prev = old.sums.get(w)
-            if prev is not None:
-                out[keep] = prev[was[keep]]
-            sums[w] = out
+            sums[w] = out = prev[src] if prev is not None and prev.size else np.zeros((n, 3))
+            out[touched] = 0.0
         free = inverse_masses(gmap) > 0
-        rows_of: dict[int, np.ndarray] = {}
-        for part, prog in progs:
-            rows = rows_of.get(id(part))
-            if rows is None:
-                targets = prog.cell_ids(part.kernel.topology(gmap))[0]
-                run = np.zeros(targets.shape[1], dtype=bool)
-                rows_touching(targets, touched, run)
-                rows = rows_of[id(part)] = np.flatnonzero(run)
-            if rows.size:
-                self._add(sums[prog.wrt], part, prog, free, rows, touched)
+        seeds = index.reps[np.flatnonzero(touched)]
+        for part, progs in groups.values():  # every row writing a touched vertex
+            k = part.kernel.ir
+            stores = [k.stores[i] for i in progs[0].stores]
+            topo = RowsTopology(gmap, k, writers(k, gmap, stores, vertex, seeds))
+            if topo.rows.size:
+                for prog in progs:
+                    self._add(sums[prog.wrt], part, prog, free, topo, touched)
         self.rows = BoundRows(index.labels.copy(), sums)
 
     def omega_rate(self) -> tuple[float, float]:
