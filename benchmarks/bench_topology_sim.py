@@ -95,6 +95,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from gmrules.engine.compile.threads import choose_threads, run_threads
 from gmrules.engine.run import Runner, RunOptions
 from gmrules.engine.run import options as run_options
 from gmrules.engine.run.scene import setup_scene
@@ -132,10 +133,12 @@ def scene_file(folder: Path, size: tuple[int, int, int]) -> Path:
     return path
 
 
-def toughness_for(r: Runner, s1: dict, count: int) -> float:
-    """The toughness that exactly ``count`` vertices exceed in the step after ``s1``."""
+def toughness_for(r: Runner, s1: dict, count: int, lead: int = 1) -> float:
+    """The toughness that exactly ``count`` vertices exceed in the step that follows
+    ``lead`` plain steps from ``s1``."""
     restore(r, s1)
-    r._one_step()  # the step computes frac_stress from S1's state
+    for _ in range(lead + 1):
+        r._one_step()  # the last step computes frac_stress from the state it starts at
     stress = np.sort(np.asarray(r.gmap.values("frac_stress")))[::-1]
     return float(0.5 * (stress[count - 1] + stress[count]))
 
@@ -208,7 +211,7 @@ def fracture(args: argparse.Namespace) -> None:
     print(f"a fracture event: {count} vertices ({100 * args.fraction:g} %) past toughness = "
           f"{tough:.4g} N")
     ev = time_events(r, s1, "toughness", tough, NEVER, "fracture_split", args.repeat,
-                     args.plain)
+                     args.plain, lead=1)
     print(f"   faces unsewn per event: {sorted(set(ev.applied))}, vertices split off: "
           f"{sorted(set(ev.split))}; {args.repeat} repetitions, each from the same state")
     report(ev, "fracture")
@@ -223,8 +226,9 @@ def cut(args: argparse.Namespace) -> None:
         r = Runner(setup, RunOptions(steps=1, backend="numba", fuse=True))
         r.run()
     assert r.fusion.segments is not None, "the step was not fused"
+    s = snapshot(r)
     while True:  # to the step that cuts the plate in two
-        s = snapshot(r)
+        before, s = s, snapshot(r)  # the states one step and just before it
         r._one_step()
         if r.gmap.n_components() > 1:
             break
@@ -236,7 +240,8 @@ def cut(args: argparse.Namespace) -> None:
           f"vertices, {g.n_darts} darts; the cut step is step {s['step'] + 1} "
           f"(t = {s['t']:.4g} s), snap = {snap:g} m")
     snapped = r.report.rules["cut_snap"].applied
-    ev = time_events(r, s, "snap", snap, snap, "cut_separate", args.repeat, args.plain)
+    ev = time_events(r, before, "snap", snap, snap, "cut_separate", args.repeat, args.plain,
+                     lead=1)
     print(f"   faces unsewn per cut step: {sorted(set(ev.applied))}, vertices split off: "
           f"{sorted(set(ev.split))} (vertices snapped in the whole sweep: {snapped}); "
           f"{args.repeat} repetitions, each from the same state")
@@ -252,13 +257,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cut-size", default="20,2,10", help="plate: box cells nx,ny,nz")
     p.add_argument("--repeat", type=int, default=5, help="repetitions")
     p.add_argument("--plain", type=int, default=5, help="plain steps per repetition")
+    p.add_argument("--threads", type=int, default=None,
+                   help="numba threads of the timed steps (default: the runner's choice for "
+                        "a large mesh, every core)")
     args = p.parse_args(argv)
     run_options.STABILITY_GAP = 0  # the event step pays its own estimate
     print(f"{os.cpu_count()} CPUs; load average {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    if args.half in ("fracture", "both"):
-        fracture(args)
-    if args.half in ("cut", "both"):
-        cut(args)
+    with run_threads(choose_threads(1 << 30, args.threads)) as threads:
+        print(f"timed with {threads} numba thread(s)")
+        if args.half in ("fracture", "both"):
+            fracture(args)
+        if args.half in ("cut", "both"):
+            cut(args)
     return 0
 
 

@@ -70,9 +70,30 @@ def _distinct(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int
                 seen[c] = o
                 out[m] = c
                 m += 1
-        out[first:m].sort()
+        if m - first <= SMALL:
+            _insertion_sort(out, first, m)
+        else:
+            out[first:m].sort()
         off[o + 1] = m
     return off, out[:m].copy()
+
+
+SMALL = 32
+"""Runs up to this long are sorted by insertion: numba's ``sort`` costs about ten times
+numpy's and dominates on the few cells of one orbit (a tet mesh's vertex → tets CSR,
+720,000 darts: 12.6 ms with ``sort`` alone, 5.2 ms with insertion)."""
+
+
+@nb.njit(cache=True)
+def _insertion_sort(a: np.ndarray, lo: int, hi: int) -> None:
+    """Sort ``a[lo:hi]`` in place, ascending."""
+    for i in range(lo + 1, hi):
+        x = a[i]
+        j = i
+        while j > lo and a[j - 1] > x:
+            a[j] = a[j - 1]
+            j -= 1
+        a[j] = x
 
 
 def distinct_cells(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int

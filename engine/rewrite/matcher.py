@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
+from gmrules.engine.compile.reach import orbit_closure
 from gmrules.engine.gmap import GMap
 from gmrules.engine.rewrite.plan import RulePlan
 
@@ -220,13 +221,12 @@ def match_candidates(gmap: GMap, plan: RulePlan, chosen: np.ndarray) -> Matching
     """
     if plan.multi_hook:
         raise ValueError("match_candidates takes a rule with one hook")
-    index = gmap.cell_index(tuple(sorted(plan.hook_types[0])))
+    orbit = tuple(sorted(plan.hook_types[0]))
+    index = gmap.cell_index(orbit)
     size = gmap.size
     labels = index.labels[:size]
-    keep = np.zeros(size, dtype=bool)
-    alive = labels >= 0
-    keep[alive] = chosen[labels[alive]]
-    hook = np.flatnonzero(keep).astype(np.int32)
+    cells = np.flatnonzero(chosen)
+    hook = np.sort(orbit_closure(gmap, index.reps[cells], orbit)).astype(np.int32)
     pos = np.full(size, -1, dtype=np.int64)
     pos[hook] = np.arange(hook.size)
     nbr = tuple(pos[gmap._alpha[t][hook]] for t in plan.hook_types[0])
@@ -386,13 +386,15 @@ def greedy(m: Matching, chosen: np.ndarray, size: int) -> np.ndarray:
     rank = np.full(m.count, -1, dtype=np.int64)
     rank[chosen] = np.arange(n)
     d, r = _entries(m, chosen, rank)
-    counts = np.bincount(d, minlength=size)
-    shared = counts[d] > 1
+    order = np.lexsort((r, d))
+    d, r = d[order], r[order]
+    same = d[1:] == d[:-1]  # darts held by two entries (sorted by dart: neighbours)
+    shared = np.zeros(d.size, dtype=bool)
+    shared[1:] = same
+    shared[:-1] |= same
     if not shared.any():
         return chosen
     d, r = d[shared], r[shared]
-    order = np.lexsort((r, d))
-    d, r = d[order], r[order]
     starts = np.flatnonzero(np.r_[True, d[1:] != d[:-1]])
     group = np.cumsum(np.r_[False, d[1:] != d[:-1]])
     state = np.zeros(n, dtype=np.int8)  # 0 undecided, 1 taken, 2 rejected
