@@ -251,13 +251,67 @@ class Kernel:
             out[name] = a
         return out
 
+    def _key(self, topo: Topology, values: dict[str, np.ndarray], prm: np.ndarray) -> object:
+        """What the hoisted values depend on: the topology, the invariant embeddings' arrays
+        and write generations, the parameters other than the clock."""
+        return (id(topo), tuple((id(values[e]), _generation(values[e]))
+                                for e in self._inv_sorted if e in values),
+                prm[self._static_prm].tobytes())
+
+    def hoist_token(self, gmap: GMap, params: Mapping[str, float] | None) -> Any:
+        """Before a rewrite: a token for :meth:`patch_hoisted` (the row orbit's dart →
+        cell labels now) when the hoisted values held are those of the G-map's state now,
+        else None."""
+        topo = self._topo
+        if not self.ir.hoisted or topo is None or not topo.matches(gmap):
+            return None
+        prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
+        if self._key(topo, self._values(gmap), prm) != self._hoist_key:
+            return None
+        return gmap.cell_index(self.ir.orbit).labels
+
+    def patch_hoisted(self, gmap: GMap, params: Mapping[str, float] | None,
+                      dirty: np.ndarray, token: Any) -> int:
+        """After a rewrite and the re-run of the init items: the hoisted values of the new
+        topology, computed again on the rows that read a dirty dart (or have no row before
+        the rewrite) and moved through their representative darts elsewhere, instead of
+        computed again on every row.
+
+        Args:
+            dirty: every dart whose cells the rewrite touched or the re-runs wrote, int
+                array (alive darts).
+            token: :meth:`hoist_token` before the rewrite (None: nothing is done).
+
+        Returns:
+            the rows computed again (0 when nothing was done).
+        """
+        if token is None:
+            return 0
+        topo = self.topology(gmap)
+        values = self._values(gmap)
+        prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
+        reps = topo.darts[0]
+        was = np.full(topo.n, -1, dtype=np.int64)
+        inside = reps < token.shape[0]
+        was[inside] = token[reps[inside]]
+        redo = distinct(np.concatenate([_dirty.dirty_rows(self.ir, gmap, dirty),
+                                        np.flatnonzero(was < 0)]))
+        src = np.maximum(was, 0)
+        out = [h[src] for h in self._hoisted]
+        if redo.size:
+            part = RowsTopology(gmap, self.ir, redo)
+            ev = NumpyEvaluator(Inputs(part, values, self._orbits, prm, out, redo), self.ir.lets)
+            for k, node in enumerate(self.ir.hoisted):
+                out[k][redo] = ev.value(node)
+        self._hoisted, self._hoist_key = out, self._key(topo, values, prm)
+        self.hoist_evaluations += 1
+        return int(redo.size)
+
     def _hoisted_values(self, topo: Topology, values: dict[str, np.ndarray],
                         prm: np.ndarray) -> list[np.ndarray]:
         if not self.ir.hoisted:
             return []
-        key = (id(topo), tuple((id(values[e]), _generation(values[e]))
-                               for e in self._inv_sorted if e in values),
-               prm[self._static_prm].tobytes())
+        key = self._key(topo, values, prm)
         if key != self._hoist_key:
             out: list[np.ndarray] = []
             ev = NumpyEvaluator(Inputs(topo, values, self._orbits, prm, out), self.ir.lets)

@@ -212,12 +212,15 @@ class StepItems:
         dirty: np.ndarray | None = None
         snap = not sets_velocity(p.rule for p in item.applies)
         before = None  # the momentum before the first rewrite: taken only if one may come
+        hoisted: list[tuple[Any, Any]] | None = None  # the step kernels' hoisted values
         for part in item.applies:
             tested = dirty is None
             if self._skipped(part, tested):
                 continue
             if snap and tested and before is None:
                 before = momentum(self.gmap)
+            if hoisted is None:
+                hoisted = self._hoist_tokens()
             touched = self._apply_one(part, tested)
             if touched is None:
                 continue
@@ -228,12 +231,25 @@ class StepItems:
         if dirty is None:
             return
         self._force_fresh = False
-        for name, rows in self.plan.rerun_init(self.gmap, self.kernel_params(), dirty).items():
+        params = self.kernel_params()
+        for name, rows in self.plan.rerun_init(self.gmap, params, dirty).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
+        for kernel, token in hoisted or ():
+            kernel.patch_hoisted(self.gmap, params, self.plan.rerun_darts, token)
         give_back(self.gmap, before, dirty)
         self._check_finite(item.name, self.gmap.embeddings)
         self._stability_after_rewrite(dirty)
+
+    def _hoist_tokens(self) -> list[tuple[Any, Any]]:
+        """(kernel, :meth:`~gmrules.engine.compile.kernels.Kernel.hoist_token`) of every
+        step kernel whose hoisted values are current: patched after the rewrite instead of
+        computed again on every row."""
+        params = self.kernel_params()
+        kernels = {id(i.kernel.impl): i.kernel.impl for i in self.plan.active
+                   if i.kernel is not None and i.kernel.hoisted}
+        tokens = [(k, k.hoist_token(self.gmap, params)) for k in kernels.values()]
+        return [(k, t) for k, t in tokens if t is not None]
 
     def _skipped(self, part: PlanItem, tested: bool) -> bool:
         """Count the rule as called and True when the step's test of its ``at`` (valid:

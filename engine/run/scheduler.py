@@ -125,6 +125,7 @@ class Plan:
         invariant: embeddings no step item writes (hoisting).
         outputs: embeddings the run output writes.
         backend: ``numba`` or ``numpy``.
+        rerun_darts: the dirty darts of the last :meth:`rerun_init`, ascending int64.
     """
 
     init: list[PlanItem]
@@ -133,6 +134,8 @@ class Plan:
     invariant: frozenset[str]
     outputs: tuple[str, ...]
     backend: str
+    rerun_darts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64),
+                                    repr=False)
 
     @property
     def active(self) -> list[PlanItem]:
@@ -235,10 +238,12 @@ class Plan:
                 give the union of theirs).
 
         Returns:
-            init item name -> rows run.
+            init item name -> rows run; :attr:`rerun_darts` is then every dirty dart
+            (those of the touched cells and of the cells the re-runs wrote, ascending).
         """
         base = np.flatnonzero(touched_darts(gmap, touched))
         out: dict[str, int] = {}
+        self.rerun_darts = base
         if not base.size:
             return out
         wrote = _Written(gmap)
@@ -250,6 +255,7 @@ class Plan:
                 gmap, params, wrote.dirty(base, item.reads), restart)
             for name, orbit, cells in written:
                 wrote.add(name, orbit, cells)
+        self.rerun_darts = wrote.dirty(base, wrote.darts)
         return out
 
 
