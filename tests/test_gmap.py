@@ -558,17 +558,18 @@ def test_dead_darts_are_ignored_by_validity():
     assert g.is_valid(raise_=True)
 
 
-def test_a_tight_copy_has_no_spare_capacity_and_the_same_state() -> None:
-    """``copy(tight=True)`` (what a rewriting run keeps as its last good state) copies the
-    darts below the high-water mark only, and is the same G-map: alphas, alive darts, cells,
-    embeddings; it grows again when darts are added."""
+def test_a_live_copy_has_no_spare_capacity_and_the_same_state() -> None:
+    """``copy(live=True)`` (what a rewriting run keeps as its last good state) of a G-map
+    without dead darts copies the darts below the high-water mark only, and is the same
+    G-map: alphas, alive darts, cells, embeddings; it grows again when darts are added (with
+    dead darts: ``tests/test_gmap_live_copy.py``)."""
     from gmrules.engine.mesh.generators import grid
 
     g = grid(3, 2, tri="alternate")
     g.add_embedding("m", "float", "vertex", values=np.arange(g.count_cells("vertex"), 0, -1.0))
     g.add_darts(5)  # a high-water mark past the mesh, and spare capacity after doubling
     assert g.capacity > g.size
-    c = g.copy(tight=True)
+    c = g.copy(live=True)
     assert c.capacity == c.size == g.size
     assert np.array_equal(c.alphas, g.alphas) and np.array_equal(c.alive, g.alive)
     assert c.n_cells() == g.n_cells()

@@ -57,6 +57,16 @@ CELL_ORBITS = {
 }
 
 
+def _live_labels(labels: np.ndarray, keep: np.ndarray, capacity: int) -> np.ndarray:
+    """Per-dart labels (int32 array (old capacity,)) of the darts ``keep`` (ascending int
+    array (n,)), renumbered ``0..n-1``: int32 array (capacity,), ``-1`` past ``n`` and for
+    the darts beyond ``labels`` (created after those labels were made)."""
+    out = np.full(capacity, -1, dtype=np.int32)
+    m = int(np.searchsorted(keep, labels.shape[0]))
+    out[:m] = labels[keep[:m]]
+    return out
+
+
 class GMap:
     """An n-G-map with cell indexes and embeddings.
 
@@ -95,29 +105,65 @@ class GMap:
         g._alive[: g._size] = True if alive is None else np.asarray(alive, dtype=bool)
         return g
 
-    def copy(self, tight: bool = False) -> GMap:
+    def copy(self, live: bool = False) -> GMap:
         """A deep copy (topology, indexes and embeddings).
 
         Args:
-            tight: copy only the darts below the high-water mark :attr:`size`, not the
-                spare capacity (the copy grows again if darts are added to it); its cell
-                indexes are then built again when asked for.
+            live: copy only the live darts, renumbered ``0..n_darts-1`` in their order: the
+                G-map :meth:`compact` would give, without its dead darts or spare capacity
+                ever being copied (the copy grows again if darts are added to it).  Its
+                version is the original's (the same topology, numbered apart).  Cell ids
+                are unchanged (cells are ordered by their smallest dart, and the darts keep
+                their order), so embedding values are copied as they are and only the
+                per-dart labels are remapped; the cell indexes those labels come from
+                are carried across (labels remapped, representatives renumbered), the
+                others are built again when asked for.
         """
-        n = max(self._size, 1) if tight else self.capacity
+        # without a dead dart, nothing is renumbered
+        keep = self.darts() if live and self.n_darts < self._size else None
+        n = max(self._size, 1) if live else self.capacity
         g = GMap.__new__(GMap)
         g.dim = self.dim
-        g._alpha = self._alpha[:, :n].copy()
-        g._alive = self._alive[:n].copy()
-        g._size = self._size
         g.version = self.version
-        g._indexes = {} if tight else dict(self._indexes)
-        g._changes = dict(self._changes)
         g.memory_budget = self.memory_budget
+        if keep is None:
+            g._alpha = self._alpha[:, :n].copy()
+            g._alive = self._alive[:n].copy()
+            g._size = self._size
+            g._changes = dict(self._changes)
+            indexes = list(self._indexes.items())
+            labels = {id(a): a[:n] for a in [*(i.labels for _, i in indexes),
+                                             *(e.labels for e in self.embeddings.values())]}
+            reps = {id(i): i.reps for _, i in indexes}
+        else:
+            g._alpha, g._alive, remap = self._renumbered(keep)
+            g._size = int(keep.size)
+            g._changes = {}  # their darts are numbered apart
+            labels = {id(e.labels): _live_labels(e.labels, keep, g.capacity)
+                      for e in self.embeddings.values()}
+            indexes = [(k, i) for k, i in self._indexes.items()
+                       if i.version == self.version and id(i.labels) in labels]
+            reps = {id(i): remap[i.reps] for _, i in indexes}
+        g._indexes = {k: CellIndex(i.orbit, labels[id(i.labels)], reps[id(i)], i.version)
+                      for k, i in indexes}
         g.embeddings = {
-            k: Embedding(e.name, e.type, e.orbit, e.default, e.values.copy(), e.labels, e.version)
+            k: Embedding(e.name, e.type, e.orbit, e.default, e.values.copy(),
+                         labels[id(e.labels)], e.version)
             for k, e in self.embeddings.items()
         }
         return g
+
+    def _renumbered(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The alphas and alive mask of the darts ``keep`` (ascending int32 array (n,))
+        renumbered ``0..n-1``, arrays (n+1, max(n, 1)) and (max(n, 1),), and the old dart
+        -> new dart map, int32 array (size,), ``-1`` for the darts not kept."""
+        remap = np.full(self._size, -1, dtype=np.int32)
+        remap[keep] = np.arange(keep.size, dtype=np.int32)
+        alpha = np.tile(np.arange(max(keep.size, 1), dtype=np.int32), (self.dim + 1, 1))
+        alpha[:, : keep.size] = remap[self._alpha[:, keep]]
+        alive = np.zeros(max(keep.size, 1), dtype=bool)
+        alive[: keep.size] = True
+        return alpha, alive, remap
 
     # -------------------------------------------------------------------- properties
 
@@ -216,13 +262,7 @@ class GMap:
         """
         self._sync_embeddings()
         keep = self.darts()
-        remap = np.full(self._size, -1, dtype=np.int32)
-        remap[keep] = np.arange(keep.size, dtype=np.int32)
-        alpha = remap[self._alpha[:, keep]]
-        self._alpha = np.tile(np.arange(max(keep.size, 1), dtype=np.int32), (self.dim + 1, 1))
-        self._alpha[:, : keep.size] = alpha
-        self._alive = np.zeros(max(keep.size, 1), dtype=bool)
-        self._alive[: keep.size] = True
+        self._alpha, self._alive, remap = self._renumbered(keep)
         self._size = int(keep.size)
         self._touch()
         self._indexes.clear()

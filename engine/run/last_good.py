@@ -14,8 +14,9 @@ class LastGood:
 
     Only what the last good frame writes is kept: ``names`` (the output's embeddings and
     ``pos``; ``pos`` and ``vel`` without an output), copied into buffers allocated once.  A
-    step that may rewrite the topology keeps a copy of the G-map instead (its darts below the
-    high-water mark only, not the spare capacity a growing mesh keeps), copied whole when
+    step that may rewrite the topology keeps a copy of the G-map instead (its live darts
+    only, renumbered in their order: ``GMap.copy(live=True)``, neither the dead darts a
+    removal leaves nor the spare capacity a growing mesh keeps), copied whole when
     the topology changed since the last copy, else only its ``names`` values refreshed (its
     other embeddings are then those of the last whole copy).  A fused step may keep the
     ``names`` values itself (the loop that first writes them copies them just before): then
@@ -39,7 +40,7 @@ class LastGood:
         self._fused = None
         if self.whole:
             if not self._refresh(g):
-                self.copy = g.copy(tight=True)
+                self.copy = g.copy(live=True)
             return
         for name in self.names:
             values = g.values(name)
@@ -50,11 +51,13 @@ class LastGood:
 
     def _refresh(self, g: GMap) -> bool:
         """Copy the ``names`` values of ``g`` into the kept copy if it has ``g``'s topology
-        (same version, same dart range); False if a whole copy is needed."""
+        (:meth:`_current`); False if a whole copy is needed."""
         c = self.copy
         if c is None or not self._current(g):
             return False
-        pairs = [(c.embeddings.get(n), g.values(n)) for n in self.names]
+        # each embedding at the copy's version, so that its values line up with ``g``'s
+        pairs = [(c.embedding(n) if n in c.embeddings else None, g.values(n))
+                 for n in self.names]
         if any(e is None or e.values.shape != v.shape for e, v in pairs):
             return False
         for e, v in pairs:
@@ -66,13 +69,14 @@ class LastGood:
         with :attr:`whole`, the kept copy of ``g`` is made again first if the topology
         changed since it was made (its ``names`` values are then ``program``'s)."""
         if self.whole and not self._current(g):
-            self.copy = g.copy(tight=True)
+            self.copy = g.copy(live=True)
         self._fused = program
 
     def _current(self, g: GMap) -> bool:
-        """Whether the kept copy has ``g``'s topology (same version, same dart range)."""
+        """Whether the kept copy has ``g``'s topology: the same version and as many darts
+        (the copy's are ``g``'s live darts, renumbered)."""
         c = self.copy
-        return c is not None and c.version == g.version and c.size == g.size
+        return c is not None and c.version == g.version and c.size == g.n_darts
 
     def gmap(self, live: GMap) -> GMap:
         """A G-map holding the kept state: a copy of ``live`` (which may hold NaN) with the
