@@ -138,3 +138,15 @@ def test_a_live_copy_and_its_original_are_independent() -> None:
         g.remove_darts(g.darts_of_orbit(g.one_dart_per_cell("face")[0], "face"))
         np.testing.assert_array_equal(c.values("pos"), kept)
         assert c.n_darts == c.size
+
+
+def test_a_live_copy_of_a_gmap_whose_darts_are_all_dead_is_empty() -> None:
+    g = _torn_grid(dead=False)
+    g.remove_darts(g.darts())
+    c = g.copy(live=True)
+    assert c.size == c.n_darts == 0 and c.capacity == 1 and c.is_valid()
+    assert c.count_cells("vertex") == 0 and c.values("vel").shape == (0, 3)
+    _assert_equals_compacted(c, g)
+    new = c.add_darts(2)
+    c.link_alpha(new[0], new[1], 0)
+    assert c.is_valid() and g.n_darts == 0

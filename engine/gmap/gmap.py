@@ -57,13 +57,19 @@ CELL_ORBITS = {
 }
 
 
+_CopiedCells = tuple[dict[int, np.ndarray], dict[tuple[int, ...], CellIndex]]
+"""A copy's per-dart labels by ``id`` of the original's labels array, and its cell indexes."""
+
+
 def _live_labels(labels: np.ndarray, keep: np.ndarray, capacity: int) -> np.ndarray:
     """Per-dart labels (int32 array (old capacity,)) of the darts ``keep`` (ascending int
     array (n,)), renumbered ``0..n-1``: int32 array (capacity,), ``-1`` past ``n`` and for
     the darts beyond ``labels`` (created after those labels were made)."""
-    out = np.full(capacity, -1, dtype=np.int32)
     m = int(np.searchsorted(keep, labels.shape[0]))
-    out[:m] = labels[keep[:m]]
+    if m == keep.size == capacity:
+        return labels.take(keep)
+    out = np.full(capacity, -1, dtype=np.int32)
+    out[:m] = labels.take(keep[:m])
     return out
 
 
@@ -117,35 +123,17 @@ class GMap:
                 their order), so embedding values are copied as they are and only the
                 per-dart labels are remapped; the cell indexes those labels come from
                 are carried across (labels remapped, representatives renumbered), the
-                others are built again when asked for.
+                others are built again when asked for.  Without dead darts it is the
+                darts below the high-water mark :attr:`size`, numbered as they are, with
+                every cell index.
         """
-        # without a dead dart, nothing is renumbered
-        keep = self.darts() if live and self.n_darts < self._size else None
-        n = max(self._size, 1) if live else self.capacity
         g = GMap.__new__(GMap)
-        g.dim = self.dim
-        g.version = self.version
-        g.memory_budget = self.memory_budget
-        if keep is None:
-            g._alpha = self._alpha[:, :n].copy()
-            g._alive = self._alive[:n].copy()
-            g._size = self._size
-            g._changes = dict(self._changes)
-            indexes = list(self._indexes.items())
-            labels = {id(a): a[:n] for a in [*(i.labels for _, i in indexes),
-                                             *(e.labels for e in self.embeddings.values())]}
-            reps = {id(i): i.reps for _, i in indexes}
-        else:
-            g._alpha, g._alive, remap = self._renumbered(keep)
-            g._size = int(keep.size)
-            g._changes = {}  # their darts are numbered apart
-            labels = {id(e.labels): _live_labels(e.labels, keep, g.capacity)
-                      for e in self.embeddings.values()}
-            indexes = [(k, i) for k, i in self._indexes.items()
-                       if i.version == self.version and id(i.labels) in labels]
-            reps = {id(i): remap[i.reps] for _, i in indexes}
-        g._indexes = {k: CellIndex(i.orbit, labels[id(i.labels)], reps[id(i)], i.version)
-                      for k, i in indexes}
+        g.dim, g.version, g.memory_budget = self.dim, self.version, self.memory_budget
+        if live and self.n_darts < self._size:
+            labels, g._indexes = self._copy_live_darts(g)
+        else:  # every dart, or no dead dart: nothing renumbered
+            labels, g._indexes = self._copy_darts(g, max(self._size, 1) if live
+                                                  else self.capacity)
         g.embeddings = {
             k: Embedding(e.name, e.type, e.orbit, e.default, e.values.copy(),
                          labels[id(e.labels)], e.version)
@@ -153,17 +141,47 @@ class GMap:
         }
         return g
 
+    def _copy_darts(self, g: GMap, n: int) -> _CopiedCells:
+        """Give ``g`` the first ``n`` dart slots, numbered as they are; returns the per-dart
+        labels of the embeddings and indexes cut to ``n`` slots (by ``id`` of the labels
+        array) and the cell indexes."""
+        g._alpha = self._alpha[:, :n].copy()
+        g._alive = self._alive[:n].copy()
+        g._size = self._size
+        g._changes = dict(self._changes)
+        arrays = [*(i.labels for i in self._indexes.values()),
+                  *(e.labels for e in self.embeddings.values())]
+        labels = {id(a): a if a.shape[0] <= n else a[:n] for a in arrays}
+        indexes = {k: i if labels[id(i.labels)] is i.labels
+                   else CellIndex(i.orbit, labels[id(i.labels)], i.reps, i.version)
+                   for k, i in self._indexes.items()}
+        return labels, indexes
+
+    def _copy_live_darts(self, g: GMap) -> _CopiedCells:
+        """Give ``g`` the live darts, renumbered ``0..n_darts-1``; returns the per-dart labels
+        of the embeddings renumbered alike (by ``id`` of the labels array they replace) and
+        the current cell indexes those labels come from, representatives renumbered."""
+        keep = np.flatnonzero(self.alive)
+        g._alpha, g._alive, remap = self._renumbered(keep)
+        g._size = int(keep.size)
+        g._changes = {}  # their darts are numbered apart
+        arrays = {id(e.labels): e.labels for e in self.embeddings.values()}
+        labels = {k: _live_labels(a, keep, g.capacity) for k, a in arrays.items()}
+        indexes = {k: CellIndex(i.orbit, labels[id(i.labels)], remap.take(i.reps), i.version)
+                   for k, i in self._indexes.items()
+                   if i.version == self.version and id(i.labels) in labels}
+        return labels, indexes
+
     def _renumbered(self, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The alphas and alive mask of the darts ``keep`` (ascending int32 array (n,))
+        """The alphas and alive mask of the darts ``keep`` (ascending int array (n,))
         renumbered ``0..n-1``, arrays (n+1, max(n, 1)) and (max(n, 1),), and the old dart
         -> new dart map, int32 array (size,), ``-1`` for the darts not kept."""
         remap = np.full(self._size, -1, dtype=np.int32)
         remap[keep] = np.arange(keep.size, dtype=np.int32)
-        alpha = np.tile(np.arange(max(keep.size, 1), dtype=np.int32), (self.dim + 1, 1))
-        alpha[:, : keep.size] = remap[self._alpha[:, keep]]
-        alive = np.zeros(max(keep.size, 1), dtype=bool)
-        alive[: keep.size] = True
-        return alpha, alive, remap
+        if keep.size == 0:
+            return np.zeros((self.dim + 1, 1), np.int32), np.zeros(1, bool), remap
+        alpha = remap.take(self._alpha.take(keep, axis=1))  # live darts link live darts
+        return alpha, np.ones(keep.size, dtype=bool), remap
 
     # -------------------------------------------------------------------- properties
 
