@@ -14,7 +14,8 @@ import itertools
 
 import numpy as np
 from gmrules.engine.gmap import GMap
-from gmrules.engine.mesh.generators import grid
+from gmrules.engine.mesh.generators import box, grid
+from gmrules.engine.mesh.write import frame_mesh
 from gmrules.testing.strategies import assert_gmaps_equal, assert_valid, gmaps
 from hypothesis import given
 from hypothesis import strategies as st
@@ -150,3 +151,27 @@ def test_a_live_copy_of_a_gmap_whose_darts_are_all_dead_is_empty() -> None:
     new = c.add_darts(2)
     c.link_alpha(new[0], new[1], 0)
     assert c.is_valid() and g.n_darts == 0
+
+
+def test_a_frame_of_a_live_copy_is_the_frame_of_its_original() -> None:
+    """The last good frame is written from the live copy: the same points, cells and data
+    as a frame of the G-map with its dead darts (a grid of triangles and a box of tets,
+    some top cells removed; the 3D frame orients its tets by the positions)."""
+    for g in (_torn_grid(dead=True), box(3, 2, 2, kind="tet")):
+        if g.dim == 3:
+            g.add_embedding("vel", "vec3", "vertex",
+                            values=np.arange(3.0 * g.count_cells("vertex")).reshape(-1, 3))
+            _remove_top_cells(g, [0, 5, 17])
+        assert g.n_darts < g.size
+        want, got = frame_mesh(g), frame_mesh(g.copy(live=True))
+        np.testing.assert_array_equal(got.points, want.points)
+        assert [b.type for b in got.cells] == [b.type for b in want.cells]
+        for a, b in zip(got.cells, want.cells, strict=True):
+            np.testing.assert_array_equal(a.data, b.data)
+        assert got.point_data.keys() == want.point_data.keys() >= {"vel"}
+        for k in want.point_data:
+            np.testing.assert_array_equal(got.point_data[k], want.point_data[k])
+        assert got.cell_data.keys() == want.cell_data.keys()
+        for k in want.cell_data:
+            for a, b in zip(got.cell_data[k], want.cell_data[k], strict=True):
+                np.testing.assert_array_equal(a, b)
