@@ -27,35 +27,36 @@ Run:  python benchmarks/bench_last_good.py [--pairs 21] [--block 20] [--plate-st
 
 Not a test: pytest never collects it (it lives outside ``tests/``).
 
-Output, ``python benchmarks/bench_last_good.py`` on commit 31b7fb2, 2026-12-15 18:07 UTC,
-2-core machine shared with other users' test suites (load average 2.8-3.3: the medians of
+Output, ``python benchmarks/bench_last_good.py`` on commit f51c242, 2026-12-15 18:20 UTC,
+2-core machine shared with other users' test suites (load average 2.3-2.6: the medians of
 the ratios count, not the extremes)::
 
     a. torn cloth (n = 100): 120000 darts, 0 dead, 15 embeddings, 8.1 MiB
-       tight copy 0.410 ms [0.402, 0.605]; live copy 0.430 ms [0.420, 0.900]
-       live / tight: 1.052× [1.014, 2.144]
-       a frame's cell counts: tight 1.956 ms [1.873, 5.927], live 0.007 ms [0.005, 0.011]
+       tight copy 0.407 ms [0.398, 1.007]; live copy 0.427 ms [0.421, 0.951]
+       live / tight: 1.052× [0.672, 1.439]
+       a frame's cell counts: tight 1.994 ms [1.903, 6.105], live 0.006 ms [0.005, 0.010]
     b. cloth, a third of its triangles removed: 120000 darts, 40002 dead, 14 embeddings, 7.6 MiB
-       tight copy 0.384 ms [0.373, 0.405]; live copy 1.405 ms [1.361, 1.791]
-       live / tight: 3.678× [3.415, 4.804]
-       a frame's cell counts: tight 2.068 ms [1.986, 2.654], live 0.007 ms [0.006, 0.013]
+       tight copy 0.387 ms [0.379, 0.392]; live copy 1.476 ms [1.456, 1.564]
+       live / tight: 3.812× [3.742, 4.075]
+       a frame's cell counts: tight 2.109 ms [2.024, 2.229], live 0.007 ms [0.006, 0.012]
     c. cut plate by removal, 100 steps: 57600 darts, 2160 dead, 17 embeddings, 2.6 MiB
-       tight copy 0.097 ms [0.093, 0.305]; live copy 1.155 ms [0.756, 1.268]
-       live / tight: 10.974× [3.171, 13.002]
-       a frame's cell counts: tight 1.422 ms [1.383, 6.686], live 0.005 ms [0.004, 0.009]
+       tight copy 0.098 ms [0.093, 0.104]; live copy 0.802 ms [0.792, 0.856]
+       live / tight: 8.283× [7.622, 9.075]
+       a frame's cell counts: tight 1.464 ms [1.398, 1.577], live 0.005 ms [0.004, 0.006]
 
-A second run a minute later (load 4.0): a. 1.021× [0.528, 2.045], b. 3.932× [2.894, 6.092],
-c. 9.880× [3.285, 18.598].  Without dead darts the live copy is the tight copy plus a count
-of the live darts (5 µs) and the cell indexes kept (a few µs of Python): 2-5 % of a 0.41 ms
-copy, inside the noise of 101 interleaved pairs of 20 copies (median 1.037×, quartiles
-0.848-1.168).  With dead darts it gathers: the alphas of the live darts and their new
-numbers (0.17 + 0.31 ms on the plate's 4 × 55 440, the second an int32 -> intp gather of
-a 3-G-map's scattered α3 links), and each labels array once (0.03 ms per orbit type), where
-the tight copy only copies memory; a numba pass fusing the two alpha gathers measured
-0.13 ms on the plate instead of 0.44, not taken (0.3 ms once per topology change).  In
-exchange the copy holds no dead darts and keeps the embeddings' cell indexes, so the
-last good frame's vertex and top cell counts cost nothing (1.4-2 ms on the tight copy,
-which computed them again).
+Two runs of the same copy code before (commit 31b7fb2, 18:07 UTC at load 2.8-3.3 and 18:08
+at 4.0): a. 1.052× [1.014, 2.144] and 1.021× [0.528, 2.045]; b. 3.678× and 3.932×; c.
+10.974× and 9.880×.  Without dead darts the live copy is the tight copy plus a count of the
+live darts (9 µs, ``timeit``) and the cell indexes kept (about 9 µs of Python): 2-5 % of a
+0.41 ms copy, a constant 18 µs; the spread of one run's pairs is wider (101 interleaved
+pairs of 20 copies: median 1.037×, quartiles 0.848-1.168).  With dead darts it gathers: the
+alphas of the live darts and their new numbers (0.17 + 0.31 ms on the plate's 4 × 55 440,
+the second an int32 -> intp gather of a 3-G-map's scattered α3 links), and each labels array
+once (0.03 ms per orbit type), where the tight copy only copies memory; a numba pass fusing
+the two alpha gathers measured 0.13 ms on the plate instead of 0.44, not taken (0.3 ms once
+per topology change).  In exchange the copy holds no dead darts and keeps the embeddings'
+cell indexes, so the last good frame's vertex and top cell counts cost nothing (1.4-2 ms on
+the tight copy, which computed them again).
 """
 
 from __future__ import annotations
