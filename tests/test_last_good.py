@@ -1,4 +1,9 @@
-"""The state kept at the start of each step for the last good frame."""
+"""The state kept at the start of each step for the last good frame.
+
+A rewriting step keeps a whole copy of the G-map (``GMap.copy(live=True)``: its live darts
+only, ``tests/test_gmap_live_copy.py``), refreshed in place while the topology is the same
+(same version and as many live darts), with dead darts too; runs that diverge after tears
+and after removals write the state a run stopped before that step ends with."""
 
 from __future__ import annotations
 
