@@ -13,6 +13,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pytest
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.generators import box, grid
 from gmrules.engine.mesh.write import frame_mesh
@@ -175,3 +176,17 @@ def test_a_frame_of_a_live_copy_is_the_frame_of_its_original() -> None:
         for k in want.cell_data:
             for a, b in zip(got.cell_data[k], want.cell_data[k], strict=True):
                 np.testing.assert_array_equal(a, b)
+
+
+def test_a_copy_of_some_embeddings_holds_those_only() -> None:
+    g = grid(3, 2, tri="alternate")
+    g.add_embedding("vel", "vec3", "vertex", values=np.arange(3.0 * 12).reshape(12, 3))
+    g.remove_darts(g.darts_of_orbit(g.one_dart_per_cell("face")[2], "face"))
+    for live in (False, True):
+        c = g.copy(live=live, embeddings=("vel",))
+        assert set(c.embeddings) == {"vel"}
+        np.testing.assert_array_equal(c.dart_values("vel", c.darts()),
+                                      g.dart_values("vel", g.darts()))
+        assert c.is_valid() and c.count_cells("vertex") == g.count_cells("vertex")
+    with pytest.raises(KeyError):
+        g.copy(embeddings=("nothing",))

@@ -95,7 +95,8 @@ def test_a_whole_copy_holds_the_live_darts_and_is_refreshed_in_place() -> None:
     assert first is not None and first.size == first.n_darts == g.n_darts < g.size
     kept.take(g)  # the same topology: refreshed in place
     assert kept.copy is first
-    assert_gmaps_equal(first, g, up_to_compaction=True)
+    assert set(first.embeddings) == {"pos", "vel"} < set(g.embeddings)  # the names only
+    assert_gmaps_equal(first, g.copy(embeddings=("pos", "vel")), up_to_compaction=True)
     g.set_values("vel", -g.values("vel"))
     kept.take(g)
     assert kept.copy is first
@@ -204,3 +205,22 @@ def test_a_run_diverging_after_tears_writes_the_state_at_the_start_of_its_step(
     mine, theirs = np.lexsort(last.points.T), np.lexsort(pos.T)  # the writer's point order
     assert np.array_equal(last.points[mine], pos[theirs])
     assert np.array_equal(last.point_data["vel"][mine], vel[theirs])
+
+
+
+def test_the_kept_copy_holds_the_embeddings_the_last_good_frame_writes_only(
+        tmp_path: Path) -> None:
+    """The removal membrane of the test above with a series output writing ``vel``: the
+    kept copy of its rewriting step holds ``pos`` and ``vel``, not the G-map's other
+    embeddings (rest state, masses, stiffness: the frame does not write them)."""
+    path = tmp_path / "block.rules"
+    path.write_text(REMOVAL.replace("run 400 steps",
+                                    'run 400 steps every 100 -> "out/block.pvd" write vel'))
+    runner = Runner(setup_scene(path), RunOptions(steps=400, out_dir=tmp_path))
+    with pytest.raises(DivergenceError) as info:
+        runner.run()
+    kept = runner._last_good.gmap(runner.gmap)
+    assert set(kept.embeddings) == {"pos", "vel"} < set(runner.gmap.embeddings)
+    frame = meshio.read(info.value.last_good)
+    assert set(frame.point_data) >= {"vel"}
+    assert frame.points.shape[0] == kept.count_cells("vertex")

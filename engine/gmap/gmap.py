@@ -111,10 +111,15 @@ class GMap:
         g._alive[: g._size] = True if alive is None else np.asarray(alive, dtype=bool)
         return g
 
-    def copy(self, live: bool = False) -> GMap:
+    def copy(self, live: bool = False, embeddings: Iterable[str] | None = None) -> GMap:
         """A deep copy (topology, indexes and embeddings).
 
         Args:
+            embeddings: the names of the embeddings to copy (None: every one); the others
+                are left out of the copy.
+
+        Raises:
+            KeyError: a name in ``embeddings`` that is not an embedding of the G-map.
             live: copy only the live darts, renumbered ``0..n_darts-1`` in their order: the
                 G-map :meth:`compact` would give, without its dead darts or spare capacity
                 ever being copied (the copy grows again if darts are added to it).  Its
@@ -129,43 +134,46 @@ class GMap:
         """
         g = GMap.__new__(GMap)
         g.dim, g.version, g.memory_budget = self.dim, self.version, self.memory_budget
+        kept = self.embeddings if embeddings is None else {
+            k: self.embeddings[k] for k in embeddings}
         if live and self.n_darts < self._size:
-            labels, g._indexes = self._copy_live_darts(g)
+            labels, g._indexes = self._copy_live_darts(g, kept)
         else:  # every dart, or no dead dart: nothing renumbered
             labels, g._indexes = self._copy_darts(g, max(self._size, 1) if live
-                                                  else self.capacity)
+                                                  else self.capacity, kept)
         g.embeddings = {
             k: Embedding(e.name, e.type, e.orbit, e.default, e.values.copy(),
                          labels[id(e.labels)], e.version)
-            for k, e in self.embeddings.items()
+            for k, e in kept.items()
         }
         return g
 
-    def _copy_darts(self, g: GMap, n: int) -> _CopiedCells:
+    def _copy_darts(self, g: GMap, n: int, kept: dict[str, Embedding]) -> _CopiedCells:
         """Give ``g`` the first ``n`` dart slots, numbered as they are; returns the per-dart
-        labels of the embeddings and indexes cut to ``n`` slots (by ``id`` of the labels
-        array) and the cell indexes."""
+        labels of the embeddings ``kept`` and of the indexes cut to ``n`` slots (by ``id``
+        of the labels array) and the cell indexes."""
         g._alpha = self._alpha[:, :n].copy()
         g._alive = self._alive[:n].copy()
         g._size = self._size
         g._changes = dict(self._changes)
         arrays = [*(i.labels for i in self._indexes.values()),
-                  *(e.labels for e in self.embeddings.values())]
+                  *(e.labels for e in kept.values())]
         labels = {id(a): a if a.shape[0] <= n else a[:n] for a in arrays}
         indexes = {k: i if labels[id(i.labels)] is i.labels
                    else CellIndex(i.orbit, labels[id(i.labels)], i.reps, i.version)
                    for k, i in self._indexes.items()}
         return labels, indexes
 
-    def _copy_live_darts(self, g: GMap) -> _CopiedCells:
+    def _copy_live_darts(self, g: GMap, kept: dict[str, Embedding]) -> _CopiedCells:
         """Give ``g`` the live darts, renumbered ``0..n_darts-1``; returns the per-dart labels
         of the embeddings renumbered alike (by ``id`` of the labels array they replace) and
-        the current cell indexes those labels come from, representatives renumbered."""
+        the current cell indexes those labels come from, representatives renumbered
+        (``kept``: the embeddings copied)."""
         keep = np.flatnonzero(self.alive)
         g._alpha, g._alive, remap = self._renumbered(keep)
         g._size = int(keep.size)
         g._changes = {}  # their darts are numbered apart
-        arrays = {id(e.labels): e.labels for e in self.embeddings.values()}
+        arrays = {id(e.labels): e.labels for e in kept.values()}
         labels = {k: _live_labels(a, keep, g.capacity) for k, a in arrays.items()}
         indexes = {k: CellIndex(i.orbit, labels[id(i.labels)], remap.take(i.reps), i.version)
                    for k, i in self._indexes.items()

@@ -101,6 +101,9 @@ class StepItems:
         return {**self.params, CLOCK["t"][1]: t, CLOCK["step"][1]: float(self.step)}
 
     def _kept_names(self) -> tuple[str, ...]:
+        """The embeddings the last good frame writes: the output's and ``pos``, ``pos`` and
+        ``vel`` without an output (a run's output is never a ``.jba`` file, which would
+        hold them all)."""
         run = self.setup.run
         names = {"pos", *(run.write if run is not None and run.path else ("vel",))}
         return tuple(sorted(n for n in names if n in self.gmap.embeddings))

@@ -16,9 +16,9 @@ class LastGood:
     ``pos``; ``pos`` and ``vel`` without an output), copied into buffers allocated once.  A
     step that may rewrite the topology keeps a copy of the G-map instead (its live darts
     only, renumbered in their order: ``GMap.copy(live=True)``, neither the dead darts a
-    removal leaves nor the spare capacity a growing mesh keeps), copied whole when
-    the topology changed since the last copy, else only its ``names`` values refreshed (its
-    other embeddings are then those of the last whole copy).  A fused step may keep the
+    removal leaves nor the spare capacity a growing mesh keeps, and of the embeddings only
+    ``names``), copied whole when the topology changed since the last copy, else only its
+    ``names`` values refreshed.  A fused step may keep the
     ``names`` values itself (the loop that first writes them copies them just before): then
     :meth:`kept_by` replaces :meth:`take`, and a rewriting step copies the G-map only at the
     first step after a topology change (a step where nothing was rewritten copies nothing).
@@ -40,7 +40,7 @@ class LastGood:
         self._fused = None
         if self.whole:
             if not self._refresh(g):
-                self.copy = g.copy(live=True)
+                self.copy = g.copy(live=True, embeddings=self.names)
             return
         for name in self.names:
             values = g.values(name)
@@ -69,7 +69,7 @@ class LastGood:
         with :attr:`whole`, the kept copy of ``g`` is made again first if the topology
         changed since it was made (its ``names`` values are then ``program``'s)."""
         if self.whole and not self._current(g):
-            self.copy = g.copy(live=True)
+            self.copy = g.copy(live=True, embeddings=self.names)
         self._fused = program
 
     def _current(self, g: GMap) -> bool:
