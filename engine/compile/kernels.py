@@ -297,7 +297,7 @@ class Kernel:
         redo = distinct(np.concatenate([_dirty.dirty_rows(self.ir, gmap, dirty),
                                         np.flatnonzero(was < 0)]))
         src = np.maximum(was, 0)
-        out = [h[src] for h in self._hoisted]
+        out = [np.take(h, src, axis=0) for h in self._hoisted]  # a fancy index: 6x slower
         if redo.size:
             part = RowsTopology(gmap, self.ir, redo)
             ev = NumpyEvaluator(Inputs(part, values, self._orbits, prm, out, redo), self.ir.lets)
