@@ -85,7 +85,7 @@ class Inputs:
 
     def read(self, path: int, emb: str, type_: str) -> Comps:
         cells = self.rows(self.topo.cid(path, self.orbits[emb]))
-        return split(self.values[emb][cells], type_)
+        return split(np.take(self.values[emb], cells, axis=0), type_)  # rows: 6x a fancy index
 
     def reduce(self, node: ir.Reduce) -> Comps:
         at = self.rows(self.topo.cid(node.path, node.orbit))
@@ -95,7 +95,7 @@ class Inputs:
             off, cells, at = self.topo.red_of(node.orbit, self.orbits[node.emb], at)
         if node.kind == "count":
             return [np.diff(off)[at]]
-        vals = self.values[node.emb][cells]
+        vals = np.take(self.values[node.emb], cells, axis=0)
         starts = off[:-1]
         if node.kind in ("sum", "mean"):
             seg = np.add.reduceat(vals, starts, axis=0)
