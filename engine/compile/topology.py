@@ -190,13 +190,24 @@ def orbit_cells(gmap: GMap, orbit: tuple[int, ...], cells_of: tuple[int, ...],
     return off, pairs % width
 
 
+_REDUCTIONS: dict[int, tuple[ir.KernelIR, list[tuple[int, tuple[int, ...]]]]] = {}
+
+
 def reductions(kernel: ir.KernelIR) -> list[tuple[int, tuple[int, ...]]]:
-    """(path, orbit) of every reduction the kernel evaluates, sorted."""
+    """(path, orbit) of every reduction the kernel evaluates, sorted (kept per kernel: a
+    re-run asks for them several times, and walking the IR costs more than the rows)."""
+    got = _REDUCTIONS.get(id(kernel))
+    if got is not None and got[0] is kernel:
+        return got[1]
     roots = [*kernel.lets, *(w.value for w in kernel.stores), *kernel.hoisted]
     if kernel.guard is not None:
         roots.append(kernel.guard)
-    return sorted({(n.path, n.orbit) for r in roots for n in ir.walk(r)
-                   if isinstance(n, ir.Reduce)})
+    out = sorted({(n.path, n.orbit) for r in roots for n in ir.walk(r)
+                  if isinstance(n, ir.Reduce)})
+    if len(_REDUCTIONS) > 4096:
+        _REDUCTIONS.clear()
+    _REDUCTIONS[id(kernel)] = (kernel, out)
+    return out
 
 
 class RowsTopology(Topology):
