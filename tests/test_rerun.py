@@ -224,3 +224,30 @@ def test_the_reduction_cells_of_a_few_orbits_are_those_of_the_whole_csr() -> Non
             for o, w in zip(at, where, strict=True):
                 np.testing.assert_array_equal(lcells[loff[w]: loff[w + 1]],
                                               cells[off[o]: off[o + 1]])
+
+
+@pytest.mark.parametrize("target", ["pos", "rest"])
+def test_a_rewrite_that_writes_nan_stops_the_run_naming_the_new_cell(tmp_path: Path,
+                                                                      target: str) -> None:
+    """After a rewrite only the cells holding a dirty dart are checked for NaN/Inf (every
+    other value was checked when it was written): a new vertex placed at NaN (``pos``), or
+    given a NaN rest position that the re-run init items carry into its masses
+    (``rest``), stops the run at that step, naming the new vertex."""
+    from gmrules.engine.errors import DivergenceError
+
+    text = SCENE.format(rule="split_mid", mode="once", steps=3, face="")
+    line = f"    m0.{target} = (n0.{target} + n1.{target}) / 2\n"
+    assert line in text
+    text = text.replace(line, f"    m0.{target} = (n0.{target} - n1.{target}) * 0 / 0\n")
+    path = tmp_path / "nan.rules"
+    path.write_text(text)
+    runner = Runner(setup_scene(path), RunOptions())
+    with pytest.raises(DivergenceError) as info:
+        runner.run()
+    err = info.value
+    assert err.step == 0 and "NaN/Inf after split_mid" in str(err)
+    g = runner.gmap
+    new = g.cell_index("vertex").labels[g.size - 1]  # the vertex of the newest dart
+    vertex_embedding = g.embeddings[err.embedding].orbit == g.orbit_type("vertex")
+    assert not vertex_embedding or new in err.cells
+    assert np.isnan(g.values(target)[new]).any()

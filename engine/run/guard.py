@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from gmrules.engine.errors import DivergenceError
 from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap.sets import distinct
 from gmrules.engine.run.stability import Stability, vertex_arrays
 from gmrules.physics.fused import kinetic_energy
 
@@ -42,19 +43,26 @@ MAX_CELLS = 8
 """A divergence message names at most this many cells."""
 
 
-def nonfinite(gmap: GMap, names: Any) -> tuple[str, np.ndarray] | None:
-    """The first float embedding of ``names`` holding NaN/Inf, with its bad cells."""
+def nonfinite(gmap: GMap, names: Any, darts: np.ndarray | None = None
+              ) -> tuple[str, np.ndarray] | None:
+    """The first float embedding of ``names`` holding NaN/Inf, with its bad cells
+    (ascending ids); with ``darts`` (alive darts, int array), in the cells holding one of
+    them only (after a rewrite: the only cells whose values it may have changed)."""
     embeddings = gmap.embeddings
     for name in names:
         emb = embeddings.get(name)
         if emb is None or emb.type in ("bool", "int"):
             continue
         values = gmap.values(name)
+        cells = None
+        if darts is not None:
+            cells = distinct(gmap.embedding(name).labels[darts])
+            values = np.take(values, cells, axis=0)
         if np.isfinite(values).all():
             continue
-        bad = ~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1)
-        if bad.any():
-            return name, np.flatnonzero(bad)
+        bad = np.flatnonzero(~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1))
+        if bad.size:
+            return name, bad if cells is None else cells[bad]
     return None
 
 

@@ -139,8 +139,9 @@ class StepItems:
         st.ms += 1e3 * elapsed
         self._counted_s += elapsed + exclude_s
 
-    def _check_finite(self, item_name: str, names: object) -> None:
-        found = nonfinite(self.gmap, names)
+    def _check_finite(self, item_name: str, names: object, darts: np.ndarray | None = None
+                      ) -> None:
+        found = nonfinite(self.gmap, names, darts)
         if found is not None:
             name, cells = found
             raise self._diverged(f"{name} holds NaN/Inf after {item_name}", item_name, name,
@@ -241,7 +242,9 @@ class StepItems:
         for kernel, token in hoisted or ():
             kernel.patch_hoisted(self.gmap, params, self.plan.rerun_darts, token)
         give_back(self.gmap, before, dirty)
-        self._check_finite(item.name, self.gmap.embeddings)
+        # every value was finite before (init and step writes are checked): the rewrite
+        # and the re-runs changed the cells holding a dirty dart only
+        self._check_finite(item.name, self.gmap.embeddings, self.plan.rerun_darts)
         self._stability_after_rewrite(dirty)
 
     def _hoist_tokens(self) -> list[tuple[Any, Any]]:
