@@ -49,6 +49,7 @@ def nonfinite(gmap: GMap, names: Any, darts: np.ndarray | None = None
     (ascending ids); with ``darts`` (alive darts, int array), in the cells holding one of
     them only (after a rewrite: the only cells whose values it may have changed)."""
     embeddings = gmap.embeddings
+    held: dict[int, np.ndarray] = {}  # labels array -> the cells of ``darts`` (repeats)
     for name in names:
         emb = embeddings.get(name)
         if emb is None or emb.type in ("bool", "int"):
@@ -56,13 +57,16 @@ def nonfinite(gmap: GMap, names: Any, darts: np.ndarray | None = None
         values = gmap.values(name)
         cells = None
         if darts is not None:
-            cells = distinct(gmap.embedding(name).labels[darts])
+            labels = gmap.embedding(name).labels
+            cells = held.get(id(labels))
+            if cells is None:
+                cells = held[id(labels)] = labels[darts]
             values = np.take(values, cells, axis=0)
         if np.isfinite(values).all():
             continue
         bad = np.flatnonzero(~np.isfinite(values.reshape(values.shape[0], -1)).all(axis=1))
         if bad.size:
-            return name, bad if cells is None else cells[bad]
+            return name, bad if cells is None else distinct(cells[bad])
     return None
 
 
