@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from gmrules.engine.compile import kernels
 from gmrules.engine.compile.kernels import Kernel, _param_array
 from gmrules.engine.run import Runner, RunOptions
 from gmrules.engine.run.scene import setup_scene
@@ -40,6 +41,7 @@ def test_patched_hoisted_values_equal_an_evaluation_on_every_row(
         return redone
 
     monkeypatch.setattr(Kernel, "patch_hoisted", checked)
+    monkeypatch.setattr(kernels, "HOIST_PATCH_MIN_S", 0.0)  # this small beam's are cheap
     setup = setup_scene(EXAMPLES / "fracturing_beam.rules",
                         overrides={"toughness": 1e-3, "ramp": 0.01})
     runner = Runner(setup, RunOptions(steps=30, backend=backend, out_dir=tmp_path))
@@ -47,3 +49,19 @@ def test_patched_hoisted_values_equal_an_evaluation_on_every_row(
     assert runner.report.rules["fracture_split"].applied > 0
     assert patched, "no hoisted values were patched"
     assert all(redone < rows for redone, rows in patched)  # a part of the rows, not all
+
+
+def test_hoisted_values_cheaper_than_a_patch_are_evaluated_again(tmp_path: Path) -> None:
+    """The small beam's hoisted values take well under HOIST_PATCH_MIN_S on every row: no
+    token is taken, and after each event they are evaluated again on the new topology."""
+    setup = setup_scene(EXAMPLES / "fracturing_beam.rules",
+                        overrides={"toughness": 1e-3, "ramp": 0.01})
+    runner = Runner(setup, RunOptions(steps=30, out_dir=tmp_path))
+    runner.run()
+    assert runner.report.rules["fracture_split"].applied > 0
+    hoisting = [i.kernel.impl for i in runner.plan.active
+                if i.kernel is not None and i.kernel.hoisted]
+    assert hoisting
+    for k in hoisting:
+        assert k._hoist_s < kernels.HOIST_PATCH_MIN_S
+        assert k.hoist_token(runner.gmap, runner.kernel_params()) is None

@@ -44,6 +44,13 @@ __all__ = ["BACKENDS", "Kernel", "KernelError", "KernelStats", "Topology", "buil
 
 BACKENDS = ("numba", "numpy")
 
+HOIST_PATCH_MIN_S = 1e-3
+"""Hoisted values whose evaluation on every row took less (s) are evaluated again after a
+rewrite rather than patched (:meth:`Kernel.patch_hoisted`): the patch's own cost, finding
+the dirty rows and gathering them, is ~0.3 ms (the tearing cloth's ``force = ... * mass``
+on 10,201 vertices evaluates in ~0.05 ms; the fracturing beam's elements' rest shapes on
+30,000 tets in ~20 ms)."""
+
 
 class KernelError(GmrulesError):
     """A kernel cannot run on a G-map (missing embedding, wrong type, missing parameter) or
@@ -199,6 +206,7 @@ class Kernel:
         self._topo: Topology | None = None
         self._hoist_key: object = None
         self._hoisted: list[np.ndarray] = []
+        self._hoist_s = 0.0  # how long the last evaluation on every row took
         self._program: Any = None
         self._inv_sorted = tuple(sorted(self.ir.invariant))
         # hoisted values never read the clock: its parameters stay out of their cache key
@@ -263,7 +271,8 @@ class Kernel:
         cell labels now) when the hoisted values held are those of the G-map's state now,
         else None."""
         topo = self._topo
-        if not self.ir.hoisted or topo is None or not topo.matches(gmap):
+        if not self.ir.hoisted or topo is None or not topo.matches(gmap) \
+                or self._hoist_s < HOIST_PATCH_MIN_S:
             return None
         prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
         if self._key(topo, self._values(gmap), prm) != self._hoist_key:
@@ -313,12 +322,14 @@ class Kernel:
             return []
         key = self._key(topo, values, prm)
         if key != self._hoist_key:
+            t0 = time.perf_counter()
             out: list[np.ndarray] = []
             ev = NumpyEvaluator(Inputs(topo, values, self._orbits, prm, out), self.ir.lets)
             for node in self.ir.hoisted:
                 out.append(np.ascontiguousarray(ev.value(node)))
             self._hoisted, self._hoist_key = out, key
             self.hoist_evaluations += 1
+            self._hoist_s = time.perf_counter() - t0
         return self._hoisted
 
     def inputs(self, gmap: GMap, params: Mapping[str, float] | None = None
