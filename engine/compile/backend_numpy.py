@@ -307,15 +307,15 @@ class NumpyEvaluator:
         self.memo: dict[ir.Node, Comps] = {}
 
     def value(self, node: ir.Node) -> np.ndarray:
-        """The node's value as an array (rows, *shape)."""
-        return stack(self.comps(node), node.type, self.inputs.n)
+        """The node's value as an array (rows, *shape) (NaN/Inf as IEEE gives them, without
+        warnings: entering ``np.errstate`` once here, not per node, which costs ~10 µs)."""
+        with np.errstate(all="ignore"):
+            return stack(self.comps(node), node.type, self.inputs.n)
 
     def comps(self, node: ir.Node) -> Comps:
         got = self.memo.get(node)
         if got is None:
-            with np.errstate(all="ignore"):
-                got = self._eval(node)
-            self.memo[node] = got
+            got = self.memo[node] = self._eval(node)
         return got
 
     def _eval(self, node: ir.Node) -> Comps:
