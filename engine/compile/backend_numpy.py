@@ -304,7 +304,9 @@ class NumpyEvaluator:
     def __init__(self, inputs: Inputs, lets: Sequence[ir.Node] = ()) -> None:
         self.inputs = inputs
         self.lets = lets
-        self.memo: dict[ir.Node, Comps] = {}
+        # by node identity: the IR's nodes live as long as this evaluator, and hashing a
+        # frozen node walks its whole subtree on every lookup
+        self.memo: dict[int, Comps] = {}
 
     def value(self, node: ir.Node) -> np.ndarray:
         """The node's value as an array (rows, *shape) (NaN/Inf as IEEE gives them, without
@@ -313,9 +315,9 @@ class NumpyEvaluator:
             return stack(self.comps(node), node.type, self.inputs.n)
 
     def comps(self, node: ir.Node) -> Comps:
-        got = self.memo.get(node)
+        got = self.memo.get(id(node))
         if got is None:
-            got = self.memo[node] = self._eval(node)
+            got = self.memo[id(node)] = self._eval(node)
         return got
 
     def _eval(self, node: ir.Node) -> Comps:
@@ -330,7 +332,7 @@ class NumpyEvaluator:
         if isinstance(node, ir.Reduce):
             return inp.reduce(node)
         if isinstance(node, ir.LetRef):  # the lets it needs first, in order: no deep recursion
-            for j in ir.lets_needed(self.lets, node.index, lambda j: self.lets[j] in self.memo):
+            for j in ir.lets_needed(self.lets, node.index, lambda j: id(self.lets[j]) in self.memo):
                 self.comps(self.lets[j])
             return self.comps(self.lets[node.index])
         if isinstance(node, ir.HoistRef):
