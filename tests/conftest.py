@@ -46,3 +46,22 @@ def two_quads() -> GMap:
     g = make_polygons([4, 4])
     g.sew(0, 9, 2)
     return g
+
+
+@pytest.fixture(params=["dirty", "whole"])
+def rerun_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Both ways a rewrite re-runs the derived init items (``scheduler.WHOLE_RERUN``): on
+    the rows that read a dirty dart (``"dirty"``, what a small event on a large mesh does)
+    or on every row (``"whole"``, what a small mesh does)."""
+    from gmrules.engine.run import scheduler
+
+    monkeypatch.setattr(scheduler, "WHOLE_RERUN", 1.0 if request.param == "dirty" else 0.0)
+    return str(request.param)
+
+
+@pytest.fixture
+def dirty_rerun(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Re-runs after a rewrite on the dirty rows only, whatever the mesh's size."""
+    from gmrules.engine.run import scheduler
+
+    monkeypatch.setattr(scheduler, "WHOLE_RERUN", 1.0)

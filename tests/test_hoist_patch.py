@@ -18,7 +18,8 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_patched_hoisted_values_equal_an_evaluation_on_every_row(
-        tmp_path: Path, backend: str, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, backend: str, monkeypatch: pytest.MonkeyPatch, dirty_rerun: None
+) -> None:
     """The fracturing beam, fracturing at every step (its elements' rest shapes are
     hoisted): after each event every patched kernel's hoisted values are compared with
     those evaluated again on the whole new topology."""

@@ -102,8 +102,8 @@ def _from_scratch(runner: Runner) -> dict[str, np.ndarray]:
 @pytest.mark.parametrize("rule,face,steps", [("split_mid", False, 1), ("split_face", True, 2),
                                              ("unsew", True, 2)])
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_accumulated_mass_is_conserved_and_equals_a_full_recompute(tmp_path, rule, face,
-                                                                   steps, backend):
+def test_accumulated_mass_is_conserved_and_equals_a_full_recompute(tmp_path, rerun_path, rule,
+                                                                  face, steps, backend):
     runner = _run(_scene(tmp_path, rule, steps=steps, face=face), backend)
     g = runner.gmap
     assert runner.report.rules[rule].applied == steps
@@ -121,7 +121,7 @@ def test_accumulated_mass_is_conserved_and_equals_a_full_recompute(tmp_path, rul
         np.testing.assert_allclose(g.values(name), scratch[name], rtol=tol, atol=0.0)
 
 
-def test_untouched_rows_contribute_to_touched_targets(tmp_path):
+def test_untouched_rows_contribute_to_touched_targets(tmp_path, dirty_rerun):
     """A vertex at the end of a split edge has corners the rewrite did not touch: they are
     added into its rebuilt `+=` sum, and vertices only partly reached are not added to
     twice (the face rows of a touched face also write into untouched vertices)."""
@@ -134,7 +134,7 @@ def test_untouched_rows_contribute_to_touched_targets(tmp_path):
     assert 3 < rows < g.count_cells((0, 1))  # neighbours ran too, not every face
 
 
-def test_a_rewrite_set_embedding_is_not_step_state(tmp_path):
+def test_a_rewrite_set_embedding_is_not_step_state(tmp_path, rerun_path):
     setup = setup_scene(_scene(tmp_path, "split_mid"))
     runner = Runner(setup, RunOptions(backend="numpy"))
     plan = runner.plan
@@ -182,7 +182,7 @@ scene at_rest {
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_a_body_at_rest_refined_while_it_runs_stays_at_rest(tmp_path, backend):
+def test_a_body_at_rest_refined_while_it_runs_stays_at_rest(tmp_path, rerun_path, backend):
     path = tmp_path / "rest.rules"
     path.write_text(REST)
     runner = _run(path, backend)
@@ -227,8 +227,8 @@ def test_the_reduction_cells_of_a_few_orbits_are_those_of_the_whole_csr() -> Non
 
 
 @pytest.mark.parametrize("target", ["pos", "rest"])
-def test_a_rewrite_that_writes_nan_stops_the_run_naming_the_new_cell(tmp_path: Path,
-                                                                      target: str) -> None:
+def test_a_rewrite_that_writes_nan_stops_the_run_naming_the_new_cell(
+        tmp_path: Path, rerun_path: str, target: str) -> None:
     """After a rewrite only the cells holding a dirty dart are checked for NaN/Inf (every
     other value was checked when it was written): a new vertex placed at NaN (``pos``), or
     given a NaN rest position that the re-run init items carry into its masses

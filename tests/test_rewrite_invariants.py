@@ -88,7 +88,7 @@ def _scene(tmp_path: Path, uses: str, apply: str, steps: int = 3, extra: str = "
 
 
 @pytest.mark.parametrize("rule", [*CONSERVING, *REMOVING])
-def test_a_cloth_at_rest_stays_at_rest_while_a_std_rule_rewrites_it(tmp_path, rule):
+def test_a_cloth_at_rest_stays_at_rest_while_a_std_rule_rewrites_it(tmp_path, rerun_path, rule):
     """After every step: |vel| ≤ 1e-9 m/s, no NaN/Inf, valid; the rule applied each step."""
     uses, apply = {**CONSERVING, **REMOVING}[rule]
     run = assert_rest_stays_at_rest(_scene(tmp_path, uses, apply), rule, steps=3)
@@ -105,7 +105,7 @@ def test_at_rest_on_the_numba_back_end(tmp_path):
 
 
 @pytest.mark.parametrize("rule", CONSERVING)
-def test_a_std_rule_conserves_the_mass_of_a_cloth(tmp_path, rule):
+def test_a_std_rule_conserves_the_mass_of_a_cloth(tmp_path, rerun_path, rule):
     """|Σ mass − 0.225 kg| ≤ 1e-12 relative after every step (split, flip or tear)."""
     uses, apply = CONSERVING[rule]
     run = assert_conserves(_scene(tmp_path, uses, apply), rule, "mass", steps=3)

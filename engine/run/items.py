@@ -239,12 +239,13 @@ class StepItems:
         for name, rows in self.plan.rerun_init(self.gmap, params, dirty).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
-        for kernel, token in hoisted or ():
-            kernel.patch_hoisted(self.gmap, params, self.plan.rerun_darts, token)
+        dirtied = self.plan.rerun_darts  # None: every row ran again
+        for kernel, token in (hoisted or ()) if dirtied is not None else ():
+            kernel.patch_hoisted(self.gmap, params, dirtied, token)
         give_back(self.gmap, before, dirty)
         # every value was finite before (init and step writes are checked): the rewrite
         # and the re-runs changed the cells holding a dirty dart only
-        self._check_finite(item.name, self.gmap.embeddings, self.plan.rerun_darts)
+        self._check_finite(item.name, self.gmap.embeddings, dirtied)
         self._stability_after_rewrite(dirty)
 
     def _hoist_tokens(self) -> list[tuple[Any, Any]]:

@@ -35,6 +35,7 @@ from functools import partial
 from typing import Any
 
 import numpy as np
+from gmrules.engine.compile.dirty import ACCUMULATE
 from gmrules.engine.compile.reach import orbit_closure
 from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
@@ -55,6 +56,14 @@ INTEGRATOR_READS = frozenset({"pos", "vel", "force", "mass", FIXED})
 
 INTEGRATOR_WRITES = frozenset({"pos", "vel"})
 """Embeddings a built-in integrator writes."""
+
+WHOLE_RERUN = 0.1
+"""Above this share of the live darts in the touched cells, a rewrite re-runs the derived
+init items on every row (numba) instead of the dirty rows (numpy).  On the tearing cloth at
+``-p n=100`` (one thread) a tear of 1 % of its edges touches 3.2 % of its darts; the re-run
+costs 3.2 ms on the dirty rows against 7.6 ms on every row (most of it gathering the init
+kernels' topology again for the new mesh); tearing 3 % of the edges, 5.8 against 7.5 ms;
+6 %, 10.0 against 8.3 ms: they cross near 4.5 % of the edges, ~14 % of the darts."""
 
 
 @dataclass
@@ -125,7 +134,8 @@ class Plan:
         invariant: embeddings no step item writes (hoisting).
         outputs: embeddings the run output writes.
         backend: ``numba`` or ``numpy``.
-        rerun_darts: the dirty darts of the last :meth:`rerun_init`, ascending int64.
+        rerun_darts: the dirty darts of the last :meth:`rerun_init`, ascending int64, or
+            None when it ran every row.
     """
 
     init: list[PlanItem]
@@ -134,8 +144,8 @@ class Plan:
     invariant: frozenset[str]
     outputs: tuple[str, ...]
     backend: str
-    rerun_darts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64),
-                                    repr=False)
+    rerun_darts: np.ndarray | None = field(default_factory=lambda: np.zeros(0, np.int64),
+                                           repr=False)
 
     @property
     def active(self) -> list[PlanItem]:
@@ -237,17 +247,26 @@ class Plan:
                 touched darts (bool (n,), see :func:`touched_darts`; a program's rewrites
                 give the union of theirs).
 
+        When the touched cells hold more than :data:`WHOLE_RERUN` of the darts, the
+        derived items run on every row instead (the same values: their other rows read
+        what they read before), each accumulated embedding reset to its default first:
+        numba on every row costs less than numpy on a few percent of them.
+
         Returns:
             init item name -> rows run; :attr:`rerun_darts` is then every dirty dart
-            (those of the touched cells and of the cells the re-runs wrote, ascending).
+            (those of the touched cells and of the cells the re-runs wrote, ascending), or
+            None after a run on every row.
         """
         base = np.flatnonzero(touched_darts(gmap, touched))
         out: dict[str, int] = {}
         self.rerun_darts = base
         if not base.size:
             return out
-        wrote = _Written(gmap)
         derived = [i for i in self.init if i.kernel is not None and self.rerun_reason(i) is None]
+        if base.size > WHOLE_RERUN * gmap.n_darts:
+            self.rerun_darts = None
+            return _rerun_whole(derived, gmap, params)
+        wrote = _Written(gmap)
         for k, item in enumerate(derived):
             assert item.kernel is not None
             restart = partial(_restart, derived[:k], gmap, params)
@@ -257,6 +276,20 @@ class Plan:
                 wrote.add(name, orbit, cells)
         self.rerun_darts = wrote.dirty(base, wrote.darts)
         return out
+
+
+def _rerun_whole(derived: list[PlanItem], gmap: GMap, params: dict[str, float]
+                 ) -> dict[str, int]:
+    """Run the derived init items on every row, in order, every embedding they accumulate
+    into reset to its default first; returns item name -> rows run."""
+    for item in derived:
+        assert item.kernel is not None
+        for w in item.kernel.impl.ir.stores:
+            if w.op in ACCUMULATE:
+                emb = gmap.embedding(w.emb)
+                emb.values[...] = emb.default
+    return {item.name: item.kernel.run(gmap, params)  # type: ignore[union-attr]
+            for item in derived}
 
 
 def _restart(before: list[PlanItem], gmap: GMap, params: dict[str, float], name: str,
