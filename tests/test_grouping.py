@@ -32,13 +32,19 @@ def test_a_target_outside_the_cells_is_refused() -> None:
 @pytest.mark.parametrize(("items", "owners", "cells", "seed"),
                          [(0, 0, 0, 0), (0, 3, 4, 1), (1, 1, 1, 2), (200, 10, 30, 3),
                           (20_000, 500, 3_000, 4), (50, 100, 2, 5)])
+@pytest.mark.parametrize("labels", [False, True])
 def test_distinct_cells_equal_the_unique_pairs(items: int, owners: int, cells: int,
-                                               seed: int) -> None:
+                                               seed: int, labels: bool) -> None:
+    """Random pairs; with ``labels``, int32 arrays whose negative owners (dead darts) are
+    left out, unchecked, as a topology passes two cell indexes' labels."""
     rng = np.random.default_rng(seed)
     owner = rng.integers(0, max(owners, 1), items)
     cell = rng.integers(0, max(cells, 1), items).astype(np.int32)
-    off, got = distinct_cells(owner, cell, owners, cells)
-    pairs = sorted({(int(o), int(c)) for o, c in zip(owner, cell, strict=True)})
+    if labels:
+        owner = np.where(rng.random(items) < 0.2, -1, owner).astype(np.int32)
+        cell = np.where(owner < 0, -1, cell).astype(np.int32)
+    off, got = distinct_cells(owner, cell, owners, cells, checked=not labels)
+    pairs = sorted({(int(o), int(c)) for o, c in zip(owner, cell, strict=True) if o >= 0})
     want_off = np.zeros(owners + 1, dtype=np.int64)
     for o, _ in pairs:
         want_off[o + 1:] += 1

@@ -20,26 +20,31 @@ __all__ = ["distinct_cells", "group_by_cell"]
 
 @nb.njit(cache=True)
 def _group(targets: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Counting sort of the slots by target, slots of a negative target left out."""
     off = np.zeros(cells + 1, dtype=np.int64)
     for t in targets:
-        off[t + 1] += 1
+        if t >= 0:
+            off[t + 1] += 1
     for c in range(cells):
         off[c + 1] += off[c]
     fill = off[:-1].copy()
-    slots = np.empty(targets.shape[0], dtype=np.int64)
+    slots = np.empty(off[cells], dtype=np.int64)
     for s in range(targets.shape[0]):
         t = targets[s]
-        slots[fill[t]] = s
-        fill[t] += 1
+        if t >= 0:
+            slots[fill[t]] = s
+            fill[t] += 1
     return off, slots
 
 
-def group_by_cell(targets: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
+def group_by_cell(targets: np.ndarray, cells: int, checked: bool = True
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """Slots grouped by target cell.
 
     Args:
         targets: int array (slots,), each slot's cell in ``0..cells-1``.
         cells: number of cells.
+        checked: check the range (an O(slots) pass); False for cell ids of the G-map.
 
     Returns:
         ``(offsets int64 (cells+1,), slots int64 (slots,))``: the slots of cell ``c`` are
@@ -49,7 +54,7 @@ def group_by_cell(targets: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarr
         ValueError: a target outside ``0..cells-1``.
     """
     tgt = np.ascontiguousarray(targets, dtype=np.int64).ravel()
-    if tgt.size and (tgt.min() < 0 or tgt.max() >= cells):
+    if checked and tgt.size and (tgt.min() < 0 or tgt.max() >= cells):
         raise ValueError(f"a target cell outside 0..{cells - 1}")
     return _group(tgt, int(cells))
 
@@ -96,14 +101,18 @@ def _insertion_sort(a: np.ndarray, lo: int, hi: int) -> None:
         a[j] = x
 
 
-def distinct_cells(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def distinct_cells(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int,
+                   checked: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The distinct cells of each owner.
 
     Args:
-        owner: int array (items,), each item's owner in ``0..owners-1``.
-        cell: int array (items,), each item's cell in ``0..cells-1``.
+        owner: int array (items,), each item's owner in ``0..owners-1``, or negative: the
+            item is left out (a dead dart's label).
+        cell: int array (items,), each item's cell in ``0..cells-1`` (where its owner is
+            not negative).
         owners, cells: how many there are.
+        checked: check the ranges (an O(items) pass over both arrays); False for labels
+            the caller knows are in range (two cell indexes of one G-map).
 
     Returns:
         ``(offsets int64 (owners+1,), cells int64 (pairs,))``: the distinct cells of owner
@@ -112,11 +121,13 @@ def distinct_cells(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int
     Raises:
         ValueError: an owner or a cell out of range, or arrays of different lengths.
     """
-    own = np.ascontiguousarray(owner, dtype=np.int64).ravel()
-    got = np.ascontiguousarray(cell, dtype=np.int64).ravel()
+    own = np.ascontiguousarray(owner).ravel()
+    got = np.ascontiguousarray(cell).ravel()
     if own.shape != got.shape:
         raise ValueError("owner and cell arrays of different lengths")
-    for a, n in ((own, owners), (got, cells)):
-        if a.size and (a.min() < 0 or a.max() >= n):
-            raise ValueError(f"an index outside 0..{n - 1}")
+    if checked and own.size:
+        live = own >= 0
+        if own.max() >= owners or (live.any() and (got[live].min() < 0
+                                                   or got[live].max() >= cells)):
+            raise ValueError("an index outside 0..owners-1 or 0..cells-1")
     return _distinct(own, got, int(owners), int(cells))

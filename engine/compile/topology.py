@@ -112,8 +112,9 @@ class Topology:
         if got is None:
             io = self.gmap.cell_index(orbit)
             ie = self.gmap.cell_index(cells_of)
-            alive = io.labels >= 0
-            got = distinct_cells(io.labels[alive], ie.labels[alive], io.count, ie.count)
+            n = min(io.labels.shape[0], ie.labels.shape[0], self.gmap.size)
+            got = distinct_cells(io.labels[:n], ie.labels[:n], io.count, ie.count,
+                                 checked=False)  # dead darts: -1 in both, left out
             self._red[key] = got
         return got
 
@@ -151,7 +152,7 @@ class Topology:
         got = self._wcsr.get(key)
         if got is None:
             tgt = np.concatenate(list(targets)) if targets else np.zeros(0, np.int64)
-            got = group_by_cell(tgt, cells)
+            got = group_by_cell(tgt, cells, checked=False)  # cell ids of the G-map
             self._wcsr[key] = got
         return got
 
