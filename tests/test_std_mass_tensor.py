@@ -154,7 +154,8 @@ scene s {{
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_a_split_rebuilds_only_the_touched_tensors_as_from_scratch(tmp_path, backend):
+def test_a_split_rebuilds_only_the_touched_tensors_as_from_scratch(tmp_path, backend,
+                                                                   dirty_rerun):
     path = tmp_path / "split.rules"
     path.write_text(SPLIT.format(E=E, NU=NU))
     runner = Runner(setup_scene(path), RunOptions(backend=backend))
