@@ -8,8 +8,9 @@ representative dart.  Dead darts get ``-1``.
 The labelling is a union-find over the alpha links of the type, compiled with numba
 (cached on disk), so it costs O(darts × |type|) with no Python loop.  After a rewrite that
 names the darts whose links changed, :func:`update_cell_index` gives the same index from the
-one before: only the cells that hold a changed dart are labelled again, the others keep
-their darts and representative and are only renumbered (one pass over the darts).
+one before: only the cells that hold a changed dart are labelled again (walked from the
+changed darts), the others keep their darts and representative and are only renumbered (one
+pass over the darts).
 """
 
 from __future__ import annotations
@@ -145,77 +146,122 @@ def compute_cell_index(
 
 
 @nb.njit(cache=True)
-def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
-                     old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray):
-    """:func:`_label_orbits` from the labels before a change: the cells holding a dart of
-    ``changed`` (and new darts) are labelled again, the others keep their darts and only
-    get their new ids.  Returns ``ok = False`` when a link leaves the re-labelled darts or
-    a removed dart's cell is kept (``changed`` misses a dart)."""
-    n_old = old_labels.shape[0]
-    n_cells = old_reps.shape[0]
-    labels = np.full(alpha.shape[1], -1, dtype=np.int32)
-    hit = np.zeros(n_cells + 1, dtype=np.bool_)  # the last slot: darts without a cell
-    hit[n_cells] = True
-    for x in changed:
-        if x < n_old and old_labels[x] >= 0:
-            hit[old_labels[x]] = True
-    redo = np.zeros(size, dtype=np.bool_)
-    todo = np.empty(size, dtype=np.int32)
+def _reach(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
+           changed: np.ndarray, labels: np.ndarray):
+    """The new cells that hold an alive dart of ``changed``, walked through the links of
+    ``orbit``: marks their darts ``labels[d] = -2 - k`` (``labels`` all -1 before), k the
+    cell's walk number.  Returns ``(darts, m, mins, k)``: ``darts[:m]`` the darts walked,
+    ``mins[:k]`` the smallest dart of each cell, or ``m = -1`` when a link leads to a dead
+    dart."""
+    darts = np.empty(size, dtype=np.int32)
+    mins = np.empty(changed.shape[0], dtype=np.int32)
     m = 0
-    for d in range(size):
-        lab = old_labels[d] if d < n_old else -1
-        if alive[d]:
-            if hit[lab]:
-                redo[d] = True
-                todo[m] = d
-                m += 1
-        elif lab >= 0 and not hit[lab]:
-            return labels, old_reps, False
-    parent = np.empty(size, dtype=np.int32)
-    for k in range(m):
-        parent[todo[k]] = todo[k]
-    for k in range(m):
-        d = todo[k]
-        for j in range(orbit.shape[0]):
-            e = alpha[orbit[j], d]
-            if e == d:
-                continue
-            if not redo[e]:
-                return labels, old_reps, False
-            _union(parent, d, e)
-    # ids in the order of representatives: kept cells' and new roots', merged
-    remap = np.full(n_cells + 1, -1, dtype=np.int32)
-    reps = np.empty(n_cells + m, dtype=np.int32)
+    k = 0
+    for x in changed:
+        if x < 0 or x >= size or not alive[x] or labels[x] != -1:
+            continue
+        mark = -2 - k
+        labels[x] = mark
+        darts[m] = x
+        j = m
+        m += 1
+        low = x
+        while j < m:
+            d = darts[j]
+            j += 1
+            low = min(low, d)
+            for t in range(orbit.shape[0]):
+                e = alpha[orbit[t], d]
+                if labels[e] == -1:
+                    if not alive[e]:
+                        return darts, -1, mins, k
+                    labels[e] = mark
+                    darts[m] = e
+                    m += 1
+        mins[k] = low
+        k += 1
+    return darts, m, mins, k
+
+
+@nb.njit(cache=True)
+def _new_ids(old_reps: np.ndarray, hit: np.ndarray, mins: np.ndarray):
+    """Cell ids in the order of representatives: the kept old cells (``hit`` False) keep
+    theirs, the walked cells have the smallest darts ``mins``; merged.  Returns ``(remap,
+    walked, reps)``: ``remap[c + 1]`` the new id of old cell ``c`` (-1 if hit; ``remap[0]``
+    = -1 for darts without a cell), ``walked[k]`` that of walked cell ``k``."""
+    n_cells = old_reps.shape[0]
+    order = np.argsort(mins)
+    remap = np.empty(n_cells + 1, dtype=np.int32)
+    remap[0] = -1
+    walked = np.empty(mins.shape[0], dtype=np.int32)
+    reps = np.empty(n_cells + mins.shape[0], dtype=np.int32)
     count = 0
     c = 0
-    for k in range(m + 1):
-        root = todo[k] if k < m else size
-        if k < m and parent[root] != root:
-            continue
+    for q in range(mins.shape[0] + 1):
+        root = mins[order[q]] if q < mins.shape[0] else np.iinfo(np.int32).max
         while c < n_cells and old_reps[c] < root:
-            if not hit[c]:
-                remap[c] = count
+            if hit[c]:
+                remap[c + 1] = -1
+            else:
+                remap[c + 1] = count
                 reps[count] = old_reps[c]
                 count += 1
             c += 1
-        if k < m:
-            labels[root] = count
+        if q < mins.shape[0]:
+            walked[order[q]] = count
             reps[count] = root
             count += 1
-    for k in range(m):
-        d = todo[k]
-        labels[d] = labels[_find(parent, d)]
+    return remap, walked, reps[:count].copy()
+
+
+@nb.njit(cache=True)
+def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
+                     old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray):
+    """:func:`_label_orbits` from the labels before a change: the cells holding an alive
+    dart of ``changed`` are walked, the others keep their darts and only get their new
+    ids (one pass over the darts).  Returns ``ok = False`` when ``changed`` misses a dart:
+    a walk that enters an old cell without a changed dart, an old cell partly walked, a
+    removed dart's cell kept, a new dart not reached."""
+    n_old = old_labels.shape[0]
+    labels = np.full(alpha.shape[1], -1, dtype=np.int32)
+    darts, m, mins, k = _reach(alpha, alive, orbit, size, changed, labels)
+    if m < 0:
+        return labels, old_reps, False
+    hit = np.zeros(old_reps.shape[0], dtype=np.bool_)
+    for x in changed:
+        if 0 <= x < n_old and old_labels[x] >= 0:
+            hit[old_labels[x]] = True
+    for j in range(m):  # a walk that leaves the old cells of changed darts
+        d = darts[j]
+        if d < n_old and old_labels[d] >= 0 and not hit[old_labels[d]]:
+            return labels, old_reps, False
+    remap, walked, reps = _new_ids(old_reps, hit, mins[:k])
     for d in range(min(size, n_old)):
-        if alive[d] and not redo[d]:
-            labels[d] = remap[old_labels[d]]
-    return labels, reps[:count].copy(), True
+        lab = labels[d]
+        if lab <= -2:
+            labels[d] = walked[-2 - lab]
+            continue
+        new = remap[old_labels[d] + 1]
+        if alive[d]:
+            if new < 0:  # an alive dart of a hit cell not walked, or revived unnamed
+                return labels, old_reps, False
+            labels[d] = new
+        elif new >= 0:  # a removed dart whose cell is kept
+            return labels, old_reps, False
+    for d in range(n_old, size):
+        lab = labels[d]
+        if lab <= -2:
+            labels[d] = walked[-2 - lab]
+        elif alive[d]:
+            return labels, old_reps, False
+    return labels, reps, True
 
 
 def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: CellIndex,
                       changed: np.ndarray, version: int) -> CellIndex | None:
     """The cell index after a change of the links of ``changed`` darts, from ``old``: equal
     to :func:`compute_cell_index` (ids, labels and representatives), cost one pass over the
-    darts plus the union-find of the cells that hold a changed dart.
+    darts plus a walk of the cells that hold a changed dart.
 
     Args:
         alpha, alive, size: as in :func:`compute_cell_index`, after the change.
