@@ -93,6 +93,9 @@ class Embedding:
             bool array (new count,): True for cells that got the default (no old dart).
         """
         old, new = self.labels, index.labels
+        if new is old:  # an index kept through the change: the same cells
+            self.version = index.version
+            return np.zeros(index.count, dtype=bool)
         n = min(old.shape[0], new.shape[0])
         both = np.flatnonzero((old[:n] >= 0) & (new[:n] >= 0))
         cells, first = np.unique(new[both], return_index=True)

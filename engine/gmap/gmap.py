@@ -75,9 +75,10 @@ class GMap:
         self._size = 0
         self.version = 0
         self._indexes: dict[tuple[int, ...], CellIndex] = {}
-        #: version v -> the darts whose links changed from v to v + 1 (a rewrite's, the
-        #: last few; cell indexes of an earlier version are updated from them)
-        self._changes: dict[int, np.ndarray] = {}
+        #: version v -> the darts whose links changed from v to v + 1 and the alphas of
+        #: those links (None: any), a rewrite's, the last few; cell indexes of an earlier
+        #: version are updated from them
+        self._changes: dict[int, tuple[np.ndarray, frozenset[int] | None]] = {}
         self.embeddings: dict[str, Embedding] = {}
         #: the memory limit of rewrites on this G-map (set by the mesh loaders from
         #: ``--max-memory``; the default is the available memory)
@@ -159,12 +160,20 @@ class GMap:
     def _touch(self) -> None:
         self.version += 1
 
-    def rewritten(self, changed: np.ndarray) -> None:
+    def rewritten(self, changed: np.ndarray, alphas: Iterable[int] | None = None) -> None:
         """Bump the topology version after a change of the links of ``changed`` darts (int
         array: every dart whose alphas changed, created or removed), so that each cell
         index is then updated from the one before (:func:`~.orbits.update_cell_index`)
-        instead of computed again."""
-        self._changes[self.version] = np.asarray(changed, dtype=np.int64).ravel()
+        instead of computed again.
+
+        Args:
+            changed: the darts, as above.
+            alphas: the alpha indices of every link that changed; None (the default)
+                when darts were created or removed, or any alpha may have changed.  The
+                cell index of an orbit type without any of them is kept as it is.
+        """
+        self._changes[self.version] = (np.asarray(changed, dtype=np.int64).ravel(),
+                                       None if alphas is None else frozenset(alphas))
         self._changes.pop(self.version - KEPT_CHANGES, None)
         self.version += 1
 
@@ -346,7 +355,11 @@ class GMap:
         parts = [self._changes.get(v) for v in range(old.version, self.version)]
         if not parts or any(p is None for p in parts):
             return None
-        changed = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        if all(a is not None and a.isdisjoint(old.orbit) for _, a in parts):
+            # no link of the orbit type changed and no dart came or went: the same cells
+            return CellIndex(old.orbit, old.labels, old.reps, self.version)
+        darts = [d for d, a in parts if a is None or not a.isdisjoint(old.orbit)]
+        changed = darts[0] if len(darts) == 1 else np.concatenate(darts)
         return update_cell_index(self._alpha, self._alive, self._size, old, changed,
                                  self.version)
 

@@ -55,7 +55,8 @@ from gmrules.engine.rewrite.matcher import (
     taken_rows,
 )
 from gmrules.engine.rewrite.plan import RulePlan, cached_plan
-from gmrules.engine.rewrite.rewriter import rewrite_topology, touched_cells, update_embeddings
+from gmrules.engine.rewrite.rewriter import rewrite_topology
+from gmrules.engine.rewrite.transfer import touched_cells, update_embeddings
 from gmrules.rules import ast
 from gmrules.rules.reads import expr_reads, reads_only_own
 from gmrules.rules.symbols import Symbols
@@ -494,10 +495,9 @@ def apply_rule(
                                                                symbols)]
     for name in gmap.embeddings:
         gmap.embedding(name)  # bring every embedding to the topology before the rewrite
-    old = ({o: gmap.cell_index(o).labels for o in orbit_list} if plan.deleted else {})
     rw = rewrite_topology(gmap, plan, rows)
     update_embeddings(gmap, rw, assigned, placed)
-    report.touched = touched_cells(gmap, rw, orbit_list, old)
+    report.touched = touched_cells(gmap, rw, orbit_list)
     report.created, report.removed = rw.created, int(rw.deleted.size)
     first = rows.first
     report.taken = (np.stack([rows.darts[h][first] for h in plan.hooks], axis=1).astype(np.int64)
