@@ -147,21 +147,22 @@ def compute_cell_index(
 
 @nb.njit(cache=True)
 def _reach(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
-           changed: np.ndarray, labels: np.ndarray):
+           changed: np.ndarray, seen: np.ndarray):
     """The new cells that hold an alive dart of ``changed``, walked through the links of
-    ``orbit``: marks their darts ``labels[d] = -2 - k`` (``labels`` all -1 before), k the
-    cell's walk number.  Returns ``(darts, m, mins, k)``: ``darts[:m]`` the darts walked,
-    ``mins[:k]`` the smallest dart of each cell, or ``m = -1`` when a link leads to a dead
-    dart."""
+    ``orbit`` (``seen``: int32 (capacity,), -1 for the darts not walked yet; walked darts
+    are set to -2).  Returns ``(darts, m, starts, mins, k)``: ``darts[starts[i]:starts[i +
+    1]]`` the darts of walked cell ``i < k`` (``m`` in all), ``mins[i]`` its smallest dart;
+    ``m = -1`` when a link leads to a dead dart."""
     darts = np.empty(size, dtype=np.int32)
     mins = np.empty(changed.shape[0], dtype=np.int32)
+    starts = np.empty(changed.shape[0] + 1, dtype=np.int64)
     m = 0
     k = 0
     for x in changed:
-        if x < 0 or x >= size or not alive[x] or labels[x] != -1:
+        if x < 0 or x >= size or not alive[x] or seen[x] != -1:
             continue
-        mark = -2 - k
-        labels[x] = mark
+        seen[x] = -2
+        starts[k] = m
         darts[m] = x
         j = m
         m += 1
@@ -172,31 +173,37 @@ def _reach(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
             low = min(low, d)
             for t in range(orbit.shape[0]):
                 e = alpha[orbit[t], d]
-                if labels[e] == -1:
+                if seen[e] == -1:
                     if not alive[e]:
-                        return darts, -1, mins, k
-                    labels[e] = mark
+                        return darts, -1, starts, mins, k
+                    seen[e] = -2
                     darts[m] = e
                     m += 1
         mins[k] = low
         k += 1
-    return darts, m, mins, k
+    starts[k] = m
+    return darts, m, starts, mins, k
 
 
 @nb.njit(cache=True)
-def _new_ids(old_reps: np.ndarray, hit: np.ndarray, mins: np.ndarray):
+def _new_ids(old_reps: np.ndarray, hit: np.ndarray, first: int, mins: np.ndarray):
     """Cell ids in the order of representatives: the kept old cells (``hit`` False) keep
-    theirs, the walked cells have the smallest darts ``mins``; merged.  Returns ``(remap,
-    walked, reps)``: ``remap[c + 1]`` the new id of old cell ``c`` (-1 if hit; ``remap[0]``
-    = -1 for darts without a cell), ``walked[k]`` that of walked cell ``k``."""
+    theirs, the walked cells have the smallest darts ``mins``; merged.  Cells before
+    ``first`` (no hit cell, no walked one's smallest dart below its representative) keep
+    their ids.  Returns ``(remap, walked, reps)``: ``remap[c + 1]`` the new id of old cell
+    ``c`` (-1 if hit; ``remap[0]`` = -1 for darts without a cell), ``walked[k]`` that of
+    walked cell ``k``."""
     n_cells = old_reps.shape[0]
     order = np.argsort(mins)
     remap = np.empty(n_cells + 1, dtype=np.int32)
     remap[0] = -1
     walked = np.empty(mins.shape[0], dtype=np.int32)
     reps = np.empty(n_cells + mins.shape[0], dtype=np.int32)
-    count = 0
-    c = 0
+    for c in range(first):
+        remap[c + 1] = c
+        reps[c] = old_reps[c]
+    count = first
+    c = first
     for q in range(mins.shape[0] + 1):
         root = mins[order[q]] if q < mins.shape[0] else np.iinfo(np.int32).max
         while c < n_cells and old_reps[c] < root:
@@ -215,46 +222,66 @@ def _new_ids(old_reps: np.ndarray, hit: np.ndarray, mins: np.ndarray):
 
 
 @nb.njit(cache=True)
+def _hit_cells(old_labels: np.ndarray, n_cells: int, changed: np.ndarray, darts: np.ndarray,
+               m: int):
+    """The old cells of ``changed`` darts (bool (n_cells,)) and the first of them
+    (``n_cells`` if none); ``ok`` False when a walked dart (``darts[:m]``) had another old
+    cell (the walk left the cells of the changed darts)."""
+    n_old = old_labels.shape[0]
+    hit = np.zeros(n_cells, dtype=np.bool_)
+    first = n_cells
+    for x in changed:
+        if 0 <= x < n_old and old_labels[x] >= 0:
+            hit[old_labels[x]] = True
+            first = min(first, old_labels[x])
+    for j in range(m):
+        d = darts[j]
+        if d < n_old and old_labels[d] >= 0 and not hit[old_labels[d]]:
+            return hit, first, False
+    return hit, first, True
+
+
+@nb.njit(cache=True)
 def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
                      old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray):
     """:func:`_label_orbits` from the labels before a change: the cells holding an alive
     dart of ``changed`` are walked, the others keep their darts and only get their new
-    ids (one pass over the darts).  Returns ``ok = False`` when ``changed`` misses a dart:
-    a walk that enters an old cell without a changed dart, an old cell partly walked, a
-    removed dart's cell kept, a new dart not reached."""
+    ids.  Returns ``ok = False`` when ``changed`` misses a dart: a walk that enters an old
+    cell without a changed dart, an alive dart without a label (an old cell partly walked,
+    a new dart not reached) or a dead one with a label (a removed dart's cell kept)."""
     n_old = old_labels.shape[0]
+    n_cells = old_reps.shape[0]
     labels = np.full(alpha.shape[1], -1, dtype=np.int32)
-    darts, m, mins, k = _reach(alpha, alive, orbit, size, changed, labels)
+    darts, m, starts, mins, k = _reach(alpha, alive, orbit, size, changed, labels)
     if m < 0:
         return labels, old_reps, False
-    hit = np.zeros(old_reps.shape[0], dtype=np.bool_)
-    for x in changed:
-        if 0 <= x < n_old and old_labels[x] >= 0:
-            hit[old_labels[x]] = True
-    for j in range(m):  # a walk that leaves the old cells of changed darts
-        d = darts[j]
-        if d < n_old and old_labels[d] >= 0 and not hit[old_labels[d]]:
-            return labels, old_reps, False
-    remap, walked, reps = _new_ids(old_reps, hit, mins[:k])
-    for d in range(min(size, n_old)):
-        lab = labels[d]
-        if lab <= -2:
-            labels[d] = walked[-2 - lab]
-            continue
-        new = remap[old_labels[d] + 1]
-        if alive[d]:
-            if new < 0:  # an alive dart of a hit cell not walked, or revived unnamed
-                return labels, old_reps, False
-            labels[d] = new
-        elif new >= 0:  # a removed dart whose cell is kept
-            return labels, old_reps, False
-    for d in range(n_old, size):
-        lab = labels[d]
-        if lab <= -2:
-            labels[d] = walked[-2 - lab]
-        elif alive[d]:
-            return labels, old_reps, False
-    return labels, reps, True
+    hit, first, ok = _hit_cells(old_labels, n_cells, changed, darts, m)
+    if not ok:
+        return labels, old_reps, False
+    mins = mins[:k]
+    if k:  # the cells whose representative is above a walked cell's smallest dart move
+        first = min(first, np.searchsorted(old_reps, mins.min()))
+    remap, walked, reps = _new_ids(old_reps, hit, first, mins)
+    n = min(size, n_old)
+    # a dart below the first moved cell's representative is in a cell before it
+    low = min(n, old_reps[first]) if first < n_cells else n
+    if k:
+        low = min(low, mins.min())
+    for d in range(low):
+        labels[d] = old_labels[d]
+    for d in range(low, n):
+        labels[d] = remap[old_labels[d] + 1]
+    for d in range(n, size):
+        labels[d] = -1
+    cell = 0
+    for j in range(m):
+        while j >= starts[cell + 1]:
+            cell += 1
+        labels[darts[j]] = walked[cell]
+    bad = 0  # alive darts without a cell and dead ones with one
+    for d in range(size):
+        bad += np.int32(alive[d]) ^ np.int32(labels[d] >= 0)
+    return labels, reps, bad == 0
 
 
 def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: CellIndex,
