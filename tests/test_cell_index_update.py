@@ -105,6 +105,52 @@ def test_a_change_by_sewing_is_computed_again(updates: list[tuple[int, ...]]) ->
     assert not updates
 
 
+def test_a_rewrite_that_writes_only_a2_keeps_the_indexes_without_it(
+        updates: list[tuple[int, ...]]) -> None:
+    """An unsew writes α2 alone and creates no dart: the indexes of the orbit types without
+    α2 are kept (the same arrays, the new version), and so are the values of embeddings on
+    them; the others are updated."""
+    g = grid(4, 3, tri="alternate")
+    g.add_embedding("w", "float", (0,), values=np.arange(g.count_cells((0,)), dtype=float))
+    w, pos = g.values("w"), g.values("pos")
+    before = {o: g.cell_index(o) for o in _orbits(2)}
+    assert apply_rule(g, "unsew_faces", load_rules("std/topology2d")).applied > 0
+    for orbit, old in before.items():
+        got = g.cell_index(orbit)
+        assert got.version == g.version and _same(got, _fresh(g, orbit))
+        kept = 2 not in orbit
+        assert (got.labels is old.labels and got.reps is old.reps) == kept, orbit
+    assert g.values("w") is w
+    assert g.values("pos").shape[0] > pos.shape[0]  # moved onto the split vertices
+
+
+def test_a_rewrite_that_creates_darts_keeps_no_index() -> None:
+    g = grid(2, 2, tri="alternate")
+    before = {o: g.cell_index(o) for o in _orbits(2)}
+    assert apply_rule(g, "split_edge", load_rules("std/topology2d")).applied > 0
+    for orbit, old in before.items():
+        got = g.cell_index(orbit)
+        assert got.labels is not old.labels and _same(got, _fresh(g, orbit)), orbit
+
+
+def test_an_index_is_kept_only_through_changes_that_all_miss_its_alphas() -> None:
+    """Two recorded changes (α2, then α0): an index of <a1> is kept through both, one of
+    <a0, a1> is updated (the α0 change), and an embedding on <a1> keeps its values."""
+    g = grid(2, 2, tri="alternate")
+    a1, a01 = g.cell_index((1,)), g.cell_index((0, 1))
+    g.add_embedding("c", "int", (1,), values=np.arange(a1.count))
+    c = g.values("c")
+    free = np.flatnonzero(g.alphas[2] != np.arange(g.size))[:1]
+    other = g.alphas[2][free]
+    g._alpha[2, free], g._alpha[2, other] = free, other
+    g.rewritten(np.concatenate([free, other]), alphas=[2])
+    g.rewritten(np.zeros(0, np.int64), alphas=[0])  # names α0, changes no link
+    assert g.cell_index((1,)).labels is a1.labels
+    assert g.values("c") is c and g.embedding("c").version == g.version
+    got = g.cell_index((0, 1))
+    assert got.labels is not a01.labels and _same(got, _fresh(g, (0, 1)))
+
+
 def test_incomplete_changes_are_refused() -> None:
     """A new link whose other end is not among the changed darts leaves the re-labelled
     cells: no index, the caller computes it from scratch."""

@@ -149,8 +149,8 @@ def compute_cell_index(
 def _reach(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
            changed: np.ndarray, seen: np.ndarray):
     """The new cells that hold an alive dart of ``changed``, walked through the links of
-    ``orbit`` (``seen``: int32 (capacity,), -1 for the darts not walked yet; walked darts
-    are set to -2).  Returns ``(darts, m, starts, mins, k)``: ``darts[starts[i]:starts[i +
+    ``orbit`` (``seen``: bool (capacity,), False for the darts not walked yet; set for the
+    walked ones).  Returns ``(darts, m, starts, mins, k)``: ``darts[starts[i]:starts[i +
     1]]`` the darts of walked cell ``i < k`` (``m`` in all), ``mins[i]`` its smallest dart;
     ``m = -1`` when a link leads to a dead dart."""
     darts = np.empty(size, dtype=np.int32)
@@ -159,9 +159,9 @@ def _reach(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
     m = 0
     k = 0
     for x in changed:
-        if x < 0 or x >= size or not alive[x] or seen[x] != -1:
+        if x < 0 or x >= size or not alive[x] or seen[x]:
             continue
-        seen[x] = -2
+        seen[x] = True
         starts[k] = m
         darts[m] = x
         j = m
@@ -173,10 +173,10 @@ def _reach(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
             low = min(low, d)
             for t in range(orbit.shape[0]):
                 e = alpha[orbit[t], d]
-                if seen[e] == -1:
+                if not seen[e]:
                     if not alive[e]:
                         return darts, -1, starts, mins, k
-                    seen[e] = -2
+                    seen[e] = True
                     darts[m] = e
                     m += 1
         mins[k] = low
@@ -243,16 +243,19 @@ def _hit_cells(old_labels: np.ndarray, n_cells: int, changed: np.ndarray, darts:
 
 @nb.njit(cache=True)
 def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
-                     old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray):
+                     old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray,
+                     seen: np.ndarray):
     """:func:`_label_orbits` from the labels before a change: the cells holding an alive
     dart of ``changed`` are walked, the others keep their darts and only get their new
     ids.  Returns ``ok = False`` when ``changed`` misses a dart: a walk that enters an old
     cell without a changed dart, an alive dart without a label (an old cell partly walked,
-    a new dart not reached) or a dead one with a label (a removed dart's cell kept)."""
+    a new dart not reached) or a dead one with a label (a removed dart's cell kept).
+    ``seen``: bool (capacity,) all False, the walk's marks (numpy's zeros cost no pass)."""
     n_old = old_labels.shape[0]
     n_cells = old_reps.shape[0]
-    labels = np.full(alpha.shape[1], -1, dtype=np.int32)
-    darts, m, starts, mins, k = _reach(alpha, alive, orbit, size, changed, labels)
+    labels = np.empty(alpha.shape[1], dtype=np.int32)
+    labels[size:] = -1
+    darts, m, starts, mins, k = _reach(alpha, alive, orbit, size, changed, seen)
     if m < 0:
         return labels, old_reps, False
     hit, first, ok = _hit_cells(old_labels, n_cells, changed, darts, m)
@@ -278,7 +281,9 @@ def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, si
         while j >= starts[cell + 1]:
             cell += 1
         labels[darts[j]] = walked[cell]
-    bad = 0  # alive darts without a cell and dead ones with one
+    # alive darts without a cell and dead ones with one: a pass of its own (inside the
+    # copy or the renumbering it would keep them from vectorising)
+    bad = 0
     for d in range(size):
         bad += np.int32(alive[d]) ^ np.int32(labels[d] >= 0)
     return labels, reps, bad == 0
@@ -302,7 +307,8 @@ def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: Cell
     """
     orb = np.asarray(old.orbit, dtype=np.int64)
     labels, reps, ok = _relabel_changed(alpha, alive, orb, size, old.labels, old.reps,
-                                        np.asarray(changed, dtype=np.int64).ravel())
+                                        np.asarray(changed, dtype=np.int64).ravel(),
+                                        np.zeros(alpha.shape[1], dtype=bool))
     if not ok:
         return None
     return CellIndex(orbit=old.orbit, labels=labels, reps=reps, version=version)
