@@ -24,16 +24,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 from gmrules.engine.gmap import GMap, numba_start
 from gmrules.engine.gmap.embedding import Embedding
 from gmrules.engine.gmap.orbits import CellIndex
-
-if TYPE_CHECKING:
-    from gmrules.engine.rewrite.rewriter import Rewrite
+from gmrules.engine.rewrite.rewriter import Rewrite
 
 numba_start.start()  # before any numba function is loaded
 
