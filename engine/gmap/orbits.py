@@ -9,8 +9,10 @@ The labelling is a union-find over the alpha links of the type, compiled with nu
 (cached on disk), so it costs O(darts × |type|) with no Python loop.  After a rewrite that
 names the darts whose links changed, :func:`update_cell_index` gives the same index from the
 one before: only the cells that hold a changed dart are labelled again (walked from the
-changed darts), the others keep their darts and representative and are only renumbered (one
-pass over the darts).
+changed darts), the others keep their darts and representative and are only renumbered: the
+labels below the smallest dart of the first cell whose id moves are copied, those above it
+mapped through the old cell → new id table, and one more pass checks them against the alive
+darts.
 """
 
 from __future__ import annotations
@@ -292,8 +294,9 @@ def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, si
 def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: CellIndex,
                       changed: np.ndarray, version: int) -> CellIndex | None:
     """The cell index after a change of the links of ``changed`` darts, from ``old``: equal
-    to :func:`compute_cell_index` (ids, labels and representatives), cost one pass over the
-    darts plus a walk of the cells that hold a changed dart.
+    to :func:`compute_cell_index` (ids, labels and representatives), cost a copy and a
+    check of the labels, their renumbering above the first cell whose id moves, and a walk
+    of the cells that hold a changed dart.
 
     Args:
         alpha, alive, size: as in :func:`compute_cell_index`, after the change.
