@@ -105,6 +105,25 @@ only, ``Topology.red_of``), the bound (~5 ms: the force kernels' topology and th
 kernels' cell ids gathered again for the new topology, and scans of their rows; still ~6
 plain steps, not the 1 the issue asks), and in the next step the whole G-map copy of the
 last good state and the fused step's arguments gathered again.
+
+After commits 7aa00af..41ca5ae (a cell index updated by walking the cells of the changed
+darts, copying the labels below the first cell whose id moves, and kept as it is through a
+rewrite that writes none of its alphas; the embedding transfer in ``rewrite/transfer.py``,
+its sources found by one numba pass over the cells after the first moved one), the same
+command, interleaved with the baseline (commit e188051, from a clone), 5 pairs, 2026-12-15
+18:52 UTC, load average 2.2-2.9 (medians, ratio after / before with [min, max])::
+
+                                  before (e188051)      after
+    plain step                    0.89 ms               0.91 ms
+    tear step                     21.68 ms              16.19 ms     0.78× [0.74, 0.89]
+    apply (at, match, rewrite,    7.21 ms               2.71 ms      0.40× [0.38, 0.48]
+      transfer)
+    whole tear / plain step       26.0×                 20.0×        (fails 3)
+
+The tear's rewrite replayed alone (the captured G-map, plan and rows; 40 repetitions):
+cell indexes 1.85 → 0.31 ms (vertex and edge updated, <a0>, <a1> and face kept: an unsew
+writes α2 only), values moved 1.73 → 0.36 ms (mostly the block copies of the moved orbit
+types' arrays), touched cells 0.12 → 0.10 ms.
 """
 
 from __future__ import annotations
