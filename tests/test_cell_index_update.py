@@ -163,6 +163,23 @@ def test_incomplete_changes_are_refused() -> None:
     assert got is not None and _same(got, _fresh(g, (1, 2)))
 
 
+def test_a_cell_split_with_one_end_named_is_never_labelled_wrong() -> None:
+    """An α1 link cut with only one of its darts named: the vertex splits, and the part
+    without a named dart is not walked; the update is refused (or right), never a stale
+    label on that part."""
+    g = grid(2, 1)
+    old = g.cell_index((1, 2))
+    a = int(np.flatnonzero(g.alphas[1] != np.arange(g.size))[0])
+    b = int(g.alphas[1][a])
+    g._alpha[1, a], g._alpha[1, b] = a, b
+    fresh = compute_cell_index(g._alpha, g._alive, g.size, (1, 2), 1)
+    assert fresh.count == old.count + 1
+    got = update_cell_index(g._alpha, g._alive, g.size, old, np.array([a]), 1)
+    assert got is None or _same(got, fresh)
+    both = update_cell_index(g._alpha, g._alive, g.size, old, np.array([a, b]), 1)
+    assert both is not None and _same(both, fresh)
+
+
 def test_a_removed_representative_not_named_is_refused() -> None:
     g = grid(2, 1)
     old = g.cell_index((0, 1))
