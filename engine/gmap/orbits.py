@@ -8,8 +8,11 @@ representative dart.  Dead darts get ``-1``.
 The labelling is a union-find over the alpha links of the type, compiled with numba
 (cached on disk), so it costs O(darts × |type|) with no Python loop.  After a rewrite that
 names the darts whose links changed, :func:`update_cell_index` gives the same index from the
-one before: only the cells that hold a changed dart are labelled again, the others keep
-their darts and representative and are only renumbered (one pass over the darts).
+one before: only the cells that hold a changed dart are labelled again (walked from the
+changed darts), the others keep their darts and representative and are only renumbered: the
+labels below the smallest dart of the first cell whose id moves are copied, those above it
+mapped through the old cell → new id table, and one more pass checks them against the alive
+darts.
 """
 
 from __future__ import annotations
@@ -145,77 +148,155 @@ def compute_cell_index(
 
 
 @nb.njit(cache=True)
-def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
-                     old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray):
-    """:func:`_label_orbits` from the labels before a change: the cells holding a dart of
-    ``changed`` (and new darts) are labelled again, the others keep their darts and only
-    get their new ids.  Returns ``ok = False`` when a link leaves the re-labelled darts or
-    a removed dart's cell is kept (``changed`` misses a dart)."""
-    n_old = old_labels.shape[0]
-    n_cells = old_reps.shape[0]
-    labels = np.full(alpha.shape[1], -1, dtype=np.int32)
-    hit = np.zeros(n_cells + 1, dtype=np.bool_)  # the last slot: darts without a cell
-    hit[n_cells] = True
-    for x in changed:
-        if x < n_old and old_labels[x] >= 0:
-            hit[old_labels[x]] = True
-    redo = np.zeros(size, dtype=np.bool_)
-    todo = np.empty(size, dtype=np.int32)
+def _reach(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
+           changed: np.ndarray, seen: np.ndarray):
+    """The new cells that hold an alive dart of ``changed``, walked through the links of
+    ``orbit`` (``seen``: bool (capacity,), False for the darts not walked yet; set for the
+    walked ones).  Returns ``(darts, m, starts, mins, k)``: ``darts[starts[i]:starts[i +
+    1]]`` the darts of walked cell ``i < k`` (``m`` in all), ``mins[i]`` its smallest dart;
+    ``m = -1`` when a link leads to a dead dart."""
+    darts = np.empty(size, dtype=np.int32)
+    mins = np.empty(changed.shape[0], dtype=np.int32)
+    starts = np.empty(changed.shape[0] + 1, dtype=np.int64)
     m = 0
-    for d in range(size):
-        lab = old_labels[d] if d < n_old else -1
-        if alive[d]:
-            if hit[lab]:
-                redo[d] = True
-                todo[m] = d
-                m += 1
-        elif lab >= 0 and not hit[lab]:
-            return labels, old_reps, False
-    parent = np.empty(size, dtype=np.int32)
-    for k in range(m):
-        parent[todo[k]] = todo[k]
-    for k in range(m):
-        d = todo[k]
-        for j in range(orbit.shape[0]):
-            e = alpha[orbit[j], d]
-            if e == d:
-                continue
-            if not redo[e]:
-                return labels, old_reps, False
-            _union(parent, d, e)
-    # ids in the order of representatives: kept cells' and new roots', merged
-    remap = np.full(n_cells + 1, -1, dtype=np.int32)
-    reps = np.empty(n_cells + m, dtype=np.int32)
-    count = 0
-    c = 0
-    for k in range(m + 1):
-        root = todo[k] if k < m else size
-        if k < m and parent[root] != root:
+    k = 0
+    for x in changed:
+        if x < 0 or x >= size or not alive[x] or seen[x]:
             continue
+        seen[x] = True
+        starts[k] = m
+        darts[m] = x
+        j = m
+        m += 1
+        low = x
+        while j < m:
+            d = darts[j]
+            j += 1
+            low = min(low, d)
+            for t in range(orbit.shape[0]):
+                e = alpha[orbit[t], d]
+                if not seen[e]:
+                    if not alive[e]:
+                        return darts, -1, starts, mins, k
+                    seen[e] = True
+                    darts[m] = e
+                    m += 1
+        mins[k] = low
+        k += 1
+    starts[k] = m
+    return darts, m, starts, mins, k
+
+
+@nb.njit(cache=True)
+def _new_ids(old_reps: np.ndarray, hit: np.ndarray, first: int, mins: np.ndarray):
+    """Cell ids in the order of representatives: the kept old cells (``hit`` False) keep
+    theirs, the walked cells have the smallest darts ``mins``; merged.  Cells before
+    ``first`` (no hit cell, no walked one's smallest dart below its representative) keep
+    their ids.  Returns ``(remap, walked, reps)``: ``remap[c + 1]`` the new id of old cell
+    ``c`` (-1 if hit; ``remap[0]`` = -1 for darts without a cell), ``walked[k]`` that of
+    walked cell ``k``."""
+    n_cells = old_reps.shape[0]
+    order = np.argsort(mins)
+    remap = np.empty(n_cells + 1, dtype=np.int32)
+    remap[0] = -1
+    walked = np.empty(mins.shape[0], dtype=np.int32)
+    reps = np.empty(n_cells + mins.shape[0], dtype=np.int32)
+    for c in range(first):
+        remap[c + 1] = c
+        reps[c] = old_reps[c]
+    count = first
+    c = first
+    for q in range(mins.shape[0] + 1):
+        root = mins[order[q]] if q < mins.shape[0] else np.iinfo(np.int32).max
         while c < n_cells and old_reps[c] < root:
-            if not hit[c]:
-                remap[c] = count
+            if hit[c]:
+                remap[c + 1] = -1
+            else:
+                remap[c + 1] = count
                 reps[count] = old_reps[c]
                 count += 1
             c += 1
-        if k < m:
-            labels[root] = count
+        if q < mins.shape[0]:
+            walked[order[q]] = count
             reps[count] = root
             count += 1
-    for k in range(m):
-        d = todo[k]
-        labels[d] = labels[_find(parent, d)]
-    for d in range(min(size, n_old)):
-        if alive[d] and not redo[d]:
-            labels[d] = remap[old_labels[d]]
-    return labels, reps[:count].copy(), True
+    return remap, walked, reps[:count].copy()
+
+
+@nb.njit(cache=True)
+def _hit_cells(old_labels: np.ndarray, n_cells: int, changed: np.ndarray, darts: np.ndarray,
+               m: int):
+    """The old cells of ``changed`` darts (bool (n_cells,)) and the first of them
+    (``n_cells`` if none); ``ok`` False when a walked dart (``darts[:m]``) had another old
+    cell (the walk left the cells of the changed darts)."""
+    n_old = old_labels.shape[0]
+    hit = np.zeros(n_cells, dtype=np.bool_)
+    first = n_cells
+    for x in changed:
+        if 0 <= x < n_old and old_labels[x] >= 0:
+            hit[old_labels[x]] = True
+            first = min(first, old_labels[x])
+    for j in range(m):
+        d = darts[j]
+        if d < n_old and old_labels[d] >= 0 and not hit[old_labels[d]]:
+            return hit, first, False
+    return hit, first, True
+
+
+@nb.njit(cache=True)
+def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size: int,
+                     old_labels: np.ndarray, old_reps: np.ndarray, changed: np.ndarray,
+                     seen: np.ndarray):
+    """:func:`_label_orbits` from the labels before a change: the cells holding an alive
+    dart of ``changed`` are walked, the others keep their darts and only get their new
+    ids.  Returns ``ok = False`` when ``changed`` misses a dart: a walk that enters an old
+    cell without a changed dart, an alive dart without a label (an old cell partly walked,
+    a new dart not reached) or a dead one with a label (a removed dart's cell kept).
+    ``seen``: bool (capacity,) all False, the walk's marks (numpy's zeros cost no pass)."""
+    n_old = old_labels.shape[0]
+    n_cells = old_reps.shape[0]
+    labels = np.empty(alpha.shape[1], dtype=np.int32)
+    labels[size:] = -1
+    darts, m, starts, mins, k = _reach(alpha, alive, orbit, size, changed, seen)
+    if m < 0:
+        return labels, old_reps, False
+    hit, first, ok = _hit_cells(old_labels, n_cells, changed, darts, m)
+    if not ok:
+        return labels, old_reps, False
+    mins = mins[:k]
+    if k:  # the cells whose representative is above a walked cell's smallest dart move
+        first = min(first, np.searchsorted(old_reps, mins.min()))
+    remap, walked, reps = _new_ids(old_reps, hit, first, mins)
+    n = min(size, n_old)
+    # a dart below the first moved cell's representative is in a cell before it
+    low = min(n, old_reps[first]) if first < n_cells else n
+    if k:
+        low = min(low, mins.min())
+    for d in range(low):
+        labels[d] = old_labels[d]
+    for d in range(low, n):
+        labels[d] = remap[old_labels[d] + 1]
+    for d in range(n, size):
+        labels[d] = -1
+    cell = 0
+    for j in range(m):
+        while j >= starts[cell + 1]:
+            cell += 1
+        labels[darts[j]] = walked[cell]
+    # alive darts without a cell and dead ones with one: a pass of its own (inside the
+    # copy or the renumbering it would keep them from vectorising)
+    bad = 0
+    for d in range(size):
+        bad += np.int32(alive[d]) ^ np.int32(labels[d] >= 0)
+    return labels, reps, bad == 0
 
 
 def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: CellIndex,
                       changed: np.ndarray, version: int) -> CellIndex | None:
     """The cell index after a change of the links of ``changed`` darts, from ``old``: equal
-    to :func:`compute_cell_index` (ids, labels and representatives), cost one pass over the
-    darts plus the union-find of the cells that hold a changed dart.
+    to :func:`compute_cell_index` (ids, labels and representatives), cost a copy and a
+    check of the labels, their renumbering above the first cell whose id moves, and a walk
+    of the cells that hold a changed dart.
 
     Args:
         alpha, alive, size: as in :func:`compute_cell_index`, after the change.
@@ -229,7 +310,8 @@ def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: Cell
     """
     orb = np.asarray(old.orbit, dtype=np.int64)
     labels, reps, ok = _relabel_changed(alpha, alive, orb, size, old.labels, old.reps,
-                                        np.asarray(changed, dtype=np.int64).ravel())
+                                        np.asarray(changed, dtype=np.int64).ravel(),
+                                        np.zeros(alpha.shape[1], dtype=bool))
     if not ok:
         return None
     return CellIndex(orbit=old.orbit, labels=labels, reps=reps, version=version)
