@@ -406,6 +406,9 @@ class GMap:
 
     def cell_index(self, orbit: str | Iterable[int]) -> CellIndex:
         """The cell index of an orbit type (cached until the topology changes)."""
+        idx = self._indexes.get(orbit) if isinstance(orbit, tuple) else None
+        if idx is not None and idx.version == self.version:
+            return idx  # a normalised orbit type, current: the hot path of kernels
         key = self.orbit_type(orbit)
         idx = self._indexes.get(key)
         if idx is None or idx.version != self.version:
