@@ -16,17 +16,53 @@ from gmrules.engine.run.scene import setup_scene
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
+SPLIT = """gmap 3
+use "std/fem_tet"
+use "std/mass3d"
+use "std/topology3d"
+param young = 1e5, poisson = 0.3, density = 1000, dt = 1e-4
+scene s {
+    mesh box(4, 2, 2, size=(0.4, 0.2, 0.2), kind="tet")
+    init { rest_state; tet_rest; corner_mass; lump_mass }
+    step {
+        force = vec3(0, -9.81, 0) * mass
+        tet_corotational
+        integrate symplectic_euler
+        apply tet_1to4 once
+    }
+    run 3 steps
+}
+"""
+"""Tetrahedra split 1 → 4 while the co-rotational elements run: new darts, so the volume
+index is updated (rows move), not kept as through the beam's fracture."""
+
+
+def _scene(tmp_path: Path, name: str) -> tuple:  # type: ignore[type-arg]
+    if name == "fracturing_beam":
+        return (setup_scene(EXAMPLES / "fracturing_beam.rules",
+                            overrides={"toughness": 1e-3, "ramp": 0.01}), 30, "fracture_split")
+    path = tmp_path / "split.rules"
+    path.write_text(SPLIT)
+    return setup_scene(path), 3, "tet_1to4"
+
+
+@pytest.mark.parametrize("scene", ["fracturing_beam", "tet_split"])
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_patched_hoisted_values_equal_an_evaluation_on_every_row(
-        tmp_path: Path, backend: str, monkeypatch: pytest.MonkeyPatch, dirty_rerun: None
-) -> None:
+        tmp_path: Path, backend: str, scene: str, monkeypatch: pytest.MonkeyPatch,
+        dirty_rerun: None) -> None:
     """The fracturing beam, fracturing at every step (its elements' rest shapes are
-    hoisted): after each event every patched kernel's hoisted values are compared with
-    those evaluated again on the whole new topology."""
+    hoisted; a fracture writes α3 only, so the rows keep their cells and are patched in
+    place), and tetrahedra split 1 → 4 (new rows: the hoisted values move through the
+    representative darts): after each event every patched kernel's hoisted values are
+    compared with those evaluated again on the whole new topology."""
     patched: list[tuple[int, int]] = []
+    kept: list[bool] = []
     original = Kernel.patch_hoisted
 
     def checked(self: Kernel, gmap, params, dirty, token):  # type: ignore[no-untyped-def]
+        if token is not None:
+            kept.append(gmap.cell_index(self.ir.orbit).labels is token)
         redone = original(self, gmap, params, dirty, token)
         if token is None:
             return redone
@@ -42,14 +78,16 @@ def test_patched_hoisted_values_equal_an_evaluation_on_every_row(
         return redone
 
     monkeypatch.setattr(Kernel, "patch_hoisted", checked)
-    monkeypatch.setattr(kernels, "HOIST_PATCH_MIN_S", 0.0)  # this small beam's are cheap
-    setup = setup_scene(EXAMPLES / "fracturing_beam.rules",
-                        overrides={"toughness": 1e-3, "ramp": 0.01})
-    runner = Runner(setup, RunOptions(steps=30, backend=backend, out_dir=tmp_path))
+    monkeypatch.setattr(kernels, "HOIST_PATCH_MIN_S", 0.0)  # these small meshes' are cheap
+    setup, steps, rule = _scene(tmp_path, scene)
+    runner = Runner(setup, RunOptions(steps=steps, backend=backend, out_dir=tmp_path))
     runner.run()
-    assert runner.report.rules["fracture_split"].applied > 0
+    assert runner.report.rules[rule].applied > 0
     assert patched, "no hoisted values were patched"
     assert all(redone < rows for redone, rows in patched)  # a part of the rows, not all
+    # the beam's tets keep their cells (patched in place), its vertices split (moved); a
+    # split creates darts, so nothing is kept
+    assert (True in kept) == (scene == "fracturing_beam") and False in kept
 
 
 def test_hoisted_values_cheaper_than_a_patch_are_evaluated_again(tmp_path: Path) -> None:

@@ -89,9 +89,9 @@ class Inputs:
 
     def reduce(self, node: ir.Reduce) -> Comps:
         at = self.rows(self.topo.cid(node.path, node.orbit))
-        if self.sel is None:
+        if self.sel is None and 4 * at.size >= self.topo.gmap.cell_index(node.orbit).count:
             off, cells = self.topo.red(node.orbit, self.orbits[node.emb])
-        else:  # a few rows: the orbits they reduce over only
+        else:  # a few rows (a re-run, a guard on some candidates): their orbits only
             off, cells, at = self.topo.red_of(node.orbit, self.orbits[node.emb], at)
         if node.kind == "count":
             return [np.diff(off)[at]]

@@ -299,14 +299,17 @@ class Kernel:
         topo = self.topology(gmap)
         values = self._values(gmap)
         prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
-        reps = topo.darts[0]
-        was = np.full(topo.n, -1, dtype=np.int64)
-        inside = reps < token.shape[0]
-        was[inside] = token[reps[inside]]
-        redo = distinct(np.concatenate([_dirty.dirty_rows(self.ir, gmap, dirty),
-                                        np.flatnonzero(was < 0)]))
-        src = np.maximum(was, 0)
-        out = [np.take(h, src, axis=0) for h in self._hoisted]  # a fancy index: 6x slower
+        redo = _dirty.dirty_rows(self.ir, gmap, dirty)
+        if gmap.cell_index(self.ir.orbit).labels is token:  # the rows' cells are unchanged
+            out = self._hoisted  # (an index kept through the rewrite): patched in place
+        else:
+            reps = topo.darts[0]
+            was = np.full(topo.n, -1, dtype=np.int64)
+            inside = reps < token.shape[0]
+            was[inside] = token[reps[inside]]
+            redo = distinct(np.concatenate([redo, np.flatnonzero(was < 0)]))
+            src = np.maximum(was, 0)
+            out = [np.take(h, src, axis=0) for h in self._hoisted]  # fancy index: 6x slower
         if redo.size:
             part = RowsTopology(gmap, self.ir, redo)
             ev = NumpyEvaluator(Inputs(part, values, self._orbits, prm, out, redo), self.ir.lets)
