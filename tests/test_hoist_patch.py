@@ -37,7 +37,33 @@ scene s {
 index is updated (rows move), not kept as through the beam's fracture."""
 
 
+ACROSS = """gmap 2
+use "std/base"
+use "std/topology2d"
+param dt = 1e-3
+embedding rest : vec3 on vertex
+embedding gap : float on <a0> = 0
+attribute rest_state(v: vertex) { v.rest = v.pos }
+attribute across(e: <a0>) { e.gap = norm(e.a2.rest - e.a0.rest) * (1 + t) }
+scene s {
+    mesh grid(4, 3, tri="alternate")
+    init { rest_state }
+    step {
+        across
+        apply unsew_faces at n0.gap > 0 and n0.rest.x < 0.2 and n0.rest.y < 0.3
+    }
+    run 2 steps
+}
+"""
+"""Faces torn apart (α2 only: the face-edge index is kept, its rows keep their cells) under
+a rule whose hoisted value reads across the torn edge: the values of the kept rows change."""
+
+
 def _scene(tmp_path: Path, name: str) -> tuple:  # type: ignore[type-arg]
+    if name == "across":
+        path = tmp_path / "across.rules"
+        path.write_text(ACROSS)
+        return setup_scene(path), 2, "unsew_faces"
     if name == "fracturing_beam":
         return (setup_scene(EXAMPLES / "fracturing_beam.rules",
                             overrides={"toughness": 1e-3, "ramp": 0.01}), 30, "fracture_split")
@@ -46,7 +72,7 @@ def _scene(tmp_path: Path, name: str) -> tuple:  # type: ignore[type-arg]
     return setup_scene(path), 3, "tet_1to4"
 
 
-@pytest.mark.parametrize("scene", ["fracturing_beam", "tet_split"])
+@pytest.mark.parametrize("scene", ["fracturing_beam", "tet_split", "across"])
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_patched_hoisted_values_equal_an_evaluation_on_every_row(
         tmp_path: Path, backend: str, scene: str, monkeypatch: pytest.MonkeyPatch,
@@ -86,8 +112,9 @@ def test_patched_hoisted_values_equal_an_evaluation_on_every_row(
     assert patched, "no hoisted values were patched"
     assert all(redone < rows for redone, rows in patched)  # a part of the rows, not all
     # the beam's tets keep their cells (patched in place), its vertices split (moved); a
-    # split creates darts, so nothing is kept
-    assert (True in kept) == (scene == "fracturing_beam") and False in kept
+    # split creates darts, so nothing is kept; the torn face-edges keep theirs
+    assert (True in kept) == (scene != "tet_split")
+    assert (False in kept) == (scene != "across")
 
 
 def test_hoisted_values_cheaper_than_a_patch_are_evaluated_again(tmp_path: Path) -> None:
