@@ -44,7 +44,7 @@ param dt = 1e-3
 embedding rest : vec3 on vertex
 embedding gap : float on <a0> = 0
 attribute rest_state(v: vertex) { v.rest = v.pos }
-attribute across(e: <a0>) { e.gap = norm(e.a2.rest - e.a0.rest) * (1 + t) }
+attribute across(e: <a0>) { e.gap = norm(e.a2.a1.a0.rest - e.rest) * (1 + t) }
 scene s {
     mesh grid(4, 3, tri="alternate")
     init { rest_state }
@@ -56,7 +56,8 @@ scene s {
 }
 """
 """Faces torn apart (α2 only: the face-edge index is kept, its rows keep their cells) under
-a rule whose hoisted value reads across the torn edge: the values of the kept rows change."""
+a rule whose hoisted value reads the far corner of the face across the edge: it changes on
+the torn rows, which keep their cells."""
 
 
 def _scene(tmp_path: Path, name: str) -> tuple:  # type: ignore[type-arg]
