@@ -19,6 +19,7 @@ import numpy as np
 from gmrules.engine.compile.grouping import distinct_cells, group_by_cell
 from gmrules.engine.compile.reach import orbit_closure
 from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap.gather import gather64
 from gmrules.engine.gmap.sets import difference, distinct, union
 from gmrules.rules import ir
 
@@ -72,7 +73,7 @@ class Topology:
             for k, a in enumerate(p.alphas):
                 got = shared.get(p.alphas[:k + 1]) if shared is not None else None
                 if got is None:
-                    got = alpha[a, d].astype(np.int64)
+                    got = gather64(alpha[a], d)
                     if shared is not None:
                         shared[p.alphas[:k + 1]] = got
                 d = got
@@ -93,7 +94,7 @@ class Topology:
             got = shared.get(common) if shared is not None else None
             if got is None:
                 labels = self.gmap.cell_index(orbit).labels
-                got = labels[self.darts[path]].astype(np.int64)
+                got = gather64(labels, self.darts[path])
                 if shared is not None:
                     shared[common] = got
             self._cid[key] = got
