@@ -55,3 +55,26 @@ def test_a_topology_change_starts_new_shared_paths() -> None:
     assert after is not before and not after
     copy = g.copy()
     assert shared_paths(copy, FACE) is not shared_paths(g, FACE)
+
+
+def test_a_reduction_between_two_indexes_a_rewrite_kept_is_not_gathered_again() -> None:
+    """An unsew writes α2 only: the face and <a0> indexes are kept, so a new topology finds
+    their face → <a0> CSR again (the same arrays), equal to one gathered from scratch; the
+    vertex → face CSR (vertices split) is gathered again."""
+    from gmrules.engine.compile.grouping import distinct_cells
+
+    g = grid(4, 3, tri="alternate")
+    before = Topology(g, [], {"n0": g.darts()})
+    kept = before.red((0, 1), (0,))
+    split = before.red((1, 2), (0, 1))
+    sewn = [int(d) for d in g.darts() if g.alphas[2][d] != d][:6]
+    assert apply_rule(g, "unsew_faces", load_rules("std/topology2d"), "at", at=sewn).applied
+    after = Topology(g, [], {"n0": g.darts()})
+    again = after.red((0, 1), (0,))
+    assert again[0] is kept[0] and again[1] is kept[1]
+    fresh = distinct_cells(g.cell_index((0, 1)).labels[: g.size],
+                           g.cell_index((0,)).labels[: g.size],
+                           g.count_cells((0, 1)), g.count_cells((0,)))
+    for a, b in zip(again, fresh, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert after.red((1, 2), (0, 1))[0] is not split[0]

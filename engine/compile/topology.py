@@ -40,6 +40,13 @@ def shared_paths(gmap: GMap, orbit: Sequence[int]) -> dict[object, np.ndarray]:
     return got[1].setdefault(tuple(orbit), {})
 
 
+_KEPT_RED: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]] \
+    = {}
+"""Reduction CSRs by the labels arrays they were computed from: a cell index kept through a
+rewrite that wrote none of its alphas keeps its labels array (``GMap._updated``), so a CSR
+between two kept indexes is found again at the next topology version (read only)."""
+
+
 class Topology:
     """Everything a kernel needs that only changes with the topology, gathered lazily.
 
@@ -113,9 +120,16 @@ class Topology:
         if got is None:
             io = self.gmap.cell_index(orbit)
             ie = self.gmap.cell_index(cells_of)
-            n = min(io.labels.shape[0], ie.labels.shape[0], self.gmap.size)
-            got = distinct_cells(io.labels[:n], ie.labels[:n], io.count, ie.count,
-                                 checked=False)  # dead darts: -1 in both, left out
+            kept = _KEPT_RED.get((id(io.labels), id(ie.labels)))
+            if kept is not None and kept[0] is io.labels and kept[1] is ie.labels:
+                got = kept[2]  # both indexes kept through a rewrite: the same CSR
+            else:
+                n = min(io.labels.shape[0], ie.labels.shape[0], self.gmap.size)
+                got = distinct_cells(io.labels[:n], ie.labels[:n], io.count, ie.count,
+                                     checked=False)  # dead darts: -1 in both, left out
+                if len(_KEPT_RED) >= 8:  # each holds two labels arrays of the G-map
+                    _KEPT_RED.clear()
+                _KEPT_RED[(id(io.labels), id(ie.labels))] = (io.labels, ie.labels, got)
             self._red[key] = got
         return got
 
