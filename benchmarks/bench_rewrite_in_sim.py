@@ -124,6 +124,27 @@ The tear's rewrite replayed alone (the captured G-map, plan and rows; 40 repetit
 cell indexes 1.85 → 0.31 ms (vertex and edge updated, <a0>, <a1> and face kept: an unsew
 writes α2 only), values moved 1.73 → 0.36 ms (mostly the block copies of the moved orbit
 types' arrays), touched cells 0.12 → 0.10 ms.
+
+With the re-runs and the bound found from the dirty darts and gathered at their rows only
+(``compile/reach.py``, ``topology.RowsTopology``), sorted sets of ids instead of numpy's
+hashing ``np.unique``, ``np.take`` for rows of vec3 values, ``np.errstate`` once per value,
+the NaN check on the dirty cells and the last good copy of the frame's embeddings only, the
+same command, two rounds interleaved with the code of commit e188051 (this script run on
+it), 2026-12-15 19:22 UTC, load average 0.5-1.2 (medians)::
+
+                                  before (e188051)      now
+    idle apply                    1.060×, 1.060×        1.060×, 1.070×  (meets 1.15×)
+    plain step                    0.90, 0.93 ms         0.86, 1.04 ms
+    tear step                     22.26, 22.87 ms       8.20, 9.57 ms
+    the step after it             3.33, 3.36 ms         2.28, 2.98 ms
+    whole tear / plain step       26.7×, 26.8×          11.3×, 11.5×   (fails 3)
+    apply                         7.25 ms               2.15 ms
+    init re-run                   7.65 ms               2.67 ms
+    stability re-estimate         3.86 ms               1.81 ms        (2.1 steps: fails 1)
+    the rest                      3.15 ms               1.39 ms
+
+On 2 threads (no ``--threads``): tear step 22.81 → 9.05 ms, whole tear 46.8× → 18.4× (the
+plain step 0.54 → 0.58 ms); idle apply 1.055× → 1.094×.
 """
 
 from __future__ import annotations

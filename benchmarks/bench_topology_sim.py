@@ -83,6 +83,30 @@ plain step first the fracture step is ~108 ms against ~234 ms (a cProfile of one
 The step after the event still gathers the fused arguments for the new topology, ~80 ms at
 2 threads: the hoisted invariants evaluated again on every row (~25 ms), the reductions'
 CSRs (~40 ms, now by counting sort) and the cell ids of every path.
+
+Since then each event is timed after one plain step from the restored state (``lead=1``,
+as the tear of ``bench_rewrite_in_sim.py``), so that it no longer pays the restored copy's
+regathering, and ``--threads`` sets the timed steps' thread count.  ``python
+benchmarks/bench_topology_sim.py --repeat 3 --settle 10`` (2 threads) and the same with
+``--threads 1``, two rounds each interleaved with the code of commit e188051 (this script
+run on it), 2026-12-15 19:24-19:29 UTC, load average 0.7-1.3 (medians)::
+
+                                  before (e188051)      now
+    fracture, 2 threads
+      plain step                  24.3, 22.1 ms         23.7, 21.9 ms
+      fracture step               115.3, 111.8 ms       50.5, 47.4 ms
+      the step after it           112.9, 106.8 ms       38.7, 37.3 ms
+      whole event / plain step    8.42×, 9.17×          2.97×, 2.98×  (seven runs: 2.97-3.32)
+      apply                       49.8 ms               18.8 ms
+      init re-run                 18.7 ms               2.6 ms
+    fracture, 1 thread
+      whole event / plain step    5.24×, 5.30×          2.02×, 2.06×  (meets 3)
+    cut plate, whole event / plain step
+      2 threads                   8.88×, 8.88×          7.58×, 8.05×
+      1 thread                    7.78×, 8.16×          6.98×, 7.23×
+
+"Whole event" counts the event step whole, its own explicit step included; the event's own
+cost, both steps' excess over a plain step, is one less (1.97× on 2 threads).
 """
 
 from __future__ import annotations
