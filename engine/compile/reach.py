@@ -20,46 +20,17 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-import numba as nb
 import numpy as np
 from gmrules.engine.gmap import GMap
+from gmrules.engine.gmap.orbits import closure
 
 __all__ = ["orbit_closure", "rows_ending_at", "rows_holding"]
-
-
-@nb.njit(cache=True, nogil=True)
-def _closure(alpha: np.ndarray, seeds: np.ndarray, orbit: np.ndarray, size: int
-             ) -> np.ndarray:
-    """Breadth-first closure of ``seeds`` under ``orbit``'s alphas (each dart once, in
-    the order reached; numba's sort costs ten times numpy's, so none here)."""
-    seen = np.zeros(size, dtype=np.bool_)
-    queue = np.empty(size, dtype=np.int64)
-    n = 0
-    for s in seeds:
-        if not seen[s]:
-            seen[s] = True
-            queue[n] = s
-            n += 1
-    k = 0
-    while k < n:
-        d = queue[k]
-        k += 1
-        for j in range(orbit.shape[0]):
-            e = alpha[orbit[j], d]
-            if not seen[e]:
-                seen[e] = True
-                queue[n] = e
-                n += 1
-    return queue[:n].copy()
 
 
 def orbit_closure(gmap: GMap, darts: np.ndarray, orbit: Iterable[int]) -> np.ndarray:
     """Every dart of the orbits of type ``orbit`` through ``darts`` (alive darts, int
     array), int64, each once, in no particular order."""
-    seeds = np.asarray(darts, dtype=np.int64).ravel()
-    if seeds.size == 0:
-        return seeds
-    return _closure(gmap.alphas, seeds, np.asarray(tuple(orbit), dtype=np.int64), gmap.size)
+    return closure(gmap.alphas, np.asarray(darts, dtype=np.int64), tuple(orbit), gmap.size)
 
 
 def rows_holding(gmap: GMap, orbit: tuple[int, ...], darts: np.ndarray) -> np.ndarray:

@@ -29,6 +29,7 @@ from gmrules.engine.gmap.budget import MemoryBudget
 from gmrules.engine.gmap.embedding import Embedding, coerce_default
 from gmrules.engine.gmap.orbits import (
     CellIndex,
+    closure,
     compute_cell_index,
     normalize_orbit,
     update_cell_index,
@@ -387,17 +388,7 @@ class GMap:
 
     def _closure(self, seeds: np.ndarray, alphas: tuple[int, ...]) -> np.ndarray:
         """Every dart reachable from ``seeds`` through ``alphas`` (ascending, unique)."""
-        seen = np.zeros(self._size, dtype=bool)
-        seen[seeds] = True
-        frontier = np.unique(seeds)
-        while frontier.size:
-            if not alphas:
-                break
-            nxt = np.concatenate([self._alpha[a, frontier] for a in alphas])
-            nxt = np.unique(nxt[~seen[nxt]])
-            seen[nxt] = True
-            frontier = nxt
-        return np.flatnonzero(seen).astype(np.int32)
+        return np.sort(closure(self._alpha, seeds, alphas, self._size)).astype(np.int32)
 
     def darts_of_orbit(self, d: DartLike, orbit: str | Iterable[int]) -> np.ndarray:
         """The darts of the orbit ⟨orbit⟩(d), ascending; for an array of darts, the union of

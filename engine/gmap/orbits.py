@@ -25,7 +25,8 @@ from gmrules.engine.gmap import numba_start
 
 numba_start.start()  # before any numba function is loaded
 
-__all__ = ["CellIndex", "compute_cell_index", "normalize_orbit", "update_cell_index"]
+__all__ = ["CellIndex", "closure", "compute_cell_index", "normalize_orbit",
+           "update_cell_index"]
 
 
 def normalize_orbit(orbit: tuple[int, ...] | list[int], dim: int) -> tuple[int, ...]:
@@ -128,6 +129,44 @@ def _label_orbits(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size:
             if r == d:
                 reps[labels[d]] = d
     return labels, reps
+
+
+@nb.njit(cache=True, nogil=True)
+def _closure_walk(alpha: np.ndarray, seeds: np.ndarray, orbit: np.ndarray, size: int
+             ) -> np.ndarray:
+    """Breadth-first closure of ``seeds`` under ``orbit``'s alphas (each dart once, in
+    the order reached; numba's sort costs ten times numpy's, so none here)."""
+    seen = np.zeros(size, dtype=np.bool_)
+    queue = np.empty(size, dtype=np.int64)
+    n = 0
+    for s in seeds:
+        if not seen[s]:
+            seen[s] = True
+            queue[n] = s
+            n += 1
+    k = 0
+    while k < n:
+        d = queue[k]
+        k += 1
+        for j in range(orbit.shape[0]):
+            e = alpha[orbit[j], d]
+            if not seen[e]:
+                seen[e] = True
+                queue[n] = e
+                n += 1
+    return queue[:n].copy()
+
+
+def closure(alpha: np.ndarray, seeds: np.ndarray, orbit: tuple[int, ...], size: int
+            ) -> np.ndarray:
+    """Every dart reachable from ``seeds`` (alive darts, int array) through the alphas
+    ``orbit`` of ``alpha`` (int (n+1, capacity); darts ``< size``): int64, each once, in
+    the order reached (a compiled walk: its cost is the darts reached, plus zeroing a mask
+    of ``size`` bytes)."""
+    flat = np.asarray(seeds, dtype=np.int64).ravel()
+    if flat.size == 0:
+        return flat
+    return _closure_walk(alpha, flat, np.asarray(orbit, dtype=np.int64), size)
 
 
 def compute_cell_index(
