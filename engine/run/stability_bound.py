@@ -150,9 +150,10 @@ class StiffnessBound:
         groups: dict[int, tuple[_Part, list[DerivativeProgram]]] = {}
         for part, prog in self._programs():
             groups.setdefault(id(part), (part, []))[1].append(prog)
-        for part, progs in groups.values():  # rows reading a touched vertex's dart
-            run = dirty_rows(part.kernel.ir, gmap, held)
-            topo = RowsTopology(gmap, part.kernel.ir, run)
+        topos: dict[int, RowsTopology] = {}
+        for key, (part, progs) in groups.items():  # rows reading a touched vertex's dart
+            topo = topos[key] = RowsTopology(gmap, part.kernel.ir,
+                                             dirty_rows(part.kernel.ir, gmap, held))
             touched[progs[0].cell_ids_at(topo, topo.rows)[0].ravel()] = True
         # an untouched vertex has the darts it had (none of them was rewritten)
         reps = index.reps.astype(np.int64)
@@ -173,10 +174,11 @@ class StiffnessBound:
             out[hit] = 0.0
         free = inverse_masses(gmap) > 0
         seeds = index.reps[hit]
-        for part, progs in groups.values():  # every row writing a touched vertex
+        for key, (part, progs) in groups.items():  # every row writing a touched vertex
             k = part.kernel.ir
             stores = [k.stores[i] for i in progs[0].stores]
-            topo = RowsTopology(gmap, k, writers(k, gmap, stores, vertex, seeds))
+            topo = topos[key]  # its rows write touched vertices: writers already
+            topo.fill(writers(k, gmap, stores, vertex, seeds))
             if topo.rows.size:
                 for prog in progs:
                     self._add(sums[prog.wrt], part, prog, free, topo, touched)
