@@ -1,7 +1,7 @@
 """Kernels over one orbit type share their gathered dart paths and cell ids at a topology
 version (``kernels.shared_paths``): the same values as a topology gathered alone (checked
-against paths walked dart by dart here), the same arrays for a second kernel, and none
-carried over a topology change."""
+against paths walked dart by dart here), the same arrays for a second kernel, and only
+those a topology change kept carried over it (``test_patched_topology.py``)."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def test_a_topology_change_starts_new_shared_paths() -> None:
     assert shared_paths(g, VERTEX) is not before
     assert apply_rule(g, "unsew_faces", load_rules("std/topology2d")).applied > 0
     after = shared_paths(g, FACE)
-    assert after is not before and not after
+    assert after is not before and (0, 1, 2) not in after  # it crosses a2
     copy = g.copy()
     assert shared_paths(copy, FACE) is not shared_paths(g, FACE)
 

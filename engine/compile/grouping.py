@@ -4,10 +4,13 @@
 with a ``bincount`` (the slots of one cell ascending): after a topology change every kernel
 that writes with ``+=`` groups its contributions again.  :func:`distinct_cells`: the same
 CSR as ``np.unique`` of (orbit, cell) pairs: the cells inside each orbit, which the
-reductions of a kernel gather again after a topology change.
+reductions of a kernel gather again after a topology change; :func:`patch_distinct` the
+same CSR from the one before a rewrite, counting again only the owners it changed.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numba as nb
 import numpy as np
@@ -15,7 +18,7 @@ from gmrules.engine.gmap import numba_start
 
 numba_start.start()  # before any numba function is loaded
 
-__all__ = ["distinct_cells", "group_by_cell"]
+__all__ = ["distinct_cells", "group_by_cell", "patch_distinct"]
 
 
 @nb.njit(cache=True)
@@ -131,3 +134,80 @@ def distinct_cells(owner: np.ndarray, cell: np.ndarray, owners: int, cells: int,
                                                    or got[live].max() >= cells)):
             raise ValueError("an index outside 0..owners-1 or 0..cells-1")
     return _distinct(own, got, int(owners), int(cells))
+
+
+@nb.njit(cache=True)
+def _kept_owners(off: np.ndarray, cells: np.ndarray, remap_o: np.ndarray,
+                 remap_e: np.ndarray, owners: int) -> np.ndarray:
+    """For each new owner, its old id when it is an old owner kept with every cell inside
+    it kept, else -1 (int64 (owners,))."""
+    old = np.full(owners, -1, dtype=np.int64)
+    for c in range(off.shape[0] - 1):
+        new = remap_o[c + 1]
+        if new < 0:
+            continue
+        ok = True
+        for k in range(off[c], off[c + 1]):
+            if remap_e[cells[k] + 1] < 0:
+                ok = False
+                break
+        if ok:
+            old[new] = c
+    return old
+
+
+@nb.njit(cache=True)
+def _assemble(old: np.ndarray, off: np.ndarray, cells: np.ndarray, remap_e: np.ndarray,
+              aff_off: np.ndarray, aff_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The new CSR: a kept owner's cells renumbered (the renumbering keeps their order),
+    the others' (``old`` -1, in ascending order) from ``aff_off``/``aff_cells``."""
+    owners = old.shape[0]
+    noff = np.zeros(owners + 1, dtype=np.int64)
+    a = 0
+    for o in range(owners):
+        c = old[o]
+        if c >= 0:
+            noff[o + 1] = noff[o] + off[c + 1] - off[c]
+        else:
+            noff[o + 1] = noff[o] + aff_off[a + 1] - aff_off[a]
+            a += 1
+    out = np.empty(noff[owners], dtype=np.int64)
+    a = 0
+    for o in range(owners):
+        c = old[o]
+        m = noff[o]
+        if c >= 0:
+            for k in range(off[c], off[c + 1]):
+                out[m] = remap_e[cells[k] + 1]
+                m += 1
+        else:
+            for k in range(aff_off[a], aff_off[a + 1]):
+                out[m] = aff_cells[k]
+                m += 1
+            a += 1
+    return noff, out
+
+
+def patch_distinct(csr: tuple[np.ndarray, np.ndarray], remap_o: np.ndarray,
+                   remap_e: np.ndarray, owners: int, cells: int,
+                   recount: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`distinct_cells` after a rewrite, from the CSR before it: an owner kept with
+    every cell inside it kept has the same cells, renumbered; the others are counted again.
+
+    Args:
+        csr: ``(offsets, cells)`` of :func:`distinct_cells` before the rewrite.
+        remap_o, remap_e: int (old count + 1,) each: ``remap[c + 1]`` the new id of old
+            owner (cell) ``c``, -1 when the rewrite changed it (:class:`~gmrules.engine.gmap.
+            orbits.Relabel`; ``np.arange(-1, count)`` for an index the rewrite kept).
+        owners, cells: how many there are now.
+        recount: the distinct cells of some owners (ascending int64 ids), as ``(offsets,
+            cells)`` over those owners in order.
+
+    Returns:
+        the CSR of :func:`distinct_cells` now, at O(owners + pairs) plus the recount.
+    """
+    off, got = csr
+    old = _kept_owners(off, got, remap_o, remap_e, int(owners))
+    aff_off, aff_cells = recount(np.flatnonzero(old < 0))
+    return _assemble(old, off, got, remap_e, aff_off, aff_cells)

@@ -16,10 +16,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from gmrules.engine.compile.grouping import distinct_cells, group_by_cell
+from gmrules.engine.compile.grouping import distinct_cells, group_by_cell, patch_distinct
 from gmrules.engine.compile.reach import orbit_closure
-from gmrules.engine.gmap import GMap
-from gmrules.engine.gmap.gather import gather64
+from gmrules.engine.gmap import CellIndex, GMap
+from gmrules.engine.gmap.gather import gather64, relabeled
 from gmrules.engine.gmap.sets import difference, distinct, union
 from gmrules.rules import ir
 
@@ -33,18 +33,67 @@ def shared_paths(gmap: GMap, orbit: Sequence[int]) -> dict[object, np.ndarray]:
     """The dart paths and cell ids gathered from the representatives of ``orbit``'s cells
     at the G-map's current topology version, shared by every kernel over that orbit type
     (each gathers them once per version otherwise): path alphas -> darts int64 (rows,),
-    ``("cid", path alphas, orbit type)`` -> cell ids int64 (rows,).  Read only."""
+    ``("cid", path alphas, orbit type)`` -> cell ids int64 (rows,), ``("from", path alphas,
+    orbit type)`` -> the :attr:`~gmrules.engine.gmap.CellIndex.serial` of the index they were
+    read from, and ``("stale", path alphas, orbit type)`` -> (cell ids, serial) of the
+    version before, for a path the rewrite kept into cells it changed (patched by :meth:`Topology.
+    cid`).  Read only."""
     got = _SHARED.get(gmap)
     if got is None or got[0] != gmap.version:
-        got = _SHARED[gmap] = (gmap.version, {})
+        kept = {} if got is None else _carried(gmap, got[0], got[1])
+        got = _SHARED[gmap] = (gmap.version, kept)
     return got[1].setdefault(tuple(orbit), {})
 
 
-_KEPT_RED: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]] \
-    = {}
-"""Reduction CSRs by the labels arrays they were computed from: a cell index kept through a
-rewrite that wrote none of its alphas keeps its labels array (``GMap._updated``), so a CSR
-between two kept indexes is found again at the next topology version (read only)."""
+def _carried(gmap: GMap, version: int, old: dict[tuple[int, ...], dict[object, np.ndarray]]
+             ) -> dict[tuple[int, ...], dict[object, np.ndarray]]:
+    """The entries of :func:`shared_paths` gathered at topology ``version`` that still
+    hold: every change since left the links of the row orbit, of the path and (for cell
+    ids) of the cell's orbit type alone, so the rows, the darts their paths reach and the
+    labels read there are the same (a rewrite that unsews a3 keeps what kernels over
+    volumes gather through a0..a2)."""
+    out: dict[tuple[int, ...], dict[object, np.ndarray]] = {}
+    for orbit, entries in old.items():
+        if not gmap.links_kept(version, orbit):
+            continue
+        kept = out[orbit] = {}
+        for key, arr in entries.items():
+            if not key or not isinstance(key[0], str):
+                if gmap.links_kept(version, key):
+                    kept[key] = arr  # a path's darts
+            elif key[0] == "cid" and gmap.links_kept(version, key[1]):
+                if gmap.links_kept(version, key[2]):
+                    kept[key] = arr
+                    kept[("from", *key[1:])] = entries[("from", *key[1:])]
+                else:
+                    kept[("stale", *key[1:])] = (arr, entries[("from", *key[1:])])
+    return out
+
+
+_KEPT_RED: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+"""Reduction CSRs by the serials of the two cell indexes they were computed from: an index
+kept through a rewrite that wrote none of its alphas keeps its serial (``GMap._updated``),
+so a CSR between two kept indexes is found again at the next topology version, and one
+between indexes updated from those is patched from it (read only)."""
+
+
+def _patched_red(gmap: GMap, io: CellIndex, ie: CellIndex
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+    """:meth:`Topology.red` of ``(io, ie)`` patched from the CSR of the indexes they were
+    updated from (:func:`~.grouping.patch_distinct`), or None when it is not kept."""
+    if io.since is None and ie.since is None:
+        return None
+    old_o = io.since.source if io.since is not None else io.serial
+    old_e = ie.since.source if ie.since is not None else ie.serial
+    kept = _KEPT_RED.get((old_o, old_e))
+    if kept is None:
+        return None
+    remap_o = (io.since.remap if io.since is not None
+               else np.arange(-1, io.count, dtype=np.int32))
+    remap_e = (ie.since.remap if ie.since is not None
+               else np.arange(-1, ie.count, dtype=np.int32))
+    return patch_distinct(kept, remap_o, remap_e, io.count, ie.count,
+                          lambda wanted: orbit_cells(gmap, io.orbit, ie.orbit, wanted))
 
 
 class Topology:
@@ -100,10 +149,18 @@ class Topology:
             common = ("cid", self._keys[path], orbit)
             got = shared.get(common) if shared is not None else None
             if got is None:
-                labels = self.gmap.cell_index(orbit).labels
-                got = gather64(labels, self.darts[path])
+                index = self.gmap.cell_index(orbit)
+                stale = shared.get(("stale", *common[1:])) if shared is not None else None
+                if (stale is not None and index.since is not None
+                        and stale[1] == index.since.source):
+                    # the same darts, their cells renumbered: through the old → new ids
+                    got = relabeled(stale[0], index.since.remap, index.labels,
+                                    self.darts[path])
+                else:
+                    got = gather64(index.labels, self.darts[path])
                 if shared is not None:
                     shared[common] = got
+                    shared[("from", *common[1:])] = index.serial
             self._cid[key] = got
         return got
 
@@ -120,16 +177,18 @@ class Topology:
         if got is None:
             io = self.gmap.cell_index(orbit)
             ie = self.gmap.cell_index(cells_of)
-            kept = _KEPT_RED.get((id(io.labels), id(ie.labels)))
-            if kept is not None and kept[0] is io.labels and kept[1] is ie.labels:
-                got = kept[2]  # both indexes kept through a rewrite: the same CSR
+            kept = _KEPT_RED.get((io.serial, ie.serial))
+            if kept is not None:
+                got = kept  # both indexes kept through a rewrite: the same CSR
             else:
-                n = min(io.labels.shape[0], ie.labels.shape[0], self.gmap.size)
-                got = distinct_cells(io.labels[:n], ie.labels[:n], io.count, ie.count,
-                                     checked=False)  # dead darts: -1 in both, left out
-                if len(_KEPT_RED) >= 8:  # each holds two labels arrays of the G-map
-                    _KEPT_RED.clear()
-                _KEPT_RED[(id(io.labels), id(ie.labels))] = (io.labels, ie.labels, got)
+                got = _patched_red(self.gmap, io, ie)
+                if got is None:
+                    n = min(io.labels.shape[0], ie.labels.shape[0], self.gmap.size)
+                    got = distinct_cells(io.labels[:n], ie.labels[:n], io.count, ie.count,
+                                         checked=False)  # dead darts: -1 in both, left out
+                while len(_KEPT_RED) >= 8:
+                    del _KEPT_RED[next(iter(_KEPT_RED))]  # the oldest
+                _KEPT_RED[(io.serial, ie.serial)] = got
             self._red[key] = got
         return got
 

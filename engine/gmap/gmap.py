@@ -410,14 +410,26 @@ class GMap:
             self._indexes[key] = idx
         return idx
 
+    def links_kept(self, since: int, alphas: Iterable[int]) -> bool:
+        """Whether every change since topology version ``since`` is recorded, left the links
+        of ``alphas`` alone and neither created nor removed a dart (then every orbit of a
+        type within ``alphas`` holds the same darts, and a path through them from a dart
+        ends where it did); True when nothing changed."""
+        alphas = frozenset(alphas)
+        for v in range(since, self.version):
+            part = self._changes.get(v)
+            if part is None or part[1] is None or not part[1].isdisjoint(alphas):
+                return False
+        return True
+
     def _updated(self, old: CellIndex) -> CellIndex | None:
         """``old`` updated through the changes recorded since its version, or None."""
         parts = [self._changes.get(v) for v in range(old.version, self.version)]
         if not parts or any(p is None for p in parts):
             return None
-        if all(a is not None and a.isdisjoint(old.orbit) for _, a in parts):
+        if self.links_kept(old.version, old.orbit):
             # no link of the orbit type changed and no dart came or went: the same cells
-            return CellIndex(old.orbit, old.labels, old.reps, self.version)
+            return CellIndex(old.orbit, old.labels, old.reps, self.version, serial=old.serial)
         darts = [d for d, a in parts if a is None or not a.isdisjoint(old.orbit)]
         changed = darts[0] if len(darts) == 1 else np.concatenate(darts)
         return update_cell_index(self._alpha, self._alive, self._size, old, changed,

@@ -17,7 +17,8 @@ darts.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, field
 
 import numba as nb
 import numpy as np
@@ -25,7 +26,7 @@ from gmrules.engine.gmap import numba_start
 
 numba_start.start()  # before any numba function is loaded
 
-__all__ = ["CellIndex", "closure", "compute_cell_index", "normalize_orbit",
+__all__ = ["CellIndex", "Relabel", "closure", "compute_cell_index", "normalize_orbit",
            "update_cell_index"]
 
 
@@ -42,6 +43,27 @@ def normalize_orbit(orbit: tuple[int, ...] | list[int], dim: int) -> tuple[int, 
     return out
 
 
+_SERIALS = itertools.count()
+
+
+@dataclass(frozen=True)
+class Relabel:
+    """How an index was updated from the one before a rewrite (:func:`update_cell_index`):
+    what lets arrays over the old cells be patched instead of gathered again.
+
+    Attributes:
+        source: the old index's :attr:`CellIndex.serial`.
+        remap: int32 (old cells + 1,): ``remap[c + 1]`` the new id of old cell ``c``, -1
+            when the rewrite changed it (its darts are in walked cells now).
+        walked: int32 (k,): the new ids of the cells labelled again (every new id that is
+            no old cell's).
+    """
+
+    source: int
+    remap: np.ndarray
+    walked: np.ndarray
+
+
 @dataclass(frozen=True)
 class CellIndex:
     """The cells of one orbit type at one topology version.
@@ -51,12 +73,18 @@ class CellIndex:
         labels: int32 array (capacity,), dart -> cell id, ``-1`` for dead darts.
         reps: int32 array (count,), the smallest dart of each cell (its representative).
         version: the G-map topology version this index was computed at.
+        since: how it was updated from an older index, or None (computed from scratch, or
+            the same cells as an older index: the same labels array).
+        serial: names its labels array, unique in the process (an index kept through a
+            rewrite keeps it): what arrays gathered from the labels are kept by.
     """
 
     orbit: tuple[int, ...]
     labels: np.ndarray
     reps: np.ndarray
     version: int
+    since: Relabel | None = field(default=None, compare=False, repr=False)
+    serial: int = field(default_factory=lambda: next(_SERIALS), compare=False, repr=False)
 
     @property
     def count(self) -> int:
@@ -288,7 +316,8 @@ def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, si
                      seen: np.ndarray):
     """:func:`_label_orbits` from the labels before a change: the cells holding an alive
     dart of ``changed`` are walked, the others keep their darts and only get their new
-    ids.  Returns ``ok = False`` when ``changed`` misses a dart: a walk that enters an old
+    ids.  Returns ``(labels, reps, remap, walked, ok)`` (``remap`` and ``walked`` as in
+    :class:`Relabel`), ``ok = False`` when ``changed`` misses a dart: a walk that enters an old
     cell without a changed dart, an alive dart without a label (an old cell partly walked,
     a new dart not reached) or a dead one with a label (a removed dart's cell kept).
     ``seen``: bool (capacity,) all False, the walk's marks (numpy's zeros cost no pass)."""
@@ -296,12 +325,13 @@ def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, si
     n_cells = old_reps.shape[0]
     labels = np.empty(alpha.shape[1], dtype=np.int32)
     labels[size:] = -1
+    none = np.zeros(0, dtype=np.int32)
     darts, m, starts, mins, k = _reach(alpha, alive, orbit, size, changed, seen)
     if m < 0:
-        return labels, old_reps, False
+        return labels, old_reps, none, none, False
     hit, first, ok = _hit_cells(old_labels, n_cells, changed, darts, m)
     if not ok:
-        return labels, old_reps, False
+        return labels, old_reps, none, none, False
     mins = mins[:k]
     if k:  # the cells whose representative is above a walked cell's smallest dart move
         first = min(first, np.searchsorted(old_reps, mins.min()))
@@ -327,7 +357,7 @@ def _relabel_changed(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, si
     bad = 0
     for d in range(size):
         bad += np.int32(alive[d]) ^ np.int32(labels[d] >= 0)
-    return labels, reps, bad == 0
+    return labels, reps, remap, walked, bad == 0
 
 
 def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: CellIndex,
@@ -348,9 +378,10 @@ def update_cell_index(alpha: np.ndarray, alive: np.ndarray, size: int, old: Cell
         complete: the caller computes the index from scratch).
     """
     orb = np.asarray(old.orbit, dtype=np.int64)
-    labels, reps, ok = _relabel_changed(alpha, alive, orb, size, old.labels, old.reps,
-                                        np.asarray(changed, dtype=np.int64).ravel(),
-                                        np.zeros(alpha.shape[1], dtype=bool))
+    labels, reps, remap, walked, ok = _relabel_changed(
+        alpha, alive, orb, size, old.labels, old.reps,
+        np.asarray(changed, dtype=np.int64).ravel(), np.zeros(alpha.shape[1], dtype=bool))
     if not ok:
         return None
-    return CellIndex(orbit=old.orbit, labels=labels, reps=reps, version=version)
+    return CellIndex(orbit=old.orbit, labels=labels, reps=reps, version=version,
+                     since=Relabel(old.serial, remap, walked))
