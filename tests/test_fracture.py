@@ -418,15 +418,17 @@ def _check_example(name: str, steps: int, **overrides: float) -> SceneRun:
 
 def test_fracturing_beam_breaks() -> None:
     """The shipped cantilever, loaded 2.5 times faster (ramp = 0.2 s), breaks at its clamp
-    by step 1000 (t = 0.2 s, 1 g); after each split the init items re-ran on the touched
-    cells only, and the stable time step was estimated again."""
+    by step 1000 (t = 0.2 s, 1 g); after each split the init items re-ran on the cells it
+    changed only (the split vertices' masses; no tet changed shape, so no rest matrix is
+    computed again), and the stable time step was estimated again."""
     run = _check_example("fracturing_beam", 1000, ramp=0.2)
     report = run.runner.report
     events = len(report.stability) - 1
     assert events >= 1
-    for item, total in (("init:tet_rest", 240), ("init:lump_mass", 99)):
+    for item in ("init:tet_rest", "init:lump_mass"):
         assert report.rules[item].calls == 1 + events
-        assert 0 < report.rules[item].rows < total
+    assert report.rules["init:tet_rest"].rows == 0
+    assert 0 < report.rules["init:lump_mass"].rows < 99
 
 
 @pytest.mark.slow

@@ -104,13 +104,13 @@ def _unsew_once(calls: list[Any]) -> Any:
         alpha2 = gmap.alphas[2]
         inner = np.flatnonzero(alpha2 != np.arange(alpha2.size))
         if len(calls) > 1 or inner.size == 0:
-            return SimpleNamespace(candidates=0, matches=0, applied=0, touched={})
+            return SimpleNamespace(candidates=0, matches=0, applied=0, touched={}, valued={})
         d = int(inner[0])
         other = int(alpha2[d])
         gmap.unsew(d, 2)
         edges = gmap.cell_index((0, 2)).labels
         return SimpleNamespace(candidates=1, matches=1, applied=1,
-                               touched={(0, 2): np.unique(edges[[d, other]])})
+                               touched={(0, 2): np.unique(edges[[d, other]])}, valued={})
 
     return fake_apply
 

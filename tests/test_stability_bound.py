@@ -135,7 +135,10 @@ def _check(runner: Runner, omega_factor: float, rate_factor: float) -> None:
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_the_bound_holds_and_is_tight_on_a_torn_cloth(tmp_path: Path, seed: int) -> None:
+def test_the_bound_holds_and_is_tight_on_a_torn_cloth(tmp_path: Path, seed: int,
+                                                      rerun_path: str) -> None:
+    """Patched from the rows the tear may change (``"dirty"``: the event's change) or from
+    those reading a touched dart (``"whole"``: the re-run ran every row)."""
     runner = _runner(tmp_path, CLOTH)
     bound = runner.stiffness_bound()
     assert bound is not None
@@ -144,6 +147,7 @@ def test_the_bound_holds_and_is_tight_on_a_torn_cloth(tmp_path: Path, seed: int)
     v0 = runner.gmap.count_cells("vertex")
     for _ in range(3):
         _tear(runner, rng, 0.25)
+        assert (runner.plan.rerun_change is not None) == (rerun_path == "dirty")
         _check(runner, 1.6, 2.0)
     assert runner.gmap.count_cells("vertex") > v0  # tears met and split vertices
     assert runner.report.stability[-1].bound
@@ -151,8 +155,8 @@ def test_the_bound_holds_and_is_tight_on_a_torn_cloth(tmp_path: Path, seed: int)
 
 @pytest.mark.parametrize(("rule", "orbit"), [("unsew_volumes", "<a0,a1>"),
                                              ("tet_1to4", "volume")])
-def test_the_bound_holds_on_a_torn_or_split_tet_box(tmp_path: Path, rule: str, orbit: str
-                                                    ) -> None:
+def test_the_bound_holds_on_a_torn_or_split_tet_box(tmp_path: Path, rule: str, orbit: str,
+                                                    rerun_path: str) -> None:
     runner = _runner(tmp_path, TETS.replace("RULE", rule).replace("PICK", orbit))
     bound = runner.stiffness_bound()
     assert bound is not None
@@ -161,6 +165,7 @@ def test_the_bound_holds_on_a_torn_or_split_tet_box(tmp_path: Path, rule: str, o
     v0 = runner.gmap.count_cells("vertex")
     for _ in range(2):
         _tear(runner, rng, 0.3)
+        assert (runner.plan.rerun_change is not None) == (rerun_path == "dirty")
         _check(runner, 2.0, 1.0)
     assert runner.gmap.count_cells("vertex") > v0
 

@@ -22,7 +22,8 @@ The rows are found from the dirty darts (:mod:`.reach`) and gathered alone
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 from gmrules.engine.compile.reach import orbit_closure, rows_ending_at, rows_holding
@@ -31,8 +32,8 @@ from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.sets import union
 from gmrules.rules import ir
 
-__all__ = ["ACCUMULATE", "Rerun", "dirty_rows", "plan_into", "plan_rerun", "writers",
-           "written_cells"]
+__all__ = ["ACCUMULATE", "Change", "Rerun", "changed_rows", "dirty_rows", "plan_into",
+           "plan_rerun", "stale_targets", "writers", "written_cells"]
 
 ACCUMULATE = frozenset({"+=", "-=", "min=", "max="})
 """Store operators that combine several rows' contributions into one cell."""
@@ -55,6 +56,77 @@ class Rerun:
     admit: list[np.ndarray | None]
     reset: dict[str, np.ndarray]
     topo: RowsTopology
+
+
+@dataclass(frozen=True)
+class Change:
+    """What a topological event changed, in the terms a kernel's rows read it.
+
+    Attributes:
+        links: per rewrite of the event, ``(darts, alphas)``: the darts whose links of
+            ``alphas`` changed, int64; ``alphas`` None when darts were created or removed
+            (every link of those darts counts as changed) (:meth:`GMap.changes_since`).
+        values: embedding name -> the darts (ascending int64, alive) of its cells whose
+            value changed for a dart there: a cell the rule wrote, a new cell of new
+            darts, one whose darts came from several old cells, or one an earlier re-run
+            wrote.  A cell split off an old one holds that cell's value: not changed.
+    """
+
+    links: tuple[tuple[np.ndarray, frozenset[int] | None], ...]
+    values: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def relinked(self, gmap: GMap, alphas: Iterable[int]) -> np.ndarray:
+        """The alive darts with a changed link among ``alphas``, ascending int64."""
+        want = frozenset(alphas)
+        parts = [d for d, a in self.links if a is None or not a.isdisjoint(want)]
+        if not parts:
+            return np.zeros(0, dtype=np.int64)
+        got = union(*parts)
+        return got[gmap.alive[got]]
+
+    def with_values(self, extra: Mapping[str, list[np.ndarray]]) -> Change:
+        """The same change, the darts ``extra`` (name -> int arrays) added to ``values``."""
+        if not extra:
+            return self
+        values = dict(self.values)
+        for name, parts in extra.items():
+            values[name] = union(*([values[name]] if name in values else []), *parts)
+        return Change(self.links, values)
+
+
+def changed_rows(kernel: ir.KernelIR, gmap: GMap, orbits: Mapping[str, tuple[int, ...]],
+                 change: Change) -> np.ndarray:
+    """The rows whose values may differ after ``change`` (ascending int64 row ids): a row
+    whose own cell holds a relinked dart (of the row orbit's alphas), a path that crosses
+    a relinked link, a path ending in a cell whose value changed, a reduction over an orbit
+    holding a relinked dart (of its orbit or of the reduced embedding's) or a changed value,
+    a write into another cell whose darts were relinked (of that cell's orbit type).  A row
+    that reads a split cell's copied value, through links the event left alone, computes
+    what it computed before, and does not re-run."""
+    orbit = kernel.orbit
+    parts = [rows_holding(gmap, orbit, change.relinked(gmap, orbit))]
+    for p in kernel.paths:
+        for k, a in enumerate(p.alphas):  # a link of step k changed: the dart after it did
+            parts.append(rows_ending_at(gmap, orbit, p.alphas[:k + 1],
+                                        change.relinked(gmap, (a,))))
+    reads = {n for e in kernel.expressions() for n in ir.walk(e)
+             if isinstance(n, ir.Read | ir.Reduce)}
+    for node in sorted(reads, key=repr):
+        alphas = kernel.paths[node.path].alphas
+        if isinstance(node, ir.Read):
+            if node.emb in change.values:
+                parts.append(rows_ending_at(gmap, orbit, alphas, change.values[node.emb]))
+        else:
+            moved = change.relinked(gmap, (*node.orbit, *orbits[node.emb]))
+            seeds = union(moved, change.values.get(node.emb, moved[:0]))
+            parts.append(rows_ending_at(gmap, orbit, alphas,
+                                        orbit_closure(gmap, seeds, node.orbit)))
+    for w in kernel.stores:
+        if not w.owned:
+            target = orbits[w.emb]
+            held = orbit_closure(gmap, change.relinked(gmap, target), target)
+            parts.append(rows_ending_at(gmap, orbit, kernel.paths[w.path].alphas, held))
+    return union(*parts)
 
 
 def dirty_rows(kernel: ir.KernelIR, gmap: GMap, darts: np.ndarray) -> np.ndarray:
@@ -80,28 +152,59 @@ def writers(kernel: ir.KernelIR, gmap: GMap, stores: list[ir.Write], orbit: tupl
 
 
 def plan_rerun(kernel: ir.KernelIR, gmap: GMap, orbits: dict[str, tuple[int, ...]],
-               darts: np.ndarray) -> Rerun:
+               darts: np.ndarray, change: Change | None = None) -> Rerun:
     """The rows to run, the admitted targets and the cells to reset (module docstring).
 
     Args:
         kernel: the kernel's IR.
         orbits: embedding name -> orbit type.
         darts: the dirty darts, int array (alive darts).
+        change: what the event changed: the rows run are then :func:`changed_rows`
+            (``darts`` is not read), else :func:`dirty_rows` of ``darts``.
     """
-    rows = dirty_rows(kernel, gmap, darts)
+    rows = (changed_rows(kernel, gmap, orbits, change) if change is not None
+            else dirty_rows(kernel, gmap, darts))
     topo = RowsTopology(gmap, kernel, rows)
-    acc = [w for w in kernel.stores if w.op in ACCUMULATE]
     rebuilt: dict[str, np.ndarray] = {}
-    for name in dict.fromkeys(w.emb for w in acc):
+    for name in dict.fromkeys(w.emb for w in kernel.stores):
         orbit = orbits[name]
-        into = [w for w in acc if w.emb == name]
+        into = [w for w in kernel.stores if w.emb == name]
+        stale = (union(*(stale_targets(kernel, gmap, change, w, orbit) for w in into))
+                 if change is not None else np.zeros(0, dtype=np.int64))
+        if into[0].op not in ACCUMULATE and not stale.size:
+            continue  # `=` into the row's own cell: the rows run write it again
         mark = rebuilt[name] = np.zeros(gmap.cell_index(orbit).count, dtype=bool)
-        for w in into:
-            mark[topo.cid(w.path, orbit)[rows]] = True
-        seeds = np.concatenate([topo.darts[w.path][rows] for w in into])
-        topo.fill(writers(kernel, gmap, into, orbit, seeds))
+        mark[gmap.cell_index(orbit).labels[stale]] = True
+        seeds = [stale]
+        if into[0].op in ACCUMULATE:
+            for w in into:
+                mark[topo.cid(w.path, orbit)[rows]] = True
+            seeds += [topo.darts[w.path][rows] for w in into]
+        topo.fill(writers(kernel, gmap, into, orbit, np.concatenate(seeds)))
     admit = [rebuilt[w.emb] if w.op in ACCUMULATE else None for w in kernel.stores]
     return Rerun(topo.rows, admit, rebuilt, topo)
+
+
+def stale_targets(kernel: ir.KernelIR, gmap: GMap, change: Change, store: ir.Write,
+                  orbit: tuple[int, ...]) -> np.ndarray:
+    """Darts of the cells (of ``store``'s orbit type ``orbit``) whose writers through
+    ``store`` may have changed, ascending int64: cells holding a dart relinked in the
+    cell's, the row orbit's or the path's alphas, and the cells where a row's path ended
+    before a link along it changed (the darts after that link, walked along the rest of
+    the path).  Reset to the default and rebuilt from their writers now, a cell no row
+    writes any more holds what a run on every row leaves there (the darts of a row cell
+    that changed are walked along the whole path: its old representative is one of
+    them)."""
+    alphas = kernel.paths[store.path].alphas
+    seeds = [change.relinked(gmap, (*orbit, *kernel.orbit, *alphas))]
+    # a row cell that changed: its old representative is one of its darts now
+    starts = [(0, orbit_closure(gmap, change.relinked(gmap, kernel.orbit), kernel.orbit))]
+    starts += [(k + 1, change.relinked(gmap, (a,))) for k, a in enumerate(alphas)]
+    for k, d in starts:
+        for b in alphas[k:]:
+            d = gmap.alphas[b, d]
+        seeds.append(np.asarray(d, dtype=np.int64))
+    return orbit_closure(gmap, union(*seeds), orbit)
 
 
 def plan_into(kernel: ir.KernelIR, gmap: GMap, orbits: dict[str, tuple[int, ...]],

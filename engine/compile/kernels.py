@@ -410,7 +410,8 @@ class Kernel:
         return KernelStats(count, (time.perf_counter() - t0) * 1e3, nonfinite)
 
     def run_dirty(self, gmap: GMap, params: Mapping[str, float] | None, dirty: np.ndarray,
-                  reset: Callable[[str, np.ndarray], None] | None = None
+                  reset: Callable[[str, np.ndarray], None] | None = None,
+                  change: _dirty.Change | None = None
                   ) -> tuple[KernelStats, list[tuple[str, tuple[int, ...], np.ndarray]]]:
         """Re-run the rows that read a dirty dart after a rewrite; accumulated targets
         they reach are reset to their default and rebuilt from every contributing row
@@ -420,11 +421,13 @@ class Kernel:
             dirty: the dirty darts, int array (alive darts).
             reset: called with (embedding, bool array (cells,)) after the cells to rebuild
                 are set to the default (the scheduler restores an earlier item's value).
+            change: what the event changed: the rows whose values it may change re-run
+                instead of those reading a dirty dart (:func:`.dirty.changed_rows`).
 
         Returns:
             the run's stats, and (embedding, orbit type, cell ids) written by each store.
         """
-        plan = _dirty.plan_rerun(self.ir, gmap, self._orbits, dirty)
+        plan = _dirty.plan_rerun(self.ir, gmap, self._orbits, dirty, change)
         if plan.rows.size == 0:
             return KernelStats(0, 0.0, None), []
         for name, cells in plan.reset.items():

@@ -410,6 +410,14 @@ class GMap:
             self._indexes[key] = idx
         return idx
 
+    def changes_since(self, since: int
+                      ) -> tuple[tuple[np.ndarray, frozenset[int] | None], ...] | None:
+        """The changes recorded by :meth:`rewritten` since topology version ``since``, in
+        order: ``(darts int64, alphas or None)`` each; None when one is not recorded (a
+        change made otherwise, or older than the last ``KEPT_CHANGES``)."""
+        parts = [self._changes.get(v) for v in range(since, self.version)]
+        return None if any(p is None for p in parts) else tuple(parts)  # type: ignore[misc]
+
     def links_kept(self, since: int, alphas: Iterable[int]) -> bool:
         """Whether every change since topology version ``since`` is recorded, left the links
         of ``alphas`` alone and neither created nor removed a dart (then every orbit of a

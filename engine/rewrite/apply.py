@@ -94,6 +94,10 @@ class ApplyReport:
         touched: orbit type -> ascending cell ids (after the rewrite) of the cells that
             contain a matched, created or re-linked dart, or lost darts; one entry per
             embedding orbit type of the G-map plus any asked for.
+        valued: embedding name -> the cells (ids after the rewrite, int64, repeats
+            allowed) whose value the rewrite set: written by the rule, of new darts only,
+            or of darts from several old cells (:func:`~.transfer.update_embeddings`);
+            every other cell holds the value its darts saw before.
         created: darts created.
         removed: darts removed.
         taken: the representative hook dart of each applied match, in application order:
@@ -107,6 +111,7 @@ class ApplyReport:
     match_ms: float
     apply_ms: float
     touched: dict[tuple[int, ...], np.ndarray] = field(default_factory=dict)
+    valued: dict[str, np.ndarray] = field(default_factory=dict)
     created: int = 0
     removed: int = 0
     taken: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -496,7 +501,7 @@ def apply_rule(
     for name in gmap.embeddings:
         gmap.embedding(name)  # bring every embedding to the topology before the rewrite
     rw = rewrite_topology(gmap, plan, rows)
-    update_embeddings(gmap, rw, assigned, placed)
+    report.valued = update_embeddings(gmap, rw, assigned, placed)
     report.touched = touched_cells(gmap, rw, orbit_list)
     report.created, report.removed = rw.created, int(rw.deleted.size)
     first = rows.first

@@ -173,20 +173,23 @@ def _transfer(emb: Embedding, index: CellIndex, sources: _Sources) -> np.ndarray
 
 
 def _write(values: np.ndarray, index: CellIndex, darts: np.ndarray, vals: np.ndarray,
-           new_only: int | None = None) -> None:
+           new_only: int | None = None) -> np.ndarray:
     """Write ``vals`` (R, *item shape) on the cells of ``darts`` (R,), the first row of each
-    cell winning; with ``new_only``, only on cells whose darts are all ``>= new_only``."""
+    cell winning; with ``new_only``, only on cells whose darts are all ``>= new_only``.
+    Returns the cells written (ascending ids)."""
     cells, first = np.unique(index.labels[darts], return_index=True)
     vals = np.asarray(vals)[first]
     if new_only is not None:
         fresh = index.reps[cells] >= new_only  # a cell's smallest dart is old if any is
         cells, vals = cells[fresh], vals[fresh]
     values[cells] = vals
+    return cells
 
 
 def update_embeddings(gmap: GMap, rw: Rewrite,
                       assigned: list[tuple[str, str, np.ndarray]],
-                      placed: Sequence[tuple[str, str, np.ndarray]] = ()) -> None:
+                      placed: Sequence[tuple[str, str, np.ndarray]] = ()
+                      ) -> dict[str, np.ndarray]:
     """Move every embedding of ``gmap`` onto the rewritten topology and write the rule's
     expression values.
 
@@ -197,13 +200,21 @@ def update_embeddings(gmap: GMap, rw: Rewrite,
             rewrite.
         placed: the same, for the values the rule's placements give (written on cells of
             new darts only, before ``assigned``, so that an explicit expression wins).
+
+    Returns:
+        embedding name -> the cells (new ids, int64, repeats allowed) whose value is not
+        the one their old darts saw: written by the rule, of new darts only (the default
+        or a placement) or of darts from several old cells.  Every other cell holds the
+        value of the old cell its darts come from.
     """
     probe = np.concatenate([*rw.darts.values(), rw.freed]).astype(np.int64, copy=False)
     shared: dict[tuple[int, int], tuple[np.ndarray, _Sources]] = {}
+    valued: dict[str, np.ndarray] = {}
     for name, emb in gmap.embeddings.items():
         index = gmap.cell_index(emb.orbit)
         writes = [(node, vals, rw.old_size) for node, target, vals in placed if target == name]
         writes += [(node, vals, None) for node, target, vals in assigned if target == name]
+        parts = []
         if index.labels is emb.labels:  # a kept index: the same cells
             values = emb.values.copy() if writes else emb.values
         else:
@@ -212,9 +223,13 @@ def update_embeddings(gmap: GMap, rw: Rewrite,
             if got is None or got[0] is not emb.labels:
                 got = shared[key] = (emb.labels, _sources(gmap, emb.labels, index, rw, probe))
             values = _transfer(emb, index, got[1])
+            parts += [got[1].fresh, got[1].cells]
         for node, vals, new_only in writes:
-            _write(values, index, rw.darts[node], vals, new_only)
+            parts.append(_write(values, index, rw.darts[node], vals, new_only))
         emb.values, emb.labels, emb.version = values, index.labels, index.version
+        valued[name] = (np.concatenate(parts).astype(np.int64, copy=False) if parts
+                        else np.zeros(0, dtype=np.int64))
+    return valued
 
 
 def touched_cells(gmap: GMap, rw: Rewrite, orbits: list[tuple[int, ...]]

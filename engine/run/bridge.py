@@ -85,12 +85,14 @@ class ItemKernel:
         return int(stats.rows)
 
     def run_dirty(self, gmap: GMap, params: dict[str, float], dirty: np.ndarray,
-                  reset: Callable[[str, np.ndarray], None] | None = None
+                  reset: Callable[[str, np.ndarray], None] | None = None,
+                  change: Any = None
                   ) -> tuple[int, list[tuple[str, tuple[int, ...], np.ndarray]]]:
         """Re-run after a rewrite on the rows that read a dirty dart (int array of darts),
-        rebuilding accumulated sums whole; returns rows run and the cells each store wrote
+        or whose values ``change`` may change, rebuilding accumulated sums whole; returns
+        rows run and the cells each store wrote
         (:meth:`gmrules.engine.compile.kernels.Kernel.run_dirty`)."""
-        stats, written = self.impl.run_dirty(gmap, params, dirty, reset)
+        stats, written = self.impl.run_dirty(gmap, params, dirty, reset, change)
         self.nonfinite = stats.nonfinite
         return int(stats.rows), written
 

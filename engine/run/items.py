@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 from gmrules.engine.compile.backend_derivative import DERIVATIVE_ERRORS
+from gmrules.engine.compile.dirty import Change
 from gmrules.engine.compile.fused_step import FusedRun
 from gmrules.engine.errors import DivergenceError
 from gmrules.engine.rewrite.apply import selection_may_match
@@ -44,7 +45,7 @@ from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
 from gmrules.engine.run.scene import SceneSetup
-from gmrules.engine.run.scheduler import PlanItem, build_plan, touched_darts
+from gmrules.engine.run.scheduler import PlanItem, build_plan, touched_darts, valued_darts
 from gmrules.engine.run.solve import JacobianStep
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
 from gmrules.engine.run.stability_bound import StiffnessBound, stiffness_bound
@@ -214,6 +215,8 @@ class StepItems:
         before left; then the init items re-run once on the union of the touched cells, and
         the stable time step is estimated again."""
         dirty: np.ndarray | None = None
+        valued: dict[str, np.ndarray] = {}  # embedding -> its darts whose value changed
+        version = self.gmap.version
         snap = not sets_velocity(p.rule for p in item.applies)
         before = None  # the momentum before the first rewrite: taken only if one may come
         hoisted: list[tuple[Any, Any]] | None = None  # the step kernels' hoisted values
@@ -225,18 +228,21 @@ class StepItems:
                 before = momentum(self.gmap)
             if hoisted is None:
                 hoisted = self._hoist_tokens()
-            touched = self._apply_one(part, tested)
-            if touched is None:
+            rep = self._apply_one(part, tested)
+            if rep is None:
                 continue
-            mask = touched_darts(self.gmap, touched)
-            if dirty is not None:
-                mask[: min(mask.size, dirty.size)] |= dirty[: mask.size]
-            dirty = mask
+            dirty = _merged(touched_darts(self.gmap, rep.touched), dirty)
+            for name, cells in rep.valued.items():
+                valued[name] = _merged(valued_darts(self.gmap, name, cells), valued.get(name))
         if dirty is None:
             return
         self._force_fresh = False
         params = self.kernel_params()
-        for name, rows in self.plan.rerun_init(self.gmap, params, dirty).items():
+        links = self.gmap.changes_since(version)
+        change = None if links is None else Change(
+            links, {n: np.flatnonzero(m & self.gmap.alive[: m.size]) for n, m in valued.items()
+                    if m.any()})
+        for name, rows in self.plan.rerun_init(self.gmap, params, dirty, change).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1
         dirtied = self.plan.rerun_darts  # None: every row ran again
@@ -246,7 +252,7 @@ class StepItems:
         # every value was finite before (init and step writes are checked): the rewrite
         # and the re-runs changed the cells holding a dirty dart only
         self._check_finite(item.name, self.gmap.embeddings, dirtied)
-        self._stability_after_rewrite(dirty)
+        self._stability_after_rewrite(dirty, self.plan.rerun_change)
 
     def _hoist_tokens(self) -> list[tuple[Any, Any]]:
         """(kernel, :meth:`~gmrules.engine.compile.kernels.Kernel.hoist_token`) of every
@@ -273,12 +279,14 @@ class StepItems:
         self._count(part.name, 0, time.perf_counter())
         return True
 
-    def _stability_after_rewrite(self, dirty: np.ndarray) -> None:
+    def _stability_after_rewrite(self, dirty: np.ndarray, change: Change | None = None
+                                 ) -> None:
         """Bound the stable time step on the rows the rewrite touched (``dirty``: bool
-        (darts,); :mod:`~gmrules.engine.run.stability_bound`); when the bound does not prove
+        (darts,); or the rows ``change`` may change, when given:
+        :mod:`~gmrules.engine.run.stability_bound`); when the bound does not prove
         dt stable, re-estimate it now, or owe the estimate until the last one is
         :data:`~gmrules.engine.run.options.STABILITY_GAP` steps old (see there)."""
-        est = self._bounded(dirty)
+        est = self._bounded(dirty, change)
         if est is not None and est.ok:
             done = self.report.stability
             if done and done[-1].step == self.step and done[-1].bound:
@@ -294,14 +302,15 @@ class StepItems:
         elif self.stability_due is None:
             self.stability_due = last + run_options.STABILITY_GAP
 
-    def _bounded(self, dirty: np.ndarray) -> Stability | None:
-        """The Gershgorin bound patched after a rewrite (``dirty``: bool (darts,)), or None
-        (no bound, or a derivative kernel that does not compile: then none from now on)."""
+    def _bounded(self, dirty: np.ndarray, change: Change | None = None) -> Stability | None:
+        """The Gershgorin bound patched after a rewrite (``dirty``: bool (darts,); ``change``:
+        what it changed, or None), or None (no bound, or a derivative kernel that does not
+        compile: then none from now on)."""
         bound = self.stiffness_bound()
         if bound is None or self.plan.integrator is None:
             return None
         try:
-            bound.patch(dirty)
+            bound.patch(dirty, change)
         except DERIVATIVE_ERRORS:
             self._bound = None
             return None
@@ -315,9 +324,9 @@ class StepItems:
             self.stability_check(self.step)
 
     def _apply_one(self, part: PlanItem, tested: bool = True) -> Any:
-        """Apply one rule and count it; the cells it touched (orbit type -> cell ids), or
-        None when it rewrote nothing.  ``tested``: the step's test of its ``at`` holds for
-        the G-map as it is (no earlier rule of the program rewrote it)."""
+        """Apply one rule and count it; its ``ApplyReport`` (the cells it touched and
+        valued), or None when it rewrote nothing.  ``tested``: the step's test of its ``at``
+        holds for the G-map as it is (no earlier rule of the program rewrote it)."""
         assert part.rule is not None
         node = part.node
         t0 = time.perf_counter()
@@ -331,7 +340,7 @@ class StepItems:
         if not applied:
             self._warn_no_match(part, rep)
             return None
-        return getattr(rep, "touched", {}) or {}
+        return rep
 
     def _warn_no_match(self, item: PlanItem, rep: object) -> None:
         """Warn, once per item, when the left graph of an unguarded rule matches nowhere:
@@ -431,3 +440,12 @@ class StepItems:
             raise self._diverged(f"{', '.join(names)} got NaN/Inf values from "
                                  f"{item.name} (overwritten later in the step)",
                                  item.name, names[0], np.empty(0, dtype=np.int64))
+
+
+def _merged(mask: np.ndarray, before: np.ndarray | None) -> np.ndarray:
+    """``mask`` (bool (darts,)) or'ed with ``before`` (bool, of an earlier, smaller or
+    equal size of the G-map: the darts a later rewrite added are not in it)."""
+    if before is not None:
+        n = min(mask.size, before.size)
+        mask[:n] |= before[:n]
+    return mask

@@ -35,7 +35,7 @@ from functools import partial
 from typing import Any
 
 import numpy as np
-from gmrules.engine.compile.dirty import ACCUMULATE
+from gmrules.engine.compile.dirty import ACCUMULATE, Change
 from gmrules.engine.compile.reach import orbit_closure
 from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
@@ -136,6 +136,8 @@ class Plan:
         backend: ``numba`` or ``numpy``.
         rerun_darts: the dirty darts of the last :meth:`rerun_init`, ascending int64, or
             None when it ran every row.
+        rerun_change: the change given to the last :meth:`rerun_init` with the cells its
+            re-runs wrote added to its values, or None (none given, or every row ran).
     """
 
     init: list[PlanItem]
@@ -146,6 +148,7 @@ class Plan:
     backend: str
     rerun_darts: np.ndarray | None = field(default_factory=lambda: np.zeros(0, np.int64),
                                            repr=False)
+    rerun_change: Change | None = field(default=None, repr=False)
 
     @property
     def active(self) -> list[PlanItem]:
@@ -229,7 +232,8 @@ class Plan:
                                     for n in names)
 
     def rerun_init(self, gmap: GMap, params: dict[str, float],
-                   touched: Mapping[Any, Iterable[int]] | np.ndarray) -> dict[str, int]:
+                   touched: Mapping[Any, Iterable[int]] | np.ndarray,
+                   change: Change | None = None) -> dict[str, int]:
         """Re-run the derived init items, in order, on the rows that read a touched cell.
 
         Every dart of a touched cell is dirty for every item; every dart of a cell that an
@@ -246,6 +250,11 @@ class Plan:
             touched: orbit type (alpha tuple or cell name) -> touched cell ids, or the
                 touched darts (bool (n,), see :func:`touched_darts`; a program's rewrites
                 give the union of theirs).
+            change: what the event changed (:class:`~gmrules.engine.compile.dirty.Change`):
+                when given, an item re-runs only the rows whose values it may change
+                (:func:`~gmrules.engine.compile.dirty.changed_rows`; the cells earlier
+                re-run items wrote count as changed values), instead of every row reading
+                a dart of a touched cell.
 
         When the touched cells hold more than :data:`WHOLE_RERUN` of the darts, the
         derived items run on every row instead (the same values: their other rows read
@@ -259,22 +268,25 @@ class Plan:
         """
         base = np.flatnonzero(touched_darts(gmap, touched))
         out: dict[str, int] = {}
-        self.rerun_darts = base
+        self.rerun_darts, self.rerun_change = base, change
         if not base.size:
             return out
         derived = [i for i in self.init if i.kernel is not None and self.rerun_reason(i) is None]
         if base.size > WHOLE_RERUN * gmap.n_darts:
-            self.rerun_darts = None
+            self.rerun_darts = self.rerun_change = None
             return _rerun_whole(derived, gmap, params)
         wrote = _Written(gmap)
         for k, item in enumerate(derived):
             assert item.kernel is not None
             restart = partial(_restart, derived[:k], gmap, params)
             out[item.name], written = item.kernel.run_dirty(
-                gmap, params, wrote.dirty(base, item.reads), restart)
+                gmap, params, wrote.dirty(base, item.reads), restart,
+                None if change is None else change.with_values(wrote.written(item.reads)))
             for name, orbit, cells in written:
                 wrote.add(name, orbit, cells)
         self.rerun_darts = wrote.dirty(base, wrote.darts)
+        if change is not None:
+            self.rerun_change = change.with_values(wrote.darts)
         return out
 
 
@@ -315,11 +327,25 @@ class _Written:
         self.darts.setdefault(name, []).append(orbit_closure(self.gmap, seeds,
                                                              self.gmap.orbit_type(orbit)))
 
+    def written(self, reads: Iterable[str]) -> dict[str, list[np.ndarray]]:
+        """Embedding -> the darts of its written cells, for the embeddings ``reads``."""
+        return {name: self.darts[name] for name in sorted(set(reads) & self.darts.keys())}
+
     def dirty(self, base: np.ndarray, reads: Iterable[str]) -> np.ndarray:
         """Ascending int64 darts: ``base`` (ascending) and the darts of the cells written
         into the embeddings ``reads``."""
         extra = [d for name in sorted(set(reads) & self.darts.keys()) for d in self.darts[name]]
         return union(base, *extra) if extra else base
+
+
+def valued_darts(gmap: GMap, name: str, cells: np.ndarray) -> np.ndarray:
+    """Bool array (gmap.size,): the darts of the cells ``cells`` (int ids, repeats
+    allowed) of embedding ``name``'s orbit type."""
+    out = np.zeros(gmap.size, dtype=bool)
+    if cells.size:
+        orbit = gmap.embeddings[name].orbit
+        out[orbit_closure(gmap, gmap.cell_index(orbit).reps[cells], orbit)] = True
+    return out
 
 
 def touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]] | np.ndarray

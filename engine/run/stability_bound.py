@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from gmrules.engine.compile.backend_derivative import DERIVATIVE_ERRORS, abs_row_sums
-from gmrules.engine.compile.dirty import dirty_rows, writers
+from gmrules.engine.compile.dirty import Change, changed_rows, dirty_rows, writers
 from gmrules.engine.compile.reach import orbit_closure
 from gmrules.engine.compile.topology import RowsTopology
 from gmrules.engine.errors import SceneError
@@ -127,12 +127,15 @@ class StiffnessBound:
             self._add(sums[prog.wrt], part, prog, free, None, None)
         self.rows = BoundRows(gmap.cell_index("vertex").labels.copy(), sums)
 
-    def patch(self, dirty: np.ndarray) -> None:
+    def patch(self, dirty: np.ndarray, change: Change | None = None) -> None:
         """Row sums after a rewrite (``dirty``: bool (darts,)): recomputed on the touched
         vertices, taken from the last computation elsewhere (a whole computation when there
         is none).  The touched vertices are those with a dirty dart and those a force row
-        writes that reads a dirty dart or a touched vertex.  The rows are found from the
-        dirty darts (:func:`~gmrules.engine.compile.dirty.dirty_rows`,
+        writes that reads a dirty dart or a touched vertex; given what the event changed
+        (``change``, the cells the init re-runs wrote among its values), those with a
+        relinked dart (their writers changed) and those written by a force row whose blocks
+        may have changed (:func:`~gmrules.engine.compile.dirty.changed_rows`).  The rows
+        are found from the darts (:func:`~gmrules.engine.compile.dirty.dirty_rows`,
         :func:`~gmrules.engine.compile.dirty.writers`) and gathered alone: the patch costs
         the touched region, not the mesh."""
         old = self.rows
@@ -143,17 +146,22 @@ class StiffnessBound:
         index = gmap.cell_index("vertex")
         vertex = gmap.orbit_type("vertex")
         n = index.count
-        m = min(dirty.size, gmap.size)
-        held = orbit_closure(gmap, np.flatnonzero(dirty[:m] & gmap.alive[:m]), vertex)
         touched = np.zeros(n, dtype=bool)
-        touched[index.labels[held]] = True
+        if change is not None:
+            touched[index.labels[change.relinked(gmap, vertex)]] = True
+        else:
+            m = min(dirty.size, gmap.size)
+            held = orbit_closure(gmap, np.flatnonzero(dirty[:m] & gmap.alive[:m]), vertex)
+            touched[index.labels[held]] = True
         groups: dict[int, tuple[_Part, list[DerivativeProgram]]] = {}
         for part, prog in self._programs():
             groups.setdefault(id(part), (part, []))[1].append(prog)
         topos: dict[int, RowsTopology] = {}
-        for key, (part, progs) in groups.items():  # rows reading a touched vertex's dart
-            topo = topos[key] = RowsTopology(gmap, part.kernel.ir,
-                                             dirty_rows(part.kernel.ir, gmap, held))
+        for key, (part, progs) in groups.items():  # rows whose blocks may have changed
+            k = part.kernel.ir
+            rows = (changed_rows(k, gmap, {e: o for e, _, o in k.embeddings}, change)
+                    if change is not None else dirty_rows(k, gmap, held))
+            topo = topos[key] = RowsTopology(gmap, k, rows)
             touched[progs[0].cell_ids_at(topo, topo.rows)[0].ravel()] = True
         # an untouched vertex has the darts it had (none of them was rewritten)
         reps = index.reps.astype(np.int64)
