@@ -7,14 +7,17 @@ std/mass2d (``edge_springs``, ``corner_mass``, ``lump_mass``) and one ``+=``-bui
 ``triangle_1to3`` splits ``--fraction`` of the faces (1 % by default, spread over the
 cloth).  Then, interleaved, ``--repeat`` times each:
 
-- **dirty**: :meth:`Plan.rerun_init` on the batch's touched cells (what a run does: the
-  rows that read a dirty dart, accumulated targets reset and rebuilt from every
+- **touched cells**: :meth:`Plan.rerun_init` on the batch's touched cells (the rows that
+  read a dart of a touched cell, accumulated targets reset and rebuilt from every
   contributing row; numpy back end on the selected rows);
+- **changed reads**: the same with the event's :class:`~gmrules.engine.compile.dirty.Change`
+  (what a run does: only the rows whose reads the batch's links and values may change,
+  ``dirty.changed_rows``);
 - **full**: every derived init item on every row (the accumulated target reset to its
   default first), with the plan's back end (numba by default).
 
-Both leave the same values (asserted: exactly for the ``=`` items, to 1e-15 relative for the
-sums, whose numba loop order may differ).  Reported: the medians and their ratio.
+All three leave the same values (asserted: exactly for the ``=`` items, to 1e-15 relative
+for the sums, whose numba loop order may differ).  Reported: the medians and their ratios.
 
 Run:  python benchmarks/bench_rerun.py [--size 100] [--fraction 0.01] [--repeat 15]
       [--backend numba|numpy] [--threads N]
@@ -30,11 +33,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from gmrules.engine.compile.dirty import Change
 from gmrules.engine.compile.threads import choose_threads, run_threads
 from gmrules.engine.rewrite.apply import apply_rule
 from gmrules.engine.run import RunOptions
 from gmrules.engine.run.items import StepItems
 from gmrules.engine.run.scene import setup_scene
+from gmrules.engine.run.scheduler import valued_darts
 
 SCENE = """gmap 2
 use "std/mass_spring"
@@ -75,16 +80,20 @@ def build(n: int, backend: str, folder: Path, threads: int | None) -> StepItems:
     return items
 
 
-def split_faces(items: StepItems, fraction: float) -> dict:
+def split_faces(items: StepItems, fraction: float) -> tuple[dict, Change]:
     """Apply ``triangle_1to3`` at one dart of every 1/fraction-th face; returns the
-    touched cells."""
+    touched cells and the event's change (its links, the cells whose values it set)."""
     g = items.gmap
     faces = g.cell_index("face").reps
     at = faces[:: max(1, round(1 / fraction))].astype(np.int64)
     rule = items.setup.symbols.rules["triangle_1to3"]
+    version = g.version
     rep = apply_rule(g, rule, items.setup.symbols, mode="at", at=at)
     assert rep.applied == at.size, (rep.applied, at.size)
-    return rep.touched
+    links = g.changes_since(version)
+    assert links is not None
+    values = {n: np.flatnonzero(valued_darts(g, n, c)) for n, c in rep.valued.items()}
+    return rep.touched, Change(links, {n: d for n, d in values.items() if d.size})
 
 
 def full(items: StepItems) -> None:
@@ -115,28 +124,38 @@ def measure(items: StepItems, fraction: float, repeat: int, backend: str, thread
     """Split the faces, check both ways agree, and print the interleaved medians."""
     g = items.gmap
     faces0 = g.count_cells("face")
-    touched = split_faces(items, fraction)
+    touched, change = split_faces(items, fraction)
     dirty = lambda: items.plan.rerun_init(g, items.params, touched)  # noqa: E731
+    changed = lambda: items.plan.rerun_init(g, items.params, touched, change)  # noqa: E731
     rows = dirty()
     after = {k: g.values(k).copy() for k in CHECKED}
+    rows_changed = changed()
+    for k in CHECKED:
+        np.testing.assert_allclose(g.values(k), after[k], rtol=1e-15, atol=0.0, err_msg=k)
     full(items)
     for k in CHECKED:
         np.testing.assert_allclose(g.values(k), after[k], rtol=1e-15, atol=0.0, err_msg=k)
     a: list[float] = []
     b: list[float] = []
+    c: list[float] = []
     for _ in range(repeat):
         a.append(timed(dirty))
+        c.append(timed(changed))
         b.append(timed(lambda: full(items)))
-    ma, mb = statistics.median(a), statistics.median(b)
+    ma, mb, mc = statistics.median(a), statistics.median(b), statistics.median(c)
     print(f"re-run after a rewrite, {os.cpu_count()} CPUs, {threads} thread(s), {backend} "
           f"back end for the full recompute; medians of {repeat} interleaved runs")
     print(f"cloth: {faces0} triangles -> {g.count_cells('face')}, "
           f"{g.count_cells('vertex')} vertices; touched: "
           + ", ".join(f"{len(v)} of {g.count_cells(o)} {o}" for o, v in touched.items()))
-    print("rows re-run: " + ", ".join(f"{k} {v}" for k, v in rows.items()))
-    print(f"dirty cells only : {1e3 * ma:8.2f} ms")
+    print("rows re-run (touched cells): " + ", ".join(f"{k} {v}" for k, v in rows.items()))
+    print("rows re-run (changed reads): "
+          + ", ".join(f"{k} {v}" for k, v in rows_changed.items()))
+    print(f"touched cells    : {1e3 * ma:8.2f} ms")
+    print(f"changed reads    : {1e3 * mc:8.2f} ms")
     print(f"full recompute   : {1e3 * mb:8.2f} ms")
-    print(f"full / dirty     : {mb / ma:8.2f}")
+    print(f"full / touched   : {mb / ma:8.2f}")
+    print(f"full / changed   : {mb / mc:8.2f}")
 
 
 def main() -> None:

@@ -74,15 +74,25 @@ class Change:
 
     links: tuple[tuple[np.ndarray, frozenset[int] | None], ...]
     values: Mapping[str, np.ndarray] = field(default_factory=dict)
+    _cache: dict[tuple[int, tuple[int, ...]], np.ndarray] = field(
+        default_factory=dict, compare=False, repr=False)
 
     def relinked(self, gmap: GMap, alphas: Iterable[int]) -> np.ndarray:
-        """The alive darts with a changed link among ``alphas``, ascending int64."""
+        """The alive darts with a changed link among ``alphas``, ascending int64 (read
+        only: kept for the next ask of the same rewrites at this topology)."""
         want = frozenset(alphas)
-        parts = [d for d, a in self.links if a is None or not a.isdisjoint(want)]
-        if not parts:
-            return np.zeros(0, dtype=np.int64)
-        got = union(*parts)
-        return got[gmap.alive[got]]
+        picked = tuple(k for k, (_, a) in enumerate(self.links)
+                       if a is None or not a.isdisjoint(want))
+        key = (gmap.version, picked)
+        got = self._cache.get(key)
+        if got is None:
+            if not picked:
+                got = np.zeros(0, dtype=np.int64)
+            else:
+                got = union(*(self.links[k][0] for k in picked))
+                got = got[gmap.alive[got]]
+            self._cache[key] = got
+        return got
 
     def with_values(self, extra: Mapping[str, list[np.ndarray]]) -> Change:
         """The same change, the darts ``extra`` (name -> int arrays) added to ``values``."""
@@ -91,7 +101,7 @@ class Change:
         values = dict(self.values)
         for name, parts in extra.items():
             values[name] = union(*([values[name]] if name in values else []), *parts)
-        return Change(self.links, values)
+        return Change(self.links, values, self._cache)
 
 
 def changed_rows(kernel: ir.KernelIR, gmap: GMap, orbits: Mapping[str, tuple[int, ...]],
@@ -109,24 +119,42 @@ def changed_rows(kernel: ir.KernelIR, gmap: GMap, orbits: Mapping[str, tuple[int
         for k, a in enumerate(p.alphas):  # a link of step k changed: the dart after it did
             parts.append(rows_ending_at(gmap, orbit, p.alphas[:k + 1],
                                         change.relinked(gmap, (a,))))
-    reads = {n for e in kernel.expressions() for n in ir.walk(e)
-             if isinstance(n, ir.Read | ir.Reduce)}
-    for node in sorted(reads, key=repr):
-        alphas = kernel.paths[node.path].alphas
-        if isinstance(node, ir.Read):
-            if node.emb in change.values:
-                parts.append(rows_ending_at(gmap, orbit, alphas, change.values[node.emb]))
+    for alphas, emb, over in _reads(kernel):
+        if over is None:
+            if emb in change.values:
+                parts.append(rows_ending_at(gmap, orbit, alphas, change.values[emb]))
         else:
-            moved = change.relinked(gmap, (*node.orbit, *orbits[node.emb]))
-            seeds = union(moved, change.values.get(node.emb, moved[:0]))
+            moved = change.relinked(gmap, (*over, *orbits[emb]))
+            seeds = union(moved, change.values.get(emb, moved[:0]))
             parts.append(rows_ending_at(gmap, orbit, alphas,
-                                        orbit_closure(gmap, seeds, node.orbit)))
+                                        orbit_closure(gmap, seeds, over)))
     for w in kernel.stores:
         if not w.owned:
             target = orbits[w.emb]
             held = orbit_closure(gmap, change.relinked(gmap, target), target)
             parts.append(rows_ending_at(gmap, orbit, kernel.paths[w.path].alphas, held))
     return union(*parts)
+
+
+_READS: dict[int, tuple[ir.KernelIR, list[tuple[tuple[int, ...], str,
+                                                tuple[int, ...] | None]]]] = {}
+
+
+def _reads(kernel: ir.KernelIR) -> list[tuple[tuple[int, ...], str, tuple[int, ...] | None]]:
+    """(path alphas, embedding, reduced orbit or None for a plain read) of every read of
+    the kernel, distinct and sorted (kept per kernel: walking the IR costs more than a
+    re-run's rows)."""
+    got = _READS.get(id(kernel))
+    if got is not None and got[0] is kernel:
+        return got[1]
+    out = sorted({(kernel.paths[n.path].alphas, n.emb, n.orbit if isinstance(n, ir.Reduce)
+                   else None)
+                  for e in kernel.expressions() for n in ir.walk(e)
+                  if isinstance(n, ir.Read | ir.Reduce)}, key=repr)
+    if len(_READS) > 4096:
+        _READS.clear()
+    _READS[id(kernel)] = (kernel, out)
+    return out
 
 
 def dirty_rows(kernel: ir.KernelIR, gmap: GMap, darts: np.ndarray) -> np.ndarray:
