@@ -19,8 +19,6 @@ vertices' a2 links re-runs the corners of the split vertices.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from gmrules.engine.compile.dirty import Change, changed_rows
@@ -29,12 +27,12 @@ from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.generators import box
 from gmrules.engine.rewrite.apply import apply_rule, load_rules
 from gmrules.engine.run.scheduler import valued_darts
-from gmrules.rules import ast
 from gmrules.rules.parser import parse
 from gmrules.rules.symbols import Symbols, collect
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from kernel_cases import NUMBA_RULES, kernel_ir, random_gmap, symbols
+from test_cell_index_update import _any_flip
 
 # Kernels that read through every kind of link and reduction, written into outputs they
 # do not read: a2 paths, reductions over vertices, faces and edges, `count`, a guard, `=`
@@ -111,14 +109,6 @@ REWRITES = [("", "tear_and_set"), ("std/topology2d", "unsew_faces"),
             ("std/topology2d", "split_edge_tri"), ("std/topology2d", "triangle_1to3"),
             ("std/topology2d", "split_edge"), ("std/topology2d", "sierpinski"),
             ("std/flip2d", "edge_flip"), ("std/sqrt3", "sqrt3_split"), ("std/sqrt3", "sqrt3_flip")]
-
-
-def _any_flip(symbols):  # type: ignore[no-untyped-def]
-    """The program with ``flip_min`` below any flip quality, so that random flips are made."""
-    if "flip_min" not in symbols.params:
-        return symbols
-    low = ast.Param("flip_min", ast.Num(-1e300, "-1e300"))
-    return dataclasses.replace(symbols, params={**symbols.params, "flip_min": low})
 
 
 def _change(g: GMap, version: int, valued: dict[str, np.ndarray]) -> Change:
