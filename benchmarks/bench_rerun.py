@@ -39,7 +39,7 @@ from gmrules.engine.rewrite.apply import apply_rule
 from gmrules.engine.run import RunOptions
 from gmrules.engine.run.items import StepItems
 from gmrules.engine.run.scene import setup_scene
-from gmrules.engine.run.scheduler import valued_darts
+from gmrules.engine.run.scheduler import event_change, valued_darts
 
 SCENE = """gmap 2
 use "std/mass_spring"
@@ -90,10 +90,9 @@ def split_faces(items: StepItems, fraction: float) -> tuple[dict, Change]:
     version = g.version
     rep = apply_rule(g, rule, items.setup.symbols, mode="at", at=at)
     assert rep.applied == at.size, (rep.applied, at.size)
-    links = g.changes_since(version)
-    assert links is not None
-    values = {n: np.flatnonzero(valued_darts(g, n, c)) for n, c in rep.valued.items()}
-    return rep.touched, Change(links, {n: d for n, d in values.items() if d.size})
+    change = event_change(g, version, {n: valued_darts(g, n, c) for n, c in rep.valued.items()})
+    assert change is not None
+    return rep.touched, change
 
 
 def full(items: StepItems) -> None:

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gmrules.engine.compile.dirty import Change, changed_rows
+from gmrules.engine.compile.dirty import changed_rows
 from gmrules.engine.compile.kernels import build_kernel
 from gmrules.engine.gmap import GMap
 from gmrules.engine.mesh.generators import box
 from gmrules.engine.rewrite.apply import apply_rule, load_rules
-from gmrules.engine.run.scheduler import valued_darts
+from gmrules.engine.run.scheduler import event_change, valued_darts
 from gmrules.rules.parser import parse
 from gmrules.rules.symbols import Symbols, collect
 from hypothesis import given, settings
@@ -111,18 +111,6 @@ REWRITES = [("", "tear_and_set"), ("std/topology2d", "unsew_faces"),
             ("std/flip2d", "edge_flip"), ("std/sqrt3", "sqrt3_split"), ("std/sqrt3", "sqrt3_flip")]
 
 
-def _change(g: GMap, version: int, valued: dict[str, np.ndarray]) -> Change:
-    """The event's change: its recorded links, the darts whose values it set (bool masks
-    per embedding, of the sizes the G-map had)."""
-    links = g.changes_since(version)
-    assert links is not None
-    values = {}
-    for name, mask in valued.items():
-        if mask.any():
-            values[name] = np.flatnonzero(mask & g.alive[: mask.size]).astype(np.int64)
-    return Change(links, values)
-
-
 def _whole(g: GMap, kernel) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
     h = g.copy()
     for w in kernel.ir.stores:
@@ -163,7 +151,7 @@ def _rerun_equals_whole(g: GMap, kernel, rewrites, data: st.DataObject) -> None:
             valued[name] = mask
     if g.version == version:
         return
-    kernel.run_dirty(g, {}, np.zeros(0, np.int64), None, _change(g, version, valued))
+    kernel.run_dirty(g, {}, np.zeros(0, np.int64), None, event_change(g, version, valued))
     for emb, want in _whole(g, kernel).items():
         # a row left out would be off by O(1); a reduction over a few rows may sum in
         # another order than over every row (1 ulp)
@@ -198,7 +186,8 @@ def test_a_tear_reruns_only_the_rows_that_read_through_what_it_changed() -> None
     version = g.version
     rep = apply_rule(g, "unsew_faces", load_rules("std/topology2d"), "at", at=sewn[::29])
     assert rep.applied and not any(c.size for c in rep.valued.values())  # values copied
-    change = _change(g, version, rep.valued)
+    change = event_change(g, version, {n: valued_darts(g, n, c) for n, c in rep.valued.items()})
+    assert change is not None
     orbits = {n: o for n, _, o in kernel_ir(SYMBOLS, "spring").embeddings}
     # spring (<a0> rows, a path through a0, writes into its vertices): the vertices it
     # writes into split, so the rows writing them run again; faces (a0, a1 only) do not

@@ -16,7 +16,17 @@ reads).  For one kernel:
   scheduler gives the reset cells that item's value first, re-running its rows that write
   them with only those writes admitted (:func:`plan_into`).
 
-The rows are found from the dirty darts (:mod:`.reach`) and gathered alone
+Given what the event changed (a :class:`Change`: the links its rewrites wrote, by alpha,
+and the cells whose values they set), a run re-runs fewer rows (:func:`changed_rows`): a
+row whose reads the change may alter — its own cell or a path crossing a relinked link of
+the alphas it walks, a plain read of a changed value, a reduction over an orbit that
+changed, a write into a cell whose darts were relinked.  A cell split off an old one holds
+the old cell's value: a row reading it through links the event left alone computes what it
+computed before.  The cells whose writers may have changed (:func:`stale_targets`) are
+reset and rebuilt from their writers, for ``=`` stores too, so that a cell no row writes any
+more holds what a run on every row leaves there.
+
+The rows are found from the darts (:mod:`.reach`) and gathered alone
 (:class:`~.topology.RowsTopology`): a re-run costs the rows it runs, not the mesh.
 """
 

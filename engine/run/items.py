@@ -45,7 +45,13 @@ from gmrules.engine.run.options import RunOptions
 from gmrules.engine.run.outputs import Outputs
 from gmrules.engine.run.report import RuleStats, RunReport
 from gmrules.engine.run.scene import SceneSetup
-from gmrules.engine.run.scheduler import PlanItem, build_plan, touched_darts, valued_darts
+from gmrules.engine.run.scheduler import (
+    PlanItem,
+    build_plan,
+    event_change,
+    touched_darts,
+    valued_darts,
+)
 from gmrules.engine.run.solve import JacobianStep
 from gmrules.engine.run.stability import Stability, WarmStart, estimate_stability, inverse_masses
 from gmrules.engine.run.stability_bound import StiffnessBound, stiffness_bound
@@ -238,10 +244,7 @@ class StepItems:
             return
         self._force_fresh = False
         params = self.kernel_params()
-        links = self.gmap.changes_since(version)
-        change = None if links is None else Change(
-            links, {n: np.flatnonzero(m & self.gmap.alive[: m.size]) for n, m in valued.items()
-                    if m.any()})
+        change = event_change(self.gmap, version, valued)
         for name, rows in self.plan.rerun_init(self.gmap, params, dirty, change).items():
             st = self._stats(f"init:{name}")
             st.rows, st.calls = rows, st.calls + 1

@@ -338,6 +338,25 @@ class _Written:
         return union(base, *extra) if extra else base
 
 
+def event_change(gmap: GMap, version: int, valued: Mapping[str, np.ndarray]
+                 ) -> Change | None:
+    """What an event of rewrites since topology ``version`` changed (the re-runs'
+    :class:`~gmrules.engine.compile.dirty.Change`), or None when a change is not recorded.
+
+    Args:
+        valued: embedding -> bool (darts,) of the darts whose value the rewrites set
+            (:func:`valued_darts` of each rewrite's ``ApplyReport.valued``, or'ed; of the
+            size the G-map had then).
+    """
+    links = gmap.changes_since(version)
+    if links is None:
+        return None
+    alive = gmap.alive
+    values = {n: np.flatnonzero(m & alive[: m.size]).astype(np.int64)
+              for n, m in valued.items() if m.any()}
+    return Change(links, values)
+
+
 def valued_darts(gmap: GMap, name: str, cells: np.ndarray) -> np.ndarray:
     """Bool array (gmap.size,): the darts of the cells ``cells`` (int ids, repeats
     allowed) of embedding ``name``'s orbit type."""
