@@ -313,11 +313,11 @@ class StepItems:
         if bound is None or self.plan.integrator is None:
             return None
         try:
-            bound.patch(dirty, change)
+            inv = bound.patch(dirty, change)
         except DERIVATIVE_ERRORS:
             self._bound = None
             return None
-        return bound.stability(self.plan.integrator, self.dt, self.step)
+        return bound.stability(self.plan.integrator, self.dt, self.step, inv)
 
     def owed_stability(self, final: bool = False) -> None:
         """Make the estimate a rewrite owes, when it is due (or, with ``final``, at all)."""

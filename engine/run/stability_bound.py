@@ -117,17 +117,20 @@ class StiffnessBound:
         abs_row_sums(jac, np.ascontiguousarray(targets), np.ascontiguousarray(reads), free,
                      admit, out)
 
-    def compute(self) -> None:
-        """Row sums from every row of every force item, at the current state."""
+    def compute(self) -> np.ndarray:
+        """Row sums from every row of every force item, at the current state; returns the
+        inverse masses they were taken with (float (N,), 1/kg)."""
         gmap = self.state.gmap
         n = gmap.count_cells("vertex")
-        free = inverse_masses(gmap) > 0
+        inv = inverse_masses(gmap)
+        free = inv > 0
         sums = {w: np.zeros((n, 3)) for w in WRT}
         for part, prog in self._programs():
             self._add(sums[prog.wrt], part, prog, free, None, None)
         self.rows = BoundRows(gmap.cell_index("vertex").labels.copy(), sums)
+        return inv
 
-    def patch(self, dirty: np.ndarray, change: Change | None = None) -> None:
+    def patch(self, dirty: np.ndarray, change: Change | None = None) -> np.ndarray:
         """Row sums after a rewrite (``dirty``: bool (darts,)): recomputed on the touched
         vertices, taken from the last computation elsewhere (a whole computation when there
         is none).  The touched vertices are those with a dirty dart and those a force row
@@ -137,11 +140,11 @@ class StiffnessBound:
         may have changed (:func:`~gmrules.engine.compile.dirty.changed_rows`).  The rows
         are found from the darts (:func:`~gmrules.engine.compile.dirty.dirty_rows`,
         :func:`~gmrules.engine.compile.dirty.writers`) and gathered alone: the patch costs
-        the touched region, not the mesh."""
+        the touched region, not the mesh.  Returns the inverse masses the sums were taken
+        with (float (N,), 1/kg; :meth:`stability` reads them)."""
         old = self.rows
         if old.labels is None:
-            self.compute()
-            return
+            return self.compute()
         gmap = self.state.gmap
         index = gmap.cell_index("vertex")
         vertex = gmap.orbit_type("vertex")
@@ -170,8 +173,7 @@ class StiffnessBound:
         was[inside] = old.labels[reps[inside]]
         keep = ~touched
         if np.any(keep & (was < 0)):
-            self.compute()
-            return
+            return self.compute()
         src = np.where(keep, was, 0)
         hit = np.flatnonzero(touched)
         sums = {}
@@ -180,7 +182,8 @@ class StiffnessBound:
             sums[w] = out = (np.take(prev, src, axis=0) if prev is not None and prev.size
                              else np.zeros((n, 3)))
             out[hit] = 0.0
-        free = inverse_masses(gmap) > 0
+        inv = inverse_masses(gmap)
+        free = inv > 0
         seeds = index.reps[hit]
         for key, (part, progs) in groups.items():  # every row writing a touched vertex
             k = part.kernel.ir
@@ -191,17 +194,23 @@ class StiffnessBound:
                 for prog in progs:
                     self._add(sums[prog.wrt], part, prog, free, topo, touched)
         self.rows = BoundRows(index.labels.copy(), sums)
+        return inv
 
-    def omega_rate(self) -> tuple[float, float]:
-        """(bound on ω_max in rad/s, bound on the damping rate in 1/s) from the row sums."""
-        w = inverse_masses(self.state.gmap)
-        top = {k: float(np.max(w[:, None] * s, initial=0.0)) for k, s in self.rows.sums.items()}
+    def omega_rate(self, inv: np.ndarray | None = None) -> tuple[float, float]:
+        """(bound on ω_max in rad/s, bound on the damping rate in 1/s) from the row sums
+        (``inv``: the inverse masses, float (N,), 1/kg; taken from the G-map when None).
+        w_i ≥ 0, so the largest w_i G[i, a] is the largest w_i max_a G[i, a]."""
+        w = inverse_masses(self.state.gmap) if inv is None else inv
+        top = {k: float(np.max(np.maximum(np.maximum(s[:, 0], s[:, 1]), s[:, 2]) * w,
+                               initial=0.0))  # a max over the short axis is slow in numpy
+               for k, s in self.rows.sums.items()}
         return math.sqrt(top.get("pos", 0.0)), top.get("vel", 0.0)
 
-    def stability(self, integrator: str, dt: float, step: int) -> Stability | None:
+    def stability(self, integrator: str, dt: float, step: int,
+                  inv: np.ndarray | None = None) -> Stability | None:
         """The :class:`Stability` of the bound (``bound`` set), or None when its values are
-        not finite."""
-        omega, rate = self.omega_rate()
+        not finite (``inv``: as in :meth:`omega_rate`)."""
+        omega, rate = self.omega_rate(inv)
         if not (math.isfinite(omega) and math.isfinite(rate)):
             return None
         return Stability(integrator, omega, critical_dt(omega, integrator, rate), dt, step,
