@@ -201,3 +201,43 @@ def test_a_tear_reruns_only_the_rows_that_read_through_what_it_changed() -> None
     corners = np.unique(g.cell_index((1,)).labels[
         np.flatnonzero(np.isin(g.cell_index((1, 2)).labels, split))])
     np.testing.assert_array_equal(rows, corners)
+
+
+def test_an_event_older_than_the_kept_changes_has_no_change(monkeypatch: pytest.MonkeyPatch
+                                                            ) -> None:
+    """When the G-map no longer holds every change of an event (more rewrites than it
+    keeps), ``event_change`` gives None and the re-runs fall back to the touched cells."""
+    from gmrules.engine.gmap import gmap as gmap_module
+
+    monkeypatch.setattr(gmap_module, "KEPT_CHANGES", 1)
+    g = random_gmap(SYMBOLS, w=6, h=5, seed=3, tri="alternate")
+    version = g.version
+    rules = load_rules("std/topology2d")
+    for _ in range(2):
+        sewn = [int(d) for d in g.darts() if g.alphas[2][d] != d]
+        assert apply_rule(g, "unsew_faces", rules, "at", at=sewn[:1]).applied
+    assert g.changes_since(version) is None
+    assert event_change(g, version, {}) is None
+    assert event_change(g, g.version - 1, {}) is not None  # the last one is kept
+
+
+@pytest.mark.parametrize("kept", [1, 8])
+def test_a_program_reruns_what_a_recompute_gives_with_or_without_its_change(
+        tmp_path, monkeypatch: pytest.MonkeyPatch, kept: int) -> None:  # type: ignore[no-untyped-def]
+    """``apply { split_face; unsew }`` in a running scene: with every change kept the
+    re-runs use the event's change, with one kept (the program made two) they fall back to
+    the touched cells; both conserve the mass and equal a recompute from scratch."""
+    from gmrules.engine.gmap import gmap as gmap_module
+    from gmrules.engine.run import scheduler
+    from test_rerun import TOTAL, _from_scratch, _run, _scene
+
+    monkeypatch.setattr(gmap_module, "KEPT_CHANGES", kept)
+    monkeypatch.setattr(scheduler, "WHOLE_RERUN", 1.0)  # the rows' path, whatever the size
+    runner = _run(_scene(tmp_path, "{ split_face; unsew }", mode="", steps=2), "numpy")
+    assert runner.report.rules["split_face"].applied >= 1
+    assert (runner.plan.rerun_change is None) == (kept == 1)
+    g = runner.gmap
+    scratch = _from_scratch(runner)
+    for name in ("mass", "amass", "fmass", "zmass"):
+        assert abs(float(g.values(name).sum()) - TOTAL) <= 1e-12 * TOTAL, name
+        np.testing.assert_allclose(g.values(name), scratch[name], rtol=1e-15, atol=0.0)
