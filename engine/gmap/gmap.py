@@ -423,17 +423,15 @@ class GMap:
         of ``alphas`` alone and neither created nor removed a dart (then every orbit of a
         type within ``alphas`` holds the same darts, and a path through them from a dart
         ends where it did); True when nothing changed."""
+        parts = self.changes_since(since)
         alphas = frozenset(alphas)
-        for v in range(since, self.version):
-            part = self._changes.get(v)
-            if part is None or part[1] is None or not part[1].isdisjoint(alphas):
-                return False
-        return True
+        return parts is not None and all(a is not None and a.isdisjoint(alphas)
+                                         for _, a in parts)
 
     def _updated(self, old: CellIndex) -> CellIndex | None:
         """``old`` updated through the changes recorded since its version, or None."""
-        parts = [self._changes.get(v) for v in range(old.version, self.version)]
-        if not parts or any(p is None for p in parts):
+        parts = self.changes_since(old.version)
+        if not parts:
             return None
         if self.links_kept(old.version, old.orbit):
             # no link of the orbit type changed and no dart came or went: the same cells

@@ -26,8 +26,15 @@ from gmrules.engine.gmap import numba_start
 
 numba_start.start()  # before any numba function is loaded
 
-__all__ = ["CellIndex", "Relabel", "closure", "compute_cell_index", "normalize_orbit",
-           "update_cell_index"]
+__all__ = [
+    "CellIndex",
+    "Relabel",
+    "closure",
+    "compute_cell_index",
+    "grow",
+    "normalize_orbit",
+    "update_cell_index",
+]
 
 
 def normalize_orbit(orbit: tuple[int, ...] | list[int], dim: int) -> tuple[int, ...]:
@@ -160,6 +167,25 @@ def _label_orbits(alpha: np.ndarray, alive: np.ndarray, orbit: np.ndarray, size:
 
 
 @nb.njit(cache=True, nogil=True)
+def grow(alpha: np.ndarray, orbit: np.ndarray, queue: np.ndarray, seen: np.ndarray,
+         n: int) -> int:
+    """Breadth-first closure in place: ``queue[:n]`` holds darts marked in ``seen``; every
+    dart reachable from them through ``orbit``'s alphas and not marked yet is marked and
+    appended, in the order reached.  Returns the new length of the queue."""
+    k = 0
+    while k < n:
+        d = queue[k]
+        k += 1
+        for j in range(orbit.shape[0]):
+            e = alpha[orbit[j], d]
+            if not seen[e]:
+                seen[e] = True
+                queue[n] = e
+                n += 1
+    return n
+
+
+@nb.njit(cache=True, nogil=True)
 def _closure_walk(alpha: np.ndarray, seeds: np.ndarray, orbit: np.ndarray, size: int
              ) -> np.ndarray:
     """Breadth-first closure of ``seeds`` under ``orbit``'s alphas (each dart once, in
@@ -172,17 +198,7 @@ def _closure_walk(alpha: np.ndarray, seeds: np.ndarray, orbit: np.ndarray, size:
             seen[s] = True
             queue[n] = s
             n += 1
-    k = 0
-    while k < n:
-        d = queue[k]
-        k += 1
-        for j in range(orbit.shape[0]):
-            e = alpha[orbit[j], d]
-            if not seen[e]:
-                seen[e] = True
-                queue[n] = e
-                n += 1
-    return queue[:n].copy()
+    return queue[:grow(alpha, orbit, queue, seen, n)].copy()
 
 
 def closure(alpha: np.ndarray, seeds: np.ndarray, orbit: tuple[int, ...], size: int

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from gmrules.engine.compile.reach import orbit_closure
+from gmrules.engine.compile.reach import cell_darts
 from gmrules.engine.gmap import GMap
 from gmrules.engine.rewrite.plan import RulePlan
 
@@ -225,8 +225,7 @@ def match_candidates(gmap: GMap, plan: RulePlan, chosen: np.ndarray) -> Matching
     index = gmap.cell_index(orbit)
     size = gmap.size
     labels = index.labels[:size]
-    cells = np.flatnonzero(chosen)
-    hook = np.sort(orbit_closure(gmap, index.reps[cells], orbit)).astype(np.int32)
+    hook = np.sort(cell_darts(gmap, orbit, np.flatnonzero(chosen))).astype(np.int32)
     pos = np.full(size, -1, dtype=np.int64)
     pos[hook] = np.arange(hook.size)
     nbr = tuple(pos[gmap._alpha[t][hook]] for t in plan.hook_types[0])

@@ -57,6 +57,11 @@ class Rewrite:
     deleted: np.ndarray
     freed: np.ndarray
 
+    def surviving(self) -> np.ndarray:
+        """The darts of the right nodes (preserved and created) and the freed darts, int64:
+        the darts whose links the rewrite may have written that are alive after it."""
+        return np.concatenate([*self.darts.values(), self.freed]).astype(np.int64, copy=False)
+
 
 def _new_darts(plan: RulePlan, taken: Taken, base: int) -> dict[str, np.ndarray]:
     """Darts of the new nodes: match-major, node order, row order."""

@@ -29,7 +29,8 @@ import numba as nb
 import numpy as np
 from gmrules.engine.gmap import GMap, numba_start
 from gmrules.engine.gmap.embedding import Embedding
-from gmrules.engine.gmap.orbits import CellIndex
+from gmrules.engine.gmap.orbits import CellIndex, grow
+from gmrules.engine.gmap.sets import distinct
 from gmrules.engine.rewrite.rewriter import Rewrite
 
 numba_start.start()  # before any numba function is loaded
@@ -113,17 +114,7 @@ def _majority(alpha: np.ndarray, orbit: np.ndarray, old: np.ndarray, reps: np.nd
         start = reps[cells[q]]
         seen[start] = True
         stack[0] = start
-        m = 1
-        j = 0
-        while j < m:
-            d = stack[j]
-            j += 1
-            for t in range(orbit.shape[0]):
-                e = alpha[orbit[t], d]
-                if not seen[e]:
-                    seen[e] = True
-                    stack[m] = e
-                    m += 1
+        m = grow(alpha, orbit, stack, seen, 1)
         ids = np.empty(m, dtype=np.int64)
         n = 0
         for i in range(m):
@@ -207,7 +198,7 @@ def update_embeddings(gmap: GMap, rw: Rewrite,
         or a placement) or of darts from several old cells.  Every other cell holds the
         value of the old cell its darts come from.
     """
-    probe = np.concatenate([*rw.darts.values(), rw.freed]).astype(np.int64, copy=False)
+    probe = rw.surviving()
     shared: dict[tuple[int, int], tuple[np.ndarray, _Sources]] = {}
     valued: dict[str, np.ndarray] = {}
     for name, emb in gmap.embeddings.items():
@@ -249,13 +240,6 @@ def touched_cells(gmap: GMap, rw: Rewrite, orbits: list[tuple[int, ...]]
     Returns:
         orbit type -> ascending int64 array of new cell ids.
     """
-    darts = np.concatenate([*rw.darts.values(), rw.freed])
-    return {orbit: _distinct(gmap.cell_index(orbit).labels[darts]) for orbit in orbits}
-
-
-def _distinct(cells: np.ndarray) -> np.ndarray:
-    """The distinct values of ``cells``, ascending int64 (a sort: ``np.unique`` hashes)."""
-    s = np.sort(cells).astype(np.int64)
-    keep = np.ones(s.shape[0], dtype=bool)
-    np.not_equal(s[1:], s[:-1], out=keep[1:])
-    return s[keep]
+    darts = rw.surviving()
+    return {orbit: distinct(gmap.cell_index(orbit).labels[darts]).astype(np.int64, copy=False)
+            for orbit in orbits}
