@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from gmrules.engine.compile.reach import orbit_closure, rows_ending_at, rows_holding
-from gmrules.engine.compile.topology import RowsTopology, reductions
+from gmrules.engine.compile.topology import RowsTopology, kernel_reads, reductions
 from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.sets import union
 from gmrules.rules import ir
@@ -129,7 +129,8 @@ def changed_rows(kernel: ir.KernelIR, gmap: GMap, orbits: Mapping[str, tuple[int
         for k, a in enumerate(p.alphas):  # a link of step k changed: the dart after it did
             parts.append(rows_ending_at(gmap, orbit, p.alphas[:k + 1],
                                         change.relinked(gmap, (a,))))
-    for alphas, emb, over in _reads(kernel):
+    for path, emb, over in kernel_reads(kernel):
+        alphas = kernel.paths[path].alphas
         if over is None:
             if emb in change.values:
                 parts.append(rows_ending_at(gmap, orbit, alphas, change.values[emb]))
@@ -144,27 +145,6 @@ def changed_rows(kernel: ir.KernelIR, gmap: GMap, orbits: Mapping[str, tuple[int
             held = orbit_closure(gmap, change.relinked(gmap, target), target)
             parts.append(rows_ending_at(gmap, orbit, kernel.paths[w.path].alphas, held))
     return union(*parts)
-
-
-_READS: dict[int, tuple[ir.KernelIR, list[tuple[tuple[int, ...], str,
-                                                tuple[int, ...] | None]]]] = {}
-
-
-def _reads(kernel: ir.KernelIR) -> list[tuple[tuple[int, ...], str, tuple[int, ...] | None]]:
-    """(path alphas, embedding, reduced orbit or None for a plain read) of every read of
-    the kernel, distinct and sorted (kept per kernel: walking the IR costs more than a
-    re-run's rows)."""
-    got = _READS.get(id(kernel))
-    if got is not None and got[0] is kernel:
-        return got[1]
-    out = sorted({(kernel.paths[n.path].alphas, n.emb, n.orbit if isinstance(n, ir.Reduce)
-                   else None)
-                  for e in kernel.expressions() for n in ir.walk(e)
-                  if isinstance(n, ir.Read | ir.Reduce)}, key=repr)
-    if len(_READS) > 4096:
-        _READS.clear()
-    _READS[id(kernel)] = (kernel, out)
-    return out
 
 
 def dirty_rows(kernel: ir.KernelIR, gmap: GMap, darts: np.ndarray) -> np.ndarray:

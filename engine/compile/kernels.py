@@ -311,10 +311,7 @@ class Kernel:
             src = np.maximum(was, 0)
             out = [np.take(h, src, axis=0) for h in self._hoisted]  # fancy index: 6x slower
         if redo.size:
-            part = RowsTopology(gmap, self.ir, redo)
-            ev = NumpyEvaluator(Inputs(part, values, self._orbits, prm, out, redo), self.ir.lets)
-            for k, node in enumerate(self.ir.hoisted):
-                out[k][redo] = ev.value(node)
+            self._hoisted_at(RowsTopology(gmap, self.ir, redo), values, prm, out, redo)
         self._hoisted, self._hoist_key = out, self._key(topo, values, prm)
         self.hoist_evaluations += 1
         return int(redo.size)
@@ -357,15 +354,20 @@ class Kernel:
         prm = _param_array(self.ir.params, self.ir.param_defaults, params, self.ir.name)
         hoisted: list[np.ndarray] = []
         if self.ir.hoisted:
-            sel = topo.rows
-            ev = NumpyEvaluator(Inputs(topo, values, self._orbits, prm, hoisted, sel),
-                                self.ir.lets)
-            for node in self.ir.hoisted:
-                at = ev.value(node)
-                full = np.empty((topo.n, *at.shape[1:]), dtype=at.dtype)
-                full[sel] = at
-                hoisted.append(full)
+            self._hoisted_at(topo, values, prm, hoisted, topo.rows)
         return topo, values, prm, hoisted
+
+    def _hoisted_at(self, topo: Topology, values: dict[str, np.ndarray], prm: np.ndarray,
+                    out: list[np.ndarray], rows: np.ndarray) -> None:
+        """Evaluate the hoisted values at ``rows`` (row ids, gathered in ``topo``) into
+        ``out[k][rows]``; ``out`` may be shorter than the hoisted values: the missing
+        arrays are appended, of every row's length (undefined at the other rows)."""
+        ev = NumpyEvaluator(Inputs(topo, values, self._orbits, prm, out, rows), self.ir.lets)
+        for k, node in enumerate(self.ir.hoisted):
+            at = ev.value(node)
+            if k == len(out):
+                out.append(np.empty((topo.n, *at.shape[1:]), dtype=at.dtype))
+            out[k][rows] = at
 
     def run(self, gmap: GMap, params: Mapping[str, float] | None = None,
             rows: np.ndarray | None = None,

@@ -24,13 +24,20 @@ import numpy as np
 from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.orbits import closure
 
-__all__ = ["orbit_closure", "rows_ending_at", "rows_holding"]
+__all__ = ["cell_darts", "orbit_closure", "rows_ending_at", "rows_holding"]
 
 
 def orbit_closure(gmap: GMap, darts: np.ndarray, orbit: Iterable[int]) -> np.ndarray:
     """Every dart of the orbits of type ``orbit`` through ``darts`` (alive darts, int
     array), int64, each once, in no particular order."""
     return closure(gmap.alphas, np.asarray(darts, dtype=np.int64), tuple(orbit), gmap.size)
+
+
+def cell_darts(gmap: GMap, orbit: Iterable[int] | str, cells: np.ndarray) -> np.ndarray:
+    """Every dart of the cells ``cells`` (ids, int array, repeats allowed) of orbit type
+    ``orbit`` (alpha indices or a cell name), int64, each once, in no particular order."""
+    key = gmap.orbit_type(orbit)
+    return orbit_closure(gmap, gmap.cell_index(key).reps[cells], key)
 
 
 def rows_holding(gmap: GMap, orbit: tuple[int, ...], darts: np.ndarray) -> np.ndarray:

@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 from gmrules.engine.compile.grouping import distinct_cells, group_by_cell, patch_distinct
-from gmrules.engine.compile.reach import orbit_closure
+from gmrules.engine.compile.reach import cell_darts
 from gmrules.engine.gmap import CellIndex, GMap
 from gmrules.engine.gmap.gather import gather64, relabeled
 from gmrules.engine.gmap.sets import difference, distinct, union
 from gmrules.rules import ir
 
-__all__ = ["RowsTopology", "Topology", "reductions", "shared_paths"]
+__all__ = ["RowsTopology", "Topology", "kernel_reads", "reductions", "shared_paths"]
 
 _SHARED: weakref.WeakKeyDictionary[GMap, tuple[int, dict[object, Any]]] = \
     weakref.WeakKeyDictionary()
@@ -255,7 +255,7 @@ def orbit_cells(gmap: GMap, orbit: tuple[int, ...], cells_of: tuple[int, ...],
     """
     io = gmap.cell_index(orbit)
     ie = gmap.cell_index(cells_of)
-    darts = orbit_closure(gmap, io.reps[wanted], orbit)
+    darts = cell_darts(gmap, orbit, wanted)
     width = max(ie.count, 1)
     pairs = distinct(io.labels[darts].astype(np.int64) * width
                      + ie.labels[darts].astype(np.int64))
@@ -265,24 +265,29 @@ def orbit_cells(gmap: GMap, orbit: tuple[int, ...], cells_of: tuple[int, ...],
     return off, pairs % width
 
 
-_REDUCTIONS: dict[int, tuple[ir.KernelIR, list[tuple[int, tuple[int, ...]]]]] = {}
+_READS: dict[int, tuple[ir.KernelIR, list[tuple[int, str, tuple[int, ...] | None]]]] = {}
+
+
+def kernel_reads(kernel: ir.KernelIR) -> list[tuple[int, str, tuple[int, ...] | None]]:
+    """(path, embedding, reduced orbit or None for a plain read) of every read of the
+    kernel's expressions, distinct and sorted (kept per kernel: a re-run asks for them
+    several times, and walking the IR costs more than the rows)."""
+    got = _READS.get(id(kernel))
+    if got is not None and got[0] is kernel:
+        return got[1]
+    found = {(n.path, n.emb, n.orbit if isinstance(n, ir.Reduce) else None)
+             for e in kernel.expressions() for n in ir.walk(e)
+             if isinstance(n, ir.Read | ir.Reduce)}
+    out = sorted(found, key=lambda r: (r[0], r[1], r[2] is not None, r[2] or ()))
+    if len(_READS) > 4096:
+        _READS.clear()
+    _READS[id(kernel)] = (kernel, out)
+    return out
 
 
 def reductions(kernel: ir.KernelIR) -> list[tuple[int, tuple[int, ...]]]:
-    """(path, orbit) of every reduction the kernel evaluates, sorted (kept per kernel: a
-    re-run asks for them several times, and walking the IR costs more than the rows)."""
-    got = _REDUCTIONS.get(id(kernel))
-    if got is not None and got[0] is kernel:
-        return got[1]
-    roots = [*kernel.lets, *(w.value for w in kernel.stores), *kernel.hoisted]
-    if kernel.guard is not None:
-        roots.append(kernel.guard)
-    out = sorted({(n.path, n.orbit) for r in roots for n in ir.walk(r)
-                  if isinstance(n, ir.Reduce)})
-    if len(_REDUCTIONS) > 4096:
-        _REDUCTIONS.clear()
-    _REDUCTIONS[id(kernel)] = (kernel, out)
-    return out
+    """(path, orbit) of every reduction the kernel evaluates, sorted."""
+    return sorted({(path, over) for path, _, over in kernel_reads(kernel) if over is not None})
 
 
 class RowsTopology(Topology):

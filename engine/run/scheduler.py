@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 from gmrules.engine.compile.dirty import ACCUMULATE, Change
-from gmrules.engine.compile.reach import orbit_closure
+from gmrules.engine.compile.reach import cell_darts
 from gmrules.engine.errors import SceneError
 from gmrules.engine.gmap import GMap
 from gmrules.engine.gmap.sets import union
@@ -321,11 +321,8 @@ class _Written:
         self.darts: dict[str, list[np.ndarray]] = {}  # name -> darts of its written cells
 
     def add(self, name: str, orbit: Any, cells: np.ndarray) -> None:
-        index = self.gmap.cell_index(orbit)
         cells = np.asarray(cells, dtype=np.int64)
-        seeds = index.reps[cells[cells >= 0]]
-        self.darts.setdefault(name, []).append(orbit_closure(self.gmap, seeds,
-                                                             self.gmap.orbit_type(orbit)))
+        self.darts.setdefault(name, []).append(cell_darts(self.gmap, orbit, cells[cells >= 0]))
 
     def written(self, reads: Iterable[str]) -> dict[str, list[np.ndarray]]:
         """Embedding -> the darts of its written cells, for the embeddings ``reads``."""
@@ -361,9 +358,7 @@ def valued_darts(gmap: GMap, name: str, cells: np.ndarray) -> np.ndarray:
     """Bool array (gmap.size,): the darts of the cells ``cells`` (int ids, repeats
     allowed) of embedding ``name``'s orbit type."""
     out = np.zeros(gmap.size, dtype=bool)
-    if cells.size:
-        orbit = gmap.embeddings[name].orbit
-        out[orbit_closure(gmap, gmap.cell_index(orbit).reps[cells], orbit)] = True
+    out[cell_darts(gmap, gmap.embeddings[name].orbit, cells)] = True
     return out
 
 
@@ -383,9 +378,7 @@ def touched_darts(gmap: GMap, touched: Mapping[Any, Iterable[int]] | np.ndarray
     for orbit, cells in touched.items():
         ids = np.asarray(list(cells) if not isinstance(cells, np.ndarray) else cells,
                          dtype=np.int64)
-        if ids.size:
-            key = gmap.orbit_type(orbit)
-            dirty[orbit_closure(gmap, gmap.cell_index(key).reps[ids], key)] = True
+        dirty[cell_darts(gmap, orbit, ids)] = True
     return dirty
 
 
